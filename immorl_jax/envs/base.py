@@ -1,0 +1,242 @@
+"""The grid-world API shared by Deep Sea Treasure, Resource Gathering and Search and Rescue.
+
+Paper section 5.2 describes three grid worlds with four one-cell moves; ``shared/SPEC.md`` section 2
+fixes their details. Every env here is an immutable (hashable) dataclass holding only what sets
+shapes and loop lengths (grid size, ``max_steps``, the layout mode); every number lives in a
+``flax.struct`` params pytree, so layouts and reward magnitudes can be ``vmap``-ed and changed
+mid-run without recompiling. The API, for every env::
+
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated = env.step(key, state, action, params)
+
+``reward`` is a float32 vector with one entry per objective in the paper's order. Actions follow
+MO-Gymnasium: 0 up, 1 down, 2 left, 3 right. Moving off the grid or into a blocked cell leaves
+the agent in place (the step still costs its time penalty). Stepping an episode that has already
+ended is a no-op: the state is unchanged, the reward is zero and the end flags stay set.
+
+Randomness: ``step``/``reset`` draw ``n_step_uniforms``/``n_reset_uniforms`` uniform numbers
+from their key and call ``step_from_uniforms``/``reset_from_uniforms``. Learners call the
+``*_from_uniforms`` forms with numbers drawn in blocks (much cheaper than one ``jax.random``
+call per step on a CPU), and tests feed them the same draws a reference implementation makes.
+
+Layouts: every object (a treasure, a resource, an enemy, a victim, a fire, an obstacle) is one
+row of ``params.obj_pos``; its kind is fixed by its slot. Terrain that never moves (DST's rock)
+is a boolean grid. ``immorl_jax.envs.layouts`` draws random layouts and relocates objects.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import ClassVar, Tuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from immorl_jax import validation
+
+N_ACTIONS = 4
+ACTION_NAMES = ("up", "down", "left", "right")
+# (row, col) deltas indexed by action code, as MO-Gymnasium's grid worlds.
+MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int32)
+
+
+def parse_ascii(rows: Tuple[str, ...]) -> np.ndarray:
+    """Turns an ASCII map (row 0 first) into a (rows, cols) array of single characters."""
+    width = {len(r) for r in rows}
+    if len(width) != 1:
+        raise ValueError(f"ASCII map rows must all have the same width, got widths {sorted(width)}")
+    return np.array([list(r) for r in rows])
+
+
+def cells_of(grid: np.ndarray, char: str) -> np.ndarray:
+    """(n, 2) int32 positions of ``char`` in row-major order."""
+    return np.argwhere(grid == char).astype(np.int32)
+
+
+@struct.dataclass
+class GridTables:
+    """A layout as lookups (``env.tables(params)``), built from ``params`` by the move rules.
+
+    ``next_cell[cell * 4 + action]`` is the cell a move leads to (the same cell at an edge or
+    in front of a blocked cell); ``slot[cell]`` is the object on a cell, ``n_objects`` for
+    none. One gather each instead of comparing the agent with every object: a precomputed
+    lookup ran a learner's step several times faster on a CPU.
+    """
+
+    next_cell: chex.Array  # (n_cells * 4,) int32
+    slot: chex.Array  # (n_cells,) int32
+
+
+@dataclasses.dataclass(frozen=True)
+class GridEnv(abc.ABC):
+    """Base class: the move/blocking mechanics and the public ``reset``/``step``.
+
+    Subclasses set the class constants below and implement ``_outcome`` (what happens on
+    arriving at a cell), ``_initial_state``, ``obs`` and ``state_index``.
+
+    Attributes:
+        rows, cols: grid size (static; sets shapes).
+        max_steps: an episode is truncated after this many steps (static).
+        layout: ``"canonical"`` (the paper's map for every run) or ``"random"`` (each run draws
+            object positions from its key); see ``immorl_jax.envs.layouts``.
+        objective_bounds: ((lo_1..lo_M), (hi_1..hi_M)) bounds of each objective's undiscounted
+            episode return, valid for every layout this env can produce; used to scale
+            hypervolume (SPEC section 7).
+    """
+
+    rows: int
+    cols: int
+    max_steps: int = 100
+    layout: str = "canonical"
+    objective_bounds: Tuple[Tuple[float, ...], Tuple[float, ...]] = ((), ())
+
+    name: ClassVar[str] = "grid"
+    objective_names: ClassVar[Tuple[str, ...]] = ()
+    n_step_uniforms: ClassVar[int] = 0
+    n_reset_uniforms: ClassVar[int] = 0
+    # Object slots (rows of params.obj_pos) that must stay reachable from the start, and those
+    # that block movement. Both are index tuples fixed by the subclass's canonical map.
+    goal_slots: ClassVar[Tuple[int, ...]] = ()
+    blocking_slots: ClassVar[Tuple[int, ...]] = ()
+    # Slots that end the episode when entered, so no path to another goal may pass through them.
+    stop_slots: ClassVar[Tuple[int, ...]] = ()
+
+    LAYOUTS: ClassVar[Tuple[str, ...]] = ("canonical", "random")
+
+    def __post_init__(self):
+        validation.check_positive_int("max_steps", self.max_steps)
+        validation.check_choice("layout", self.layout, self.LAYOUTS)
+
+    # ----------------------------------------------------------------- static description
+    @property
+    def n_objectives(self) -> int:
+        return len(self.objective_names)
+
+    @property
+    def n_actions(self) -> int:
+        return N_ACTIONS
+
+    @property
+    def n_cells(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    @abc.abstractmethod
+    def n_states(self) -> int:
+        """Number of tabular states (the Q-table's first axis)."""
+
+    @property
+    def return_bounds(self) -> Tuple[float, float]:
+        """Bounds of a scalarized episode return ``w . R`` for any ``w`` on the simplex.
+
+        A convex combination of the objectives lies between the smallest lower bound and the
+        largest upper bound; the predictor scales its targets into [0, 1] with these (SPEC 5).
+        """
+        lo, hi = self.objective_bounds
+        return float(min(lo)), float(max(hi))
+
+    # ----------------------------------------------------------------- public API
+    def reset(self, key: chex.PRNGKey, params):
+        """Starts an episode. Returns ``(obs, state)``."""
+        u = jax.random.uniform(key, (max(self.n_reset_uniforms, 1),))
+        return self.reset_from_uniforms(u, params)
+
+    def step(self, key: chex.PRNGKey, state, action, params):
+        """One move. Returns ``(obs, state, reward, terminated, truncated)``.
+
+        A concrete out-of-range action raises ``ValueError``; inside traced code an
+        out-of-range action moves nowhere (it still costs the step), as XLA cannot raise.
+        """
+        validation.check_actions("action", action)
+        u = jax.random.uniform(key, (max(self.n_step_uniforms, 1),))
+        return self.step_from_uniforms(u, state, action, params)
+
+    def reset_from_uniforms(self, u: chex.Array, params):
+        """``reset`` with its randomness given as ``n_reset_uniforms`` numbers in [0, 1)."""
+        state = self._initial_state(u, params)
+        return self.obs(state), state
+
+    def step_from_uniforms(self, u: chex.Array, state, action, params, tables=None):
+        """``step`` with its randomness given as ``n_step_uniforms`` numbers in [0, 1).
+
+        ``tables`` is ``self.tables(params)``; pass it when stepping many times with the same
+        params (a learner's loop) so the lookups are built once, not every step.
+        """
+        if tables is None:
+            tables = self.tables(params)
+        action = jnp.asarray(action, jnp.int32)
+        cell = state.pos[0] * self.cols + state.pos[1]
+        valid = (action >= 0) & (action < N_ACTIONS)
+        nxt = tables.next_cell[cell * N_ACTIONS + jnp.clip(action, 0, N_ACTIONS - 1)]
+        new_cell = jnp.where(valid, nxt, cell)
+        pos = jnp.stack([new_cell // self.cols, new_cell % self.cols]).astype(jnp.int32)
+        t = state.t + 1
+        moved, reward, terminated = self._outcome(u, state, pos, tables.slot[new_cell], t, params)
+        truncated = (~terminated) & (t >= self.max_steps)
+        moved = moved.replace(t=t, terminated=terminated, truncated=truncated)
+        # An episode that already ended stays as it was until reset.
+        ended = state.terminated | state.truncated
+        new_state = jax.tree_util.tree_map(lambda old, new: jnp.where(ended, old, new), state, moved)
+        reward = jnp.where(ended, jnp.zeros_like(reward), reward)
+        return (
+            self.obs(new_state),
+            new_state,
+            reward,
+            new_state.terminated,
+            new_state.truncated,
+        )
+
+    def tables(self, params) -> "GridTables":
+        """The layout as two lookups, so a step is two gathers (see ``GridTables``)."""
+        n_obj = params.obj_pos.shape[0]
+        blocked = self.blocked_grid(params)
+        rows, cols = jnp.divmod(jnp.arange(self.n_cells, dtype=jnp.int32), self.cols)
+        pos = jnp.stack([rows, cols], axis=-1)  # (cells, 2)
+        target = pos[:, None, :] + jnp.asarray(MOVES)[None, :, :]  # (cells, 4, 2)
+        inside = (
+            (target[..., 0] >= 0)
+            & (target[..., 0] < self.rows)
+            & (target[..., 1] >= 0)
+            & (target[..., 1] < self.cols)
+        )
+        r = jnp.clip(target[..., 0], 0, self.rows - 1)
+        c = jnp.clip(target[..., 1], 0, self.cols - 1)
+        stay = ~inside | blocked[r, c]
+        next_cell = jnp.where(stay, (rows * self.cols + cols)[:, None], r * self.cols + c)
+        obj_cell = params.obj_pos[:, 0] * self.cols + params.obj_pos[:, 1]
+        slot = jnp.full((self.n_cells,), n_obj, jnp.int32).at[obj_cell].set(
+            jnp.arange(n_obj, dtype=jnp.int32)
+        )
+        return GridTables(next_cell=next_cell.reshape(-1).astype(jnp.int32), slot=slot)
+
+    # ----------------------------------------------------------------- helpers for subclasses
+    def blocked_grid(self, params) -> chex.Array:
+        """(rows, cols) bool map of the cells an agent cannot enter."""
+        grid = params.terrain
+        if self.blocking_slots:
+            pos = params.obj_pos[jnp.asarray(self.blocking_slots)]
+            grid = grid.at[pos[:, 0], pos[:, 1]].set(True)
+        return grid
+
+    @abc.abstractmethod
+    def _initial_state(self, u, params):
+        """The start state, given the reset uniforms."""
+
+    @abc.abstractmethod
+    def _outcome(self, u, state, pos, slot, t, params):
+        """Arriving at ``pos`` (holding object ``slot``, or n_objects for none) on step ``t``.
+
+        Returns ``(state, reward, terminated)``.
+        """
+
+    @abc.abstractmethod
+    def obs(self, state) -> chex.Array:
+        """The int32 observation vector of a state."""
+
+    @abc.abstractmethod
+    def state_index(self, obs: chex.Array) -> chex.Array:
+        """The tabular index (0..n_states-1) of an observation."""

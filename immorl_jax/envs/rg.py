@@ -1,0 +1,139 @@
+"""Resource Gathering (paper section 5.2.3; SPEC section 2; Barrett & Narayanan 2008).
+
+5 x 5 grid, MO-Gymnasium's layout: home (4, 2) is the start, gold at (0, 2), gem at (1, 4),
+enemies at (1, 2) and (0, 3). Two objectives, in the paper's order: ``[resources, enemy]``.
+
+Two attack semantics, chosen by the traced flag ``params.attack_ends_episode``:
+
+- the paper's (default, ``False``): each step that ends on an enemy cell is attacked with
+  probability ``attack_prob`` (0.1): enemy reward -1, the carried resources are lost, the agent
+  is put back home and the episode goes on. Entering home while carrying something ends the
+  episode with ``resources = number carried``.
+- MO-Gymnasium's (``True``): an attack ends the episode where it happened; reaching home ends
+  the episode whatever is carried (``resources`` = number carried, possibly 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar, Tuple
+
+import chex
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from immorl_jax import validation
+from immorl_jax.envs.base import GridEnv
+
+SIZE = 5
+HOME = (4, 2)
+GOLD, GEM, ENEMY_1, ENEMY_2 = 0, 1, 2, 3
+CANONICAL_OBJECTS = ((0, 2), (1, 4), (1, 2), (0, 3))  # gold, gem, enemy, enemy
+
+
+@struct.dataclass
+class RGParams:
+    obj_pos: chex.Array  # (4, 2) int32: gold, gem, enemy, enemy
+    terrain: chex.Array  # (5, 5) bool, all False (nothing blocks in RG)
+    start: chex.Array  # (2,) int32 home
+    attack_prob: chex.Array  # () float32 chance of an attack on an enemy cell
+    attack_ends_episode: chex.Array  # () bool: MO-Gymnasium's semantics when True
+
+
+@struct.dataclass
+class RGState:
+    pos: chex.Array  # (2,) int32
+    has_gold: chex.Array  # () bool
+    has_gem: chex.Array  # () bool
+    t: chex.Array  # () int32
+    terminated: chex.Array  # () bool
+    truncated: chex.Array  # () bool
+
+
+@dataclasses.dataclass(frozen=True)
+class ResourceGathering(GridEnv):
+    """Resource Gathering.
+
+    - observation: int32 ``[row, col, has_gold, has_gem]`` (as MO-Gymnasium's); tabular index
+      ``(row * 5 + col) * 4 + 2 * has_gold + has_gem`` (100 states).
+    - action: 0 up, 1 down, 2 left, 3 right.
+    - reward: float32 ``[resources, enemy]``; see the module docstring for when each is paid.
+    - randomness: one uniform per step (the attack draw, used only on an enemy cell).
+    """
+
+    name: ClassVar[str] = "rg"
+    objective_names: ClassVar[Tuple[str, ...]] = ("resources", "enemy")
+    n_step_uniforms: ClassVar[int] = 1
+    goal_slots: ClassVar[Tuple[int, ...]] = (GOLD, GEM)
+
+    @property
+    def n_states(self) -> int:
+        return self.n_cells * 4
+
+    def _initial_state(self, u, params):
+        return RGState(
+            pos=params.start,
+            has_gold=jnp.bool_(False),
+            has_gem=jnp.bool_(False),
+            t=jnp.int32(0),
+            terminated=jnp.bool_(False),
+            truncated=jnp.bool_(False),
+        )
+
+    def _outcome(self, u, state, pos, slot, t, params):
+        gold = state.has_gold | (slot == GOLD)
+        gem = state.has_gem | (slot == GEM)
+        attacked = ((slot == ENEMY_1) | (slot == ENEMY_2)) & (u[0] < params.attack_prob)
+        at_home = jnp.all(pos == params.start)
+        carried = gold.astype(jnp.float32) + gem.astype(jnp.float32)
+        mogym = params.attack_ends_episode
+
+        # Paper: an attack empties the bag and sends the agent home; the episode goes on.
+        lose = attacked & ~mogym
+        pos = jnp.where(lose, params.start, pos)
+        gold = gold & ~lose
+        gem = gem & ~lose
+        delivered = at_home & ~attacked & jnp.where(mogym, True, carried > 0)
+        terminated = delivered | (attacked & mogym)
+        reward = jnp.stack(
+            [jnp.where(delivered, carried, 0.0), jnp.where(attacked, -1.0, 0.0)]
+        ).astype(jnp.float32)
+        new = state.replace(pos=pos, has_gold=gold, has_gem=gem)
+        return new, reward, terminated
+
+    def obs(self, state):
+        return jnp.stack(
+            [state.pos[0], state.pos[1], state.has_gold.astype(jnp.int32), state.has_gem.astype(jnp.int32)]
+        )
+
+    def state_index(self, obs):
+        return (obs[0] * self.cols + obs[1]) * 4 + 2 * obs[2] + obs[3]
+
+
+def build(
+    *,
+    attack_ends_episode: bool = False,
+    attack_prob: float = 0.1,
+    max_steps: int = 100,
+    layout: str = "canonical",
+):
+    """The RG env and its canonical params. See ``immorl_jax.make``."""
+    if not isinstance(attack_ends_episode, (bool, np.bool_)):
+        raise ValueError(f"attack_ends_episode must be True or False, got {attack_ends_episode!r}")
+    validation.check_unit_interval("attack_prob", attack_prob)
+    params = RGParams(
+        obj_pos=jnp.asarray(CANONICAL_OBJECTS, dtype=jnp.int32),
+        terrain=jnp.zeros((SIZE, SIZE), dtype=bool),
+        start=jnp.asarray(HOME, dtype=jnp.int32),
+        attack_prob=jnp.float32(attack_prob),
+        attack_ends_episode=jnp.bool_(attack_ends_episode),
+    )
+    # Under the paper's semantics an agent can be attacked at most once a step; under
+    # MO-Gymnasium's the first attack ends the episode.
+    worst_enemy = -1.0 if attack_ends_episode else -float(max_steps)
+    bounds = ((0.0, worst_enemy), (2.0, 0.0))
+    env = ResourceGathering(
+        rows=SIZE, cols=SIZE, max_steps=max_steps, layout=layout, objective_bounds=bounds
+    )
+    return env, params

@@ -1,0 +1,382 @@
+"""Scalarized tabular Q-learning, S-QL (paper Algorithm 1; SPEC section 3).
+
+One agent, one preference ``w``: epsilon-greedy tabular Q-learning on the scalarized reward
+``rho = w . r`` (Algorithm 1, line 9), from an initial Q-table (zeros, or a bootstrapped policy
+as RFPB hands over, Algorithm 2 line 20). Everything here is written for one agent; callers
+``vmap`` over seeds, preferences and layouts (``train_batch`` does it for seeds and shards the
+batch over the host's devices).
+
+How the loop is built, and why (measured on a 2-core CPU, see ``benchmarks/README.md``):
+
+- one step-level ``while_loop`` with auto-reset rather than a loop of episodes: under ``vmap``
+  an episode loop waits each episode for the slowest agent, a step loop does not;
+- the randomness of a block of ``BLOCK`` steps (exploration, tie-breaks, the env's own draws) is
+  drawn with one ``jax.random.uniform`` call, and the env is stepped with
+  ``step_from_uniforms``: one ``jax.random`` call per step costs several times more on a CPU;
+- a finished agent keeps stepping (``vmap`` runs the loop until every agent is done) but its
+  updates are multiplied by zero and its records dropped, so no full-table ``select`` is paid.
+
+Greedy actions break ties uniformly at random (a zero Q-table must not always pick "up").
+Termination stops bootstrapping; truncation at ``max_steps`` does not (the state was not
+terminal). ``q_kind="vector"`` keeps a states x actions x objectives table and acts greedily on
+``w . Q(s, a)`` (same behaviour for a fixed ``w``, but it knows each policy's vector value).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Optional
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from immorl_jax import parallel, validation
+from immorl_jax.envs.base import N_ACTIONS, GridEnv
+
+BLOCK = 32
+Q_KINDS = ("scalar", "vector")
+
+
+@struct.dataclass
+class SQLHyperparams:
+    """Traced S-QL hyperparameters (vmap over a stacked instance to sweep them).
+
+    Defaults from SPEC section 3 (the paper leaves gamma unspecified).
+    """
+
+    alpha: chex.Array = 0.1  # learning rate
+    epsilon: chex.Array = 0.1  # exploration rate of epsilon-greedy
+    gamma: chex.Array = 0.99  # discount
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Per-episode records of one agent (leading axis: episodes)."""
+
+    vector_return: chex.Array  # (n_episodes, M) float32 undiscounted vector return
+    scalar_return: chex.Array  # (n_episodes,) float32 ``w . vector_return``
+    length: chex.Array  # (n_episodes,) int32 steps
+
+
+def zero_q(env: GridEnv, q_kind: str = "scalar") -> chex.Array:
+    """The arbitrary initial Q of Algorithm 1, line 2: zeros of the right shape."""
+    shape = (env.n_states, N_ACTIONS) + ((env.n_objectives,) if q_kind == "vector" else ())
+    return jnp.zeros(shape, jnp.float32)
+
+
+def action_values(q_s: chex.Array, w: chex.Array) -> chex.Array:
+    """(4,) scalarized action values of one state's Q row (scalar or vector table)."""
+    return q_s if q_s.ndim == 1 else q_s @ w
+
+
+def greedy_action(values: chex.Array, u: chex.Array) -> chex.Array:
+    """argmax of ``values`` (4,), ties broken uniformly by one uniform ``u`` in [0, 1)."""
+    best = values == jnp.max(values)
+    rank = jnp.floor(u * jnp.sum(best)).astype(jnp.int32)  # which of the tied actions
+    pick = best & (jnp.cumsum(best) - 1 == rank)
+    return jnp.argmax(pick).astype(jnp.int32)
+
+
+def _words_per_step(env: GridEnv) -> int:
+    # one word for the agent (explore, random action, tie-break), one per env uniform
+    return 1 + env.n_step_uniforms + env.n_reset_uniforms
+
+
+def _to_unit(bits: chex.Array, n_bits: int) -> chex.Array:
+    """The top ``n_bits`` of uint32 ``bits`` as a float32 in [0, 1)."""
+    return (bits >> (32 - n_bits)).astype(jnp.float32) * (1.0 / (1 << n_bits))
+
+
+def _agent_draws(word: chex.Array):
+    """Splits one random uint32 into (explore uniform, random action, tie-break uniform).
+
+    Bits 31..16 give the exploration draw (epsilon resolved to 2**-16), bits 15..14 the random
+    action (exactly uniform over 4), bits 13..0 the tie-break (2**-14). One word per step
+    instead of six floats: the generator's cost is most of a step on a CPU.
+    """
+    explore = _to_unit(word, 16)
+    action = ((word >> 14) & 3).astype(jnp.int32)
+    tie = (word & 0x3FFF).astype(jnp.float32) * (1.0 / (1 << 14))
+    return explore, action, tie
+
+
+@struct.dataclass
+class _Carry:
+    """The loop state of one agent."""
+
+    key: chex.PRNGKey
+    q: chex.Array  # (S, 4) or (S, 4, M)
+    state: object  # the env's state dataclass
+    s: chex.Array  # () int32 tabular state
+    episode: chex.Array  # () int32 episodes finished
+    ret: chex.Array  # (M,) return of the running episode
+    length: chex.Array  # () int32 steps of the running episode
+    out_ret: chex.Array  # (n_episodes, M)
+    out_len: chex.Array  # (n_episodes,)
+
+
+def _init(key, env: GridEnv, params, q, n_episodes: int) -> _Carry:
+    obs, state = env.reset(jax.random.fold_in(key, 0), params)
+    m = env.n_objectives
+    return _Carry(
+        key=jax.random.fold_in(key, 1),
+        q=q,
+        state=state,
+        s=env.state_index(obs),
+        episode=jnp.int32(0),
+        ret=jnp.zeros((m,), jnp.float32),
+        length=jnp.int32(0),
+        out_ret=jnp.zeros((n_episodes, m), jnp.float32),
+        out_len=jnp.zeros((n_episodes,), jnp.int32),
+    )
+
+
+def _block(c: _Carry, env: GridEnv, params, w, hp: SQLHyperparams, n_episodes: int, learn: bool):
+    """``BLOCK`` steps of one agent, with one draw of random bits for all of them."""
+    n_step_u = env.n_step_uniforms
+    vector_q = c.q.ndim == 3
+    tables = env.tables(params)  # the layout is fixed during a rollout
+
+    def one_step(c: _Carry, words):
+        active = c.episode < n_episodes
+        u_explore, a_random, u_tie = _agent_draws(words[0])
+        u_env = _to_unit(words[1 : 1 + n_step_u], 24)
+        u_reset = _to_unit(words[1 + n_step_u :], 24)
+
+        q = c.q
+        a_greedy = greedy_action(action_values(q[c.s], w), u_tie)
+        a = jnp.where(u_explore < hp.epsilon, a_random, a_greedy) if learn else a_greedy
+        obs, nstate, r, terminated, truncated = env.step_from_uniforms(
+            u_env, c.state, a, params, tables
+        )
+        s_next = env.state_index(obs)
+
+        if learn:
+            # Algorithm 1, line 10; no bootstrap past a terminal state. A finished agent's
+            # update is multiplied by zero rather than selected away (no table copy).
+            keep = hp.gamma * (1.0 - terminated.astype(jnp.float32))
+            if vector_q:
+                a_next = greedy_action(action_values(q[s_next], w), u_tie)
+                td = r + keep * q[s_next, a_next] - q[c.s, a]
+            else:
+                td = jnp.dot(w, r) + keep * jnp.max(q[s_next]) - q[c.s, a]
+            q = q.at[c.s, a].add(hp.alpha * td * active)
+
+        ret = c.ret + r
+        length = c.length + 1
+        done = terminated | truncated
+        # Where this step's finished episode goes (out of range, i.e. dropped, if none).
+        slot = jnp.where(done & active, c.episode, n_episodes)
+        # Auto-reset: the next episode starts from a fresh state.
+        obs_r, state_r = env.reset_from_uniforms(u_reset, params)
+        c = _Carry(
+            key=c.key,
+            q=q,
+            state=jax.tree_util.tree_map(lambda a_, b_: jnp.where(done, a_, b_), state_r, nstate),
+            s=jnp.where(done, env.state_index(obs_r), s_next),
+            episode=c.episode + (done & active).astype(jnp.int32),
+            ret=jnp.where(done, 0.0, ret),
+            length=jnp.where(done, 0, length),
+            out_ret=c.out_ret,
+            out_len=c.out_len,
+        )
+        return c, (slot, ret, length)
+
+    key, sub = jax.random.split(c.key)
+    words = jax.random.bits(sub, (BLOCK, _words_per_step(env)), dtype=jnp.uint32)
+    c, (slot, ret, length) = jax.lax.scan(one_step, c.replace(key=key), words)
+    # The block's finished episodes are written with one scatter rather than one per step.
+    return c.replace(
+        out_ret=c.out_ret.at[slot].set(ret, mode="drop"),
+        out_len=c.out_len.at[slot].set(length, mode="drop"),
+    )
+
+
+def _finish(c: _Carry, w):
+    stats = EpisodeStats(vector_return=c.out_ret, scalar_return=c.out_ret @ w, length=c.out_len)
+    return c.q, stats
+
+
+def _rollout(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int, learn: bool):
+    """One agent's loop, shared by ``train`` (learning) and ``evaluate`` (greedy, frozen Q)."""
+    c = jax.lax.while_loop(
+        lambda c: c.episode < n_episodes,
+        lambda c: _block(c, env, params, w, hp, n_episodes, learn),
+        _init(key, env, params, q, n_episodes),
+    )
+    return _finish(c, w)
+
+
+def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, learn: bool):
+    """``_rollout`` for a batch (every argument with a leading agent axis).
+
+    The loop over blocks is written at the batch level, with "any agent still running" as its
+    condition, rather than as ``vmap`` of the per-agent loop: a ``vmap``-ed ``while_loop``
+    selects its whole carry (the Q-tables and per-episode records) between old and new values
+    after every iteration, which cost more than the steps themselves.
+    """
+    c = jax.vmap(lambda k, p, q_: _init(k, env, p, q_, n_episodes))(keys, params, q)
+    block = jax.vmap(lambda c_, p, w_, h: _block(c_, env, p, w_, h, n_episodes, learn))
+    c = jax.lax.while_loop(
+        lambda c: jnp.any(c.episode < n_episodes), lambda c: block(c, params, w, hp), c
+    )
+    return jax.vmap(_finish)(c, w)
+
+
+def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None, q_kind=None):
+    if not isinstance(env, GridEnv):
+        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
+    validation.check_positive_int("n_episodes", n_episodes)
+    validation.check_preference("w", w, env.n_objectives)
+    if hp is not None:
+        validation.check_unit_interval("alpha", hp.alpha)
+        validation.check_unit_interval("epsilon", hp.epsilon)
+        validation.check_unit_interval("gamma", hp.gamma)
+    if q is not None and validation.is_concrete(q):
+        kind = "vector" if jnp.ndim(q) == 3 else "scalar"
+        expected = zero_q(env, kind).shape
+        if tuple(jnp.shape(q)) != expected:
+            raise ValueError(
+                f"q_init must have shape {expected} for env {env.name!r} "
+                f"(states x actions{' x objectives' if kind == 'vector' else ''}), got {jnp.shape(q)}"
+            )
+        if q_kind is not None and kind != q_kind:
+            raise ValueError(f"q_init is a {kind} table but q_kind={q_kind!r}")
+        validation.check_finite("q_init", q)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "n_episodes", "learn"))
+def _rollout_jit(key, env, params, w, q, hp, n_episodes, learn):
+    return _rollout(key, env, params, w, q, hp, n_episodes, learn)
+
+
+def train(
+    key: chex.PRNGKey,
+    env: GridEnv,
+    params,
+    w: chex.Array,
+    n_episodes: int,
+    hp: SQLHyperparams = SQLHyperparams(),
+    q_init: Optional[chex.Array] = None,
+    q_kind: str = "scalar",
+):
+    """Runs S-QL (Algorithm 1) for ``n_episodes`` episodes under preference ``w``.
+
+    Args:
+        key: PRNG key of this agent.
+        env, params: from ``immorl_jax.make`` (``params`` may be a per-run layout).
+        w: (M,) preference on the simplex.
+        n_episodes: episodes to run (static: it sets the records' shape).
+        hp: alpha, epsilon, gamma (traced).
+        q_init: initial Q-table (bootstrapping); zeros when ``None``.
+        q_kind: ``"scalar"`` (states x 4) or ``"vector"`` (states x 4 x M); ignored when
+            ``q_init`` is given (its shape decides).
+
+    Returns:
+        ``(q, stats)``: the learned table and the per-episode ``EpisodeStats``.
+    """
+    validation.check_choice("q_kind", q_kind, Q_KINDS)
+    _check(env, w, n_episodes, hp, q_init)
+    q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
+    w = jnp.asarray(w, jnp.float32)
+    return _rollout_jit(key, env, params, w, q, hp, n_episodes, True)
+
+
+def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Array, n_episodes: int):
+    """Greedy rollouts of a fixed Q-table: ``n_episodes`` episodes, no exploration, no update.
+
+    Returns:
+        ``EpisodeStats``; ``stats.vector_return.mean(0)`` is the policy's value (SPEC 6).
+    """
+    _check(env, w, n_episodes, None, q)
+    w = jnp.asarray(w, jnp.float32)
+    return _rollout_jit(key, env, params, w, jnp.asarray(q, jnp.float32), SQLHyperparams(), n_episodes, False)[1]
+
+
+# ------------------------------------------------------------------------ batches of agents
+@functools.lru_cache(maxsize=None)
+def _batched(env: GridEnv, n_episodes: int, learn: bool, devices):
+    def batch(keys, params, w, q, hp):
+        return _rollout_batch(keys, env, params, w, q, hp, n_episodes, learn)
+
+    return parallel.sharded(batch, devices)
+
+
+def _lead(x, n: int, unbatched_ndim: int):
+    """``x`` with a leading agent axis of size ``n`` (broadcast when it has none)."""
+    x = jnp.asarray(x)
+    if x.ndim == unbatched_ndim:
+        return jnp.broadcast_to(x, (n,) + x.shape)
+    if x.ndim != unbatched_ndim + 1 or x.shape[0] != n:
+        raise ValueError(f"expected a shared value of rank {unbatched_ndim} or a batch of {n}, got shape {x.shape}")
+    return x
+
+
+def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
+    n = keys.shape[0]
+    if params.obj_pos.ndim == 2:  # one layout shared by every agent
+        params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
+    w = _lead(jnp.asarray(w, jnp.float32), n, 1)
+    q = _lead(q, n, 3 if q.ndim in (3, 4) and q.shape[-1] == env.n_objectives and q.shape[-2] == N_ACTIONS else 2)
+    hp = jax.tree_util.tree_map(lambda x: _lead(jnp.asarray(x, jnp.float32), n, 0), hp)
+    return keys, params, w, q, hp
+
+
+def _check_keys(keys):
+    if not (jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and jnp.ndim(keys) == 1):
+        raise ValueError(
+            "keys must be a 1-D array of typed PRNG keys, one per agent "
+            "(e.g. jax.random.split(jax.random.key(0), n_agents))"
+        )
+
+
+def train_batch(
+    keys: chex.PRNGKey,
+    env: GridEnv,
+    params,
+    w: chex.Array,
+    n_episodes: int,
+    hp: SQLHyperparams = SQLHyperparams(),
+    q_init: Optional[chex.Array] = None,
+    q_kind: str = "scalar",
+    devices="all",
+):
+    """``train`` for a batch of agents in one compiled program, sharded over ``devices``.
+
+    Args:
+        keys: (n,) PRNG keys, one per agent (seed).
+        env: from ``immorl_jax.make``.
+        params: one layout for all agents, or a batch with a leading axis of size n.
+        w: (M,) shared preference or (n, M) one per agent.
+        n_episodes: episodes per agent.
+        hp: hyperparameters, each a scalar (shared) or an (n,) array (a sweep).
+        q_init: initial table, shared or (n, ...); zeros when ``None``.
+        q_kind: ``"scalar"`` or ``"vector"`` (when ``q_init`` is ``None``).
+        devices: ``"all"`` local devices or a count; results do not depend on it.
+
+    Returns:
+        ``(q, stats)`` with a leading agent axis.
+    """
+    _check_keys(keys)
+    validation.check_choice("q_kind", q_kind, Q_KINDS)
+    _check(env, w, n_episodes, hp)
+    q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
+    args = _batch_inputs(keys, env, params, w, q, hp)
+    _check(env, args[2], n_episodes, None, args[3][0])
+    return _batched(env, n_episodes, True, _device_key(devices))(*args)
+
+
+def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all"):
+    """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared)."""
+    _check_keys(keys)
+    _check(env, w, n_episodes)
+    args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), SQLHyperparams())
+    _check(env, args[2], n_episodes, None, args[3][0])
+    return _batched(env, n_episodes, False, _device_key(devices))(*args)[1]
+
+
+def _device_key(devices):
+    # Normalise so "all" and the matching count share one compiled program.
+    return len(parallel.resolve_devices(devices))

@@ -1,0 +1,91 @@
+"""Running a per-agent function over a batch of agents, sharded over the local devices.
+
+``sharded_vmap(fn)`` turns ``fn(*args)`` written for one agent into a jitted function over a
+leading batch axis, split across devices with ``jax.shard_map`` (``sharded(fn)`` does the same
+for a function already written over the batch): each device runs its own copy on its slice, with no communication (a per-agent while loop on one
+device never waits for the agents of another). The batch is padded to a multiple of the device
+count and the padding is dropped from the results, so the per-agent results equal those of a
+plain ``jit(vmap(fn))``. On a CPU, ``immorl_jax`` exposes one device per core (see
+``immorl_jax._platform``), which is where the speed-up comes from.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Union
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+AXIS = "agents"
+
+
+def resolve_devices(devices: Union[str, int] = "all"):
+    """The devices to use: ``"all"`` local devices, or the first ``n``."""
+    local = jax.local_devices()
+    if devices == "all":
+        return local
+    if isinstance(devices, bool) or not isinstance(devices, (int, np.integer)) or devices < 1:
+        raise ValueError(f"devices must be 'all' or a positive integer, got {devices!r}")
+    if devices > len(local):
+        raise ValueError(f"devices={devices} but only {len(local)} local device(s) are visible")
+    return local[: int(devices)]
+
+
+def batch_size(tree) -> int:
+    """The common leading-axis size of every leaf of ``tree``."""
+    sizes = {jnp.shape(leaf)[0] for leaf in jax.tree_util.tree_leaves(tree)}
+    if len(sizes) != 1:
+        raise ValueError(f"batched arguments must share one leading (agent) axis size, got {sorted(sizes)}")
+    return sizes.pop()
+
+
+def _pad(tree, n_pad: int):
+    if n_pad == 0:
+        return tree
+    return jax.tree_util.tree_map(
+        lambda x: jnp.concatenate([x, jnp.repeat(x[:1], n_pad, axis=0)], axis=0), tree
+    )
+
+
+class sharded:  # noqa: N801  (used like a function transform)
+    """``jit(fn)`` of a batch-level ``fn``, its leading agent axis sharded over ``devices``.
+
+    Args:
+        fn: a function of batched positional arguments (leading axis = agents) returning
+            batched outputs, that treats agents independently (each device runs it on its own
+            slice, so anything it reduces over the batch, such as a loop's "any agent still
+            running" condition, is reduced per device).
+        devices: ``"all"`` or a device count.
+
+    The compiled program is cached per (device count, argument shapes), like ``jax.jit``.
+    """
+
+    def __init__(self, fn: Callable, devices: Union[str, int] = "all"):
+        self.fn = fn
+        self.devices = tuple(resolve_devices(devices))
+        mesh = Mesh(np.array(self.devices), (AXIS,))
+        spec = PartitionSpec(AXIS)
+        if len(self.devices) == 1:
+            self.compiled = jax.jit(fn)
+        else:
+            # check_vma=False: the per-agent loops carry unsharded constants (zeros, the env's
+            # start state) into values that become per-device; that is what we want.
+            self.compiled = jax.jit(
+                jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+            )
+
+    def __call__(self, *args):
+        n = batch_size(args)
+        d = len(self.devices)
+        n_pad = (-n) % d
+        out = self.compiled(*_pad(args, n_pad))
+        if n_pad == 0:
+            return out
+        return jax.tree_util.tree_map(lambda x: x[:n], out)
+
+
+def sharded_vmap(fn: Callable, devices: Union[str, int] = "all") -> sharded:
+    """``jit(vmap(fn))`` of a per-agent ``fn``, sharded over ``devices``."""
+    return sharded(jax.vmap(fn), devices)

@@ -1,0 +1,188 @@
+"""Scalarized Q-learning (paper Algorithm 1): optimality on DST, determinism, compile-once."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import immorl_jax
+from immorl_jax.learners import sql
+
+
+def dst_value_iteration(env, params, w, gamma=0.99, sweeps=400):
+    """Exact optimal Q of DST under ``w`` by value iteration over our env's tabular model.
+
+    DST is deterministic, so the model read off the env (the cell each action leads to, the
+    object on each cell) makes this DP exact; it shares no code with the learner.
+    """
+    tables = env.tables(params)
+    nxt = np.asarray(tables.next_cell).reshape(env.n_cells, 4)
+    slot = np.asarray(tables.slot)
+    values = np.asarray(params.values)
+    ends = slot[nxt] < len(values)
+    treasure = np.where(ends, values[np.minimum(slot[nxt], len(values) - 1)], 0.0)
+    reward = w[0] * -1.0 + w[1] * treasure
+    v = np.zeros(env.n_cells)
+    for _ in range(sweeps):
+        q = reward + gamma * np.where(ends, 0.0, v[nxt])
+        v = q.max(axis=1)
+    # The greedy policy's undiscounted vector return from the start.
+    cell, ret = 0, np.zeros(2)
+    for _ in range(env.max_steps):
+        a = int(q[cell].argmax())
+        ret += [-1.0, treasure[cell, a]]
+        if ends[cell, a]:
+            break
+        cell = nxt[cell, a]
+    return ret
+
+
+# Preferences chosen in the middle of each optimal treasure's weight interval (found with the
+# DP above), so S-QL's approximate Q separates the best action clearly.
+CASES = [("concave", w0) for w0 in (0.1, 0.5, 0.95)] + [
+    ("convex", w0) for w0 in (0.1, 0.3125, 0.375, 0.4375, 0.5125, 0.575, 0.7, 0.9)
+]
+
+
+@pytest.mark.parametrize("values,w0", CASES)
+def test_sql_greedy_policy_matches_dynamic_programming(values, w0):
+    env, params = immorl_jax.make("dst", values=values)
+    w = np.array([w0, 1.0 - w0])
+    expected = dst_value_iteration(env, params, w)
+    # An optimistic initial Q (above any return) makes epsilon-greedy explore every branch;
+    # from zeros, the first treasure found is as good as the untried actions and wins.
+    q_init = jnp.full((env.n_states, 4), float(params.values.max()) + 10.0)
+    keys = jax.random.split(jax.random.key(7), 3)
+    q, _ = sql.train_batch(keys, env, params, jnp.asarray(w, jnp.float32), 3000, q_init=q_init)
+    got = sql.evaluate_batch(keys, env, params, q, jnp.asarray(w, jnp.float32), 2)
+    for seed in range(3):
+        np.testing.assert_allclose(np.asarray(got.vector_return[seed]), [expected, expected])
+
+
+def test_vector_q_matches_dynamic_programming_on_convex_dst():
+    env, params = immorl_jax.make("dst", values="convex")
+    w = np.array([0.5125, 0.4875])
+    expected = dst_value_iteration(env, params, w)
+    q_init = jnp.zeros((env.n_states, 4, 2)).at[..., 1].set(40.0)
+    keys = jax.random.split(jax.random.key(1), 2)
+    q, _ = sql.train_batch(keys, env, params, jnp.asarray(w, jnp.float32), 3000, q_init=q_init)
+    assert q.shape == (2, env.n_states, 4, 2)
+    got = sql.evaluate_batch(keys, env, params, q, jnp.asarray(w, jnp.float32), 1)
+    np.testing.assert_allclose(np.asarray(got.vector_return[:, 0]), [expected, expected])
+
+
+def test_episode_records_are_consistent():
+    env, params = immorl_jax.make("rg")
+    w = jnp.array([0.7, 0.3])
+    q, stats = sql.train(jax.random.key(0), env, params, w, 300)
+    assert stats.vector_return.shape == (300, 2) and stats.length.shape == (300,)
+    # Every episode ran at least one step and at most max_steps (truncation).
+    assert int(stats.length.min()) >= 1 and int(stats.length.max()) <= env.max_steps
+    np.testing.assert_allclose(stats.scalar_return, stats.vector_return @ np.asarray(w), rtol=1e-6)
+    # RG (paper semantics): resources per episode are 0, 1 or 2 (hand rule of the env).
+    assert set(np.unique(np.asarray(stats.vector_return[:, 0]))) <= {0.0, 1.0, 2.0}
+    assert np.all(np.asarray(stats.vector_return[:, 1]) <= 0)
+
+
+def test_same_seed_same_result_and_seeds_differ():
+    env, params = immorl_jax.make("sar")
+    w = jnp.array([0.5, 0.3, 0.2])
+    keys = jax.random.split(jax.random.key(3), 4)
+    q1, s1 = sql.train_batch(keys, env, params, w, 40)
+    q2, s2 = sql.train_batch(keys, env, params, w, 40)
+    assert bool(jnp.all(q1 == q2)) and bool(jnp.all(s1.vector_return == s2.vector_return))
+    # Different seeds must give different runs (a vmapped-RNG bug would make them equal).
+    for i in range(1, 4):
+        assert not bool(jnp.all(s1.vector_return[0] == s1.vector_return[i]))
+
+
+def test_batch_equals_single_agent_runs_and_devices_do_not_matter():
+    env, params = immorl_jax.make("dst")
+    w = jnp.array([[0.2, 0.8], [0.6, 0.4], [0.9, 0.1]])
+    keys = jax.random.split(jax.random.key(5), 3)
+    qb, sb = sql.train_batch(keys, env, params, w, 200)
+    q1, s1 = sql.train_batch(keys, env, params, w, 200, devices=1)
+    assert bool(jnp.all(qb == q1)) and bool(jnp.all(sb.length == s1.length))
+    for i in range(3):
+        qi, si = sql.train(keys[i], env, params, w[i], 200)
+        assert bool(jnp.all(qi == qb[i])) and bool(jnp.all(si.vector_return == sb.vector_return[i]))
+
+
+def test_vmap_over_layouts_and_hyperparameters():
+    env, params = immorl_jax.make("rg", layout="random")
+    keys = jax.random.split(jax.random.key(0), 4)
+    layouts = jax.vmap(lambda k: immorl_jax.envs.initial_layout(env, k, params))(keys)
+    hp = sql.SQLHyperparams(alpha=jnp.array([0.05, 0.1, 0.2, 0.3]), epsilon=0.2, gamma=0.95)
+    q, stats = sql.train_batch(keys, env, layouts, jnp.array([0.5, 0.5]), 50, hp=hp)
+    assert q.shape == (4, env.n_states, 4)
+    for i in range(4):
+        hp_i = sql.SQLHyperparams(alpha=hp.alpha[i], epsilon=0.2, gamma=0.95)
+        layout_i = jax.tree_util.tree_map(lambda x: x[i], layouts)
+        qi, _ = sql.train(keys[i], env, layout_i, jnp.array([0.5, 0.5]), 50, hp=hp_i)
+        np.testing.assert_allclose(np.asarray(qi), np.asarray(q[i]), rtol=1e-6, atol=1e-6)
+
+
+def test_train_compiles_once_across_seeds_preferences_and_hyperparameters():
+    env, params = immorl_jax.make("dst")
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def run(key, w, alpha, epsilon, gamma, q0):
+        hp = sql.SQLHyperparams(alpha=alpha, epsilon=epsilon, gamma=gamma)
+        return sql.train(key, env, params, w, 20, hp=hp, q_init=q0)
+
+    q0 = sql.zero_q(env)
+    for i, (w0, alpha) in enumerate([(0.1, 0.1), (0.5, 0.3), (0.9, 0.05)]):
+        run(jax.random.key(i), jnp.array([w0, 1 - w0]), alpha, 0.1 * i, 0.9, q0)
+    chex.clear_trace_counter()
+
+
+def test_batched_program_compiles_once_per_configuration():
+    env, params = immorl_jax.make("rg")
+    sql._batched.cache_clear()
+    for seed in range(3):
+        keys = jax.random.split(jax.random.key(seed), 6)
+        sql.train_batch(keys, env, params, jnp.array([0.3 + 0.1 * seed, 0.7 - 0.1 * seed]), 30,
+                        hp=sql.SQLHyperparams(alpha=0.1 * (seed + 1)))
+    (fn,) = [sql._batched(env, 30, True, len(jax.local_devices()))]
+    assert fn.compiled._cache_size() == 1
+
+
+@pytest.mark.parametrize(
+    "w,match",
+    [
+        ([0.5, 0.3, 0.2], "2 entries"),
+        ([-0.5, 1.5], ">= 0"),
+        ([0.5, 0.6], "sum to 1"),
+        ([float("nan"), 1.0], "finite"),
+    ],
+)
+def test_bad_preference_is_refused_naming_the_field(w, match):
+    env, params = immorl_jax.make("dst")
+    with pytest.raises(ValueError, match=match) as err:
+        sql.train(jax.random.key(0), env, params, jnp.array(w), 10)
+    assert "w" in str(err.value)
+    keys = jax.random.split(jax.random.key(0), 2)
+    with pytest.raises(ValueError, match=match):
+        sql.train_batch(keys, env, params, jnp.array([w, w]), 10)
+
+
+@pytest.mark.parametrize("n", [0, -3, 2.5, True])
+def test_non_positive_episode_count_is_refused(n):
+    env, params = immorl_jax.make("dst")
+    with pytest.raises(ValueError, match="n_episodes"):
+        sql.train(jax.random.key(0), env, params, jnp.array([0.5, 0.5]), n)
+
+
+def test_bad_hyperparameters_and_tables_are_refused():
+    env, params = immorl_jax.make("dst")
+    w = jnp.array([0.5, 0.5])
+    with pytest.raises(ValueError, match="epsilon"):
+        sql.train(jax.random.key(0), env, params, w, 5, hp=sql.SQLHyperparams(epsilon=1.5))
+    with pytest.raises(ValueError, match="q_init"):
+        sql.train(jax.random.key(0), env, params, w, 5, q_init=jnp.zeros((3, 4)))
+    with pytest.raises(ValueError, match="q_kind"):
+        sql.train(jax.random.key(0), env, params, w, 5, q_kind="vectr")
+    with pytest.raises(ValueError, match="keys"):
+        sql.train_batch(jax.random.key(0), env, params, w, 5)
