@@ -145,8 +145,17 @@ def test_batched_program_compiles_once_per_configuration():
         keys = jax.random.split(jax.random.key(seed), 6)
         sql.train_batch(keys, env, params, jnp.array([0.3 + 0.1 * seed, 0.7 - 0.1 * seed]), 30,
                         hp=sql.SQLHyperparams(alpha=0.1 * (seed + 1)))
-    (fn,) = [sql._batched(env, 30, True, len(jax.local_devices()))]
+    # Greedy evaluation is the same program with alpha = epsilon = 0: no second compilation.
+    q = jnp.zeros((6, env.n_states, 4))
+    sql.evaluate_batch(keys, env, params, q, jnp.array([0.5, 0.5]), 30)
+    fn = sql._batched(env, 30, len(jax.local_devices()))
     assert fn.compiled._cache_size() == 1
+    # A single agent: train and evaluate share one compiled program too.
+    sql._rollout_jit.clear_cache()
+    q1, _ = sql.train(jax.random.key(0), env, params, jnp.array([0.5, 0.5]), 30)
+    sql.evaluate(jax.random.key(1), env, params, q1, jnp.array([0.2, 0.8]), 30)
+    sql.train(jax.random.key(2), env, params, jnp.array([0.1, 0.9]), 30, hp=sql.SQLHyperparams(0.3, 0.2, 0.9))
+    assert sql._rollout_jit._cache_size() == 1
 
 
 @pytest.mark.parametrize(

@@ -133,7 +133,7 @@ def _init(key, env: GridEnv, params, q, n_episodes: int) -> _Carry:
     )
 
 
-def _block(c: _Carry, env: GridEnv, params, w, hp: SQLHyperparams, n_episodes: int, learn: bool):
+def _block(c: _Carry, env: GridEnv, params, w, hp: SQLHyperparams, n_episodes: int):
     """``BLOCK`` steps of one agent, with one draw of random bits for all of them."""
     n_step_u = env.n_step_uniforms
     vector_q = c.q.ndim == 3
@@ -147,22 +147,21 @@ def _block(c: _Carry, env: GridEnv, params, w, hp: SQLHyperparams, n_episodes: i
 
         q = c.q
         a_greedy = greedy_action(action_values(q[c.s], w), u_tie)
-        a = jnp.where(u_explore < hp.epsilon, a_random, a_greedy) if learn else a_greedy
+        a = jnp.where(u_explore < hp.epsilon, a_random, a_greedy)
         obs, nstate, r, terminated, truncated = env.step_from_uniforms(
             u_env, c.state, a, params, tables
         )
         s_next = env.state_index(obs)
 
-        if learn:
-            # Algorithm 1, line 10; no bootstrap past a terminal state. A finished agent's
-            # update is multiplied by zero rather than selected away (no table copy).
-            keep = hp.gamma * (1.0 - terminated.astype(jnp.float32))
-            if vector_q:
-                a_next = greedy_action(action_values(q[s_next], w), u_tie)
-                td = r + keep * q[s_next, a_next] - q[c.s, a]
-            else:
-                td = jnp.dot(w, r) + keep * jnp.max(q[s_next]) - q[c.s, a]
-            q = q.at[c.s, a].add(hp.alpha * td * active)
+        # Algorithm 1, line 10; no bootstrap past a terminal state. A finished agent's
+        # update is multiplied by zero rather than selected away (no table copy).
+        keep = hp.gamma * (1.0 - terminated.astype(jnp.float32))
+        if vector_q:
+            a_next = greedy_action(action_values(q[s_next], w), u_tie)
+            td = r + keep * q[s_next, a_next] - q[c.s, a]
+        else:
+            td = jnp.dot(w, r) + keep * jnp.max(q[s_next]) - q[c.s, a]
+        q = q.at[c.s, a].add(hp.alpha * td * active)
 
         ret = c.ret + r
         length = c.length + 1
@@ -199,17 +198,17 @@ def _finish(c: _Carry, w):
     return c.q, stats
 
 
-def _rollout(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int, learn: bool):
-    """One agent's loop, shared by ``train`` (learning) and ``evaluate`` (greedy, frozen Q)."""
+def _rollout(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int):
+    """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0."""
     c = jax.lax.while_loop(
         lambda c: c.episode < n_episodes,
-        lambda c: _block(c, env, params, w, hp, n_episodes, learn),
+        lambda c: _block(c, env, params, w, hp, n_episodes),
         _init(key, env, params, q, n_episodes),
     )
     return _finish(c, w)
 
 
-def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, learn: bool):
+def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int):
     """``_rollout`` for a batch (every argument with a leading agent axis).
 
     The loop over blocks is written at the batch level, with "any agent still running" as its
@@ -218,7 +217,7 @@ def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, learn:
     after every iteration, which cost more than the steps themselves.
     """
     c = jax.vmap(lambda k, p, q_: _init(k, env, p, q_, n_episodes))(keys, params, q)
-    block = jax.vmap(lambda c_, p, w_, h: _block(c_, env, p, w_, h, n_episodes, learn))
+    block = jax.vmap(lambda c_, p, w_, h: _block(c_, env, p, w_, h, n_episodes))
     c = jax.lax.while_loop(
         lambda c: jnp.any(c.episode < n_episodes), lambda c: block(c, params, w, hp), c
     )
@@ -247,9 +246,21 @@ def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=N
         validation.check_finite("q_init", q)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "n_episodes", "learn"))
-def _rollout_jit(key, env, params, w, q, hp, n_episodes, learn):
-    return _rollout(key, env, params, w, q, hp, n_episodes, learn)
+@functools.partial(jax.jit, static_argnames=("env", "n_episodes"))
+def _rollout_jit(key, env, params, w, q, hp, n_episodes):
+    return _rollout(key, env, params, w, q, hp, n_episodes)
+
+
+def _as_float32(hp: SQLHyperparams) -> SQLHyperparams:
+    # Python floats would trace as weak types and compile apart from float32 arrays.
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), hp)
+
+
+def _greedy(hp: SQLHyperparams = SQLHyperparams()) -> SQLHyperparams:
+    # Evaluation is the same program with learning and exploration switched off (traced
+    # zeros), so training and evaluating a configuration share one compilation.
+    hp = _as_float32(hp)
+    return hp.replace(alpha=jnp.zeros_like(hp.alpha), epsilon=jnp.zeros_like(hp.epsilon))
 
 
 def train(
@@ -281,7 +292,7 @@ def train(
     _check(env, w, n_episodes, hp, q_init)
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
     w = jnp.asarray(w, jnp.float32)
-    return _rollout_jit(key, env, params, w, q, hp, n_episodes, True)
+    return _rollout_jit(key, env, params, w, q, _as_float32(hp), n_episodes)
 
 
 def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Array, n_episodes: int):
@@ -292,14 +303,14 @@ def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Arr
     """
     _check(env, w, n_episodes, None, q)
     w = jnp.asarray(w, jnp.float32)
-    return _rollout_jit(key, env, params, w, jnp.asarray(q, jnp.float32), SQLHyperparams(), n_episodes, False)[1]
+    return _rollout_jit(key, env, params, w, jnp.asarray(q, jnp.float32), _greedy(), n_episodes)[1]
 
 
 # ------------------------------------------------------------------------ batches of agents
 @functools.lru_cache(maxsize=None)
-def _batched(env: GridEnv, n_episodes: int, learn: bool, devices):
+def _batched(env: GridEnv, n_episodes: int, devices):
     def batch(keys, params, w, q, hp):
-        return _rollout_batch(keys, env, params, w, q, hp, n_episodes, learn)
+        return _rollout_batch(keys, env, params, w, q, hp, n_episodes)
 
     return parallel.sharded(batch, devices)
 
@@ -365,16 +376,16 @@ def train_batch(
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
     args = _batch_inputs(keys, env, params, w, q, hp)
     _check(env, args[2], n_episodes, None, args[3][0])
-    return _batched(env, n_episodes, True, _device_key(devices))(*args)
+    return _batched(env, n_episodes, _device_key(devices))(*args)
 
 
 def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all"):
     """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared)."""
     _check_keys(keys)
     _check(env, w, n_episodes)
-    args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), SQLHyperparams())
+    args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), _greedy())
     _check(env, args[2], n_episodes, None, args[3][0])
-    return _batched(env, n_episodes, False, _device_key(devices))(*args)[1]
+    return _batched(env, n_episodes, _device_key(devices))(*args)[1]
 
 
 def _device_key(devices):
