@@ -176,7 +176,9 @@ class GridEnv(abc.ABC):
         pos = jnp.stack([new_cell // self.cols, new_cell % self.cols]).astype(jnp.int32)
         t = state.t + 1
         moved, reward, terminated = self._outcome(u, state, pos, tables.slot[new_cell], t, params)
-        truncated = (~terminated) & (t >= self.max_steps)
+        # As Gymnasium's TimeLimit: the step that reaches max_steps is truncated even when it
+        # also terminates (learners bootstrap on ~terminated, so this changes no update).
+        truncated = t >= self.max_steps
         moved = moved.replace(t=t, terminated=terminated, truncated=truncated)
         # An episode that already ended stays as it was until reset.
         ended = state.terminated | state.truncated

@@ -133,11 +133,14 @@ def _init(key, env: GridEnv, params, q, n_episodes: int) -> _Carry:
     )
 
 
-def _block(c: _Carry, env: GridEnv, params, w, hp: SQLHyperparams, n_episodes: int):
-    """``BLOCK`` steps of one agent, with one draw of random bits for all of them."""
+def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_episodes: int):
+    """``BLOCK`` steps of one agent, with one draw of random bits for all of them.
+
+    ``tables`` is ``env.tables(params)``, built once per rollout: the layout does not change
+    during one.
+    """
     n_step_u = env.n_step_uniforms
     vector_q = c.q.ndim == 3
-    tables = env.tables(params)  # the layout is fixed during a rollout
 
     def one_step(c: _Carry, words):
         active = c.episode < n_episodes
@@ -200,9 +203,10 @@ def _finish(c: _Carry, w):
 
 def _rollout(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int):
     """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0."""
+    tables = env.tables(params)
     c = jax.lax.while_loop(
         lambda c: c.episode < n_episodes,
-        lambda c: _block(c, env, params, w, hp, n_episodes),
+        lambda c: _block(c, env, params, tables, w, hp, n_episodes),
         _init(key, env, params, q, n_episodes),
     )
     return _finish(c, w)
@@ -217,9 +221,10 @@ def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int):
     after every iteration, which cost more than the steps themselves.
     """
     c = jax.vmap(lambda k, p, q_: _init(k, env, p, q_, n_episodes))(keys, params, q)
-    block = jax.vmap(lambda c_, p, w_, h: _block(c_, env, p, w_, h, n_episodes))
+    tables = jax.vmap(env.tables)(params)
+    block = jax.vmap(lambda c_, p, t, w_, h: _block(c_, env, p, t, w_, h, n_episodes))
     c = jax.lax.while_loop(
-        lambda c: jnp.any(c.episode < n_episodes), lambda c: block(c, params, w, hp), c
+        lambda c: jnp.any(c.episode < n_episodes), lambda c: block(c, params, tables, w, hp), c
     )
     return jax.vmap(_finish)(c, w)
 
