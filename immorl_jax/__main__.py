@@ -37,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.1, help="learning rate (default: 0.1)")
     p.add_argument("--epsilon", type=float, default=0.1, help="exploration rate (default: 0.1)")
     p.add_argument("--gamma", type=float, default=0.99, help="discount (default: 0.99)")
+    p.add_argument("--q-init", type=float, default=0.0,
+                   help="initial value of every Q entry (default: 0, the paper's arbitrary init); "
+                        "an optimistic value such as 130 on DST makes epsilon-greedy explore")
     p.add_argument("--key", type=int, default=0, help="master PRNG seed (default: 0)")
     return p
 
@@ -52,6 +55,7 @@ def main(argv=None) -> int:
         w = np.full(env.n_objectives, 1.0 / env.n_objectives) if args.w is None else np.asarray(args.w)
         validation.check_preference("--w", w, env.n_objectives)
         hp = sql.SQLHyperparams(alpha=args.alpha, epsilon=args.epsilon, gamma=args.gamma)
+        validation.check_finite("--q-init", args.q_init)
         for name in ("alpha", "epsilon", "gamma"):
             validation.check_unit_interval(f"--{name}", getattr(args, name))
     except ValueError as err:
@@ -65,13 +69,15 @@ def main(argv=None) -> int:
     train_keys = jax.random.split(key_train, args.seeds)
     eval_keys = jax.random.split(key_eval, args.seeds)
 
+    q0 = jnp.full(sql.zero_q(env).shape, args.q_init, jnp.float32)
+
     start = time.perf_counter()
-    q, stats = sql.train_batch(train_keys, env, layouts, w, args.episodes, hp=hp)
+    q, stats = sql.train_batch(train_keys, env, layouts, w, args.episodes, hp=hp, q_init=q0)
     greedy = sql.evaluate_batch(eval_keys, env, layouts, q, w, args.eval_episodes)
     jax.block_until_ready((q, greedy))
     first = time.perf_counter() - start
     start = time.perf_counter()
-    q, stats = sql.train_batch(train_keys, env, layouts, w, args.episodes, hp=hp)
+    q, stats = sql.train_batch(train_keys, env, layouts, w, args.episodes, hp=hp, q_init=q0)
     greedy = sql.evaluate_batch(eval_keys, env, layouts, q, w, args.eval_episodes)
     jax.block_until_ready((q, greedy))
     run = time.perf_counter() - start

@@ -195,3 +195,17 @@ def test_bad_hyperparameters_and_tables_are_refused():
         sql.train(jax.random.key(0), env, params, w, 5, q_kind="vectr")
     with pytest.raises(ValueError, match="keys"):
         sql.train_batch(jax.random.key(0), env, params, w, 5)
+
+
+@pytest.mark.parametrize(
+    "values,tied",
+    [([1.0, 3.0, 3.0, 0.0], [1, 2]), ([2.0, 2.0, 0.0, 2.0], [0, 1, 3]), ([0.0] * 4, [0, 1, 2, 3]),
+     ([5.0, 1.0, 2.0, 3.0], [0])],
+)
+def test_greedy_ties_are_broken_uniformly_and_only_among_the_best(values, tied):
+    # Hand rule: the greedy action is uniform over the maximal entries, never another one.
+    u = jnp.linspace(0.0, 1.0, 1200, endpoint=False)
+    picks = np.asarray(jax.vmap(lambda x: sql.greedy_action(jnp.array(values), x))(u))
+    counts = np.bincount(picks, minlength=4)
+    assert set(np.flatnonzero(counts)) == set(tied)
+    np.testing.assert_array_equal(counts[tied], 1200 // len(tied))

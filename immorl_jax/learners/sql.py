@@ -73,9 +73,12 @@ def action_values(q_s: chex.Array, w: chex.Array) -> chex.Array:
 
 def greedy_action(values: chex.Array, u: chex.Array) -> chex.Array:
     """argmax of ``values`` (4,), ties broken uniformly by one uniform ``u`` in [0, 1)."""
-    best = values == jnp.max(values)
-    rank = jnp.floor(u * jnp.sum(best)).astype(jnp.int32)  # which of the tied actions
-    pick = best & (jnp.cumsum(best) - 1 == rank)
+    best = (values == jnp.max(values)).astype(jnp.int32)
+    # Running count of tied actions, written out for 4 actions: a fusable elementwise chain
+    # where jnp.cumsum lowers to a separate reduce-window op in every step of the loop.
+    seen = jnp.stack([best[0], best[0] + best[1], best[0] + best[1] + best[2], jnp.sum(best)])
+    rank = jnp.floor(u * seen[3]).astype(jnp.int32)  # which of the tied actions
+    pick = (best == 1) & (seen - 1 == rank)
     return jnp.argmax(pick).astype(jnp.int32)
 
 
