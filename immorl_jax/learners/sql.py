@@ -152,7 +152,8 @@ def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_epi
         u_reset = _to_unit(words[1 + n_step_u :], 24)
 
         q = c.q
-        a_greedy = greedy_action(action_values(q[c.s], w), u_tie)
+        q_s = q[c.s]  # one gather serves the action choice and the update
+        a_greedy = greedy_action(action_values(q_s, w), u_tie)
         a = jnp.where(u_explore < hp.epsilon, a_random, a_greedy)
         obs, nstate, r, terminated, truncated = env.step_from_uniforms(
             u_env, c.state, a, params, tables
@@ -164,9 +165,9 @@ def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_epi
         keep = hp.gamma * (1.0 - terminated.astype(jnp.float32))
         if vector_q:
             a_next = greedy_action(action_values(q[s_next], w), u_tie)
-            td = r + keep * q[s_next, a_next] - q[c.s, a]
+            td = r + keep * q[s_next, a_next] - q_s[a]
         else:
-            td = jnp.dot(w, r) + keep * jnp.max(q[s_next]) - q[c.s, a]
+            td = jnp.dot(w, r) + keep * jnp.max(q[s_next]) - q_s[a]
         q = q.at[c.s, a].add(hp.alpha * td * active)
 
         ret = c.ret + r
