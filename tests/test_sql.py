@@ -195,6 +195,11 @@ def test_bad_hyperparameters_and_tables_are_refused():
         sql.train(jax.random.key(0), env, params, w, 5, q_kind="vectr")
     with pytest.raises(ValueError, match="keys"):
         sql.train_batch(jax.random.key(0), env, params, w, 5)
+    keys = jax.random.split(jax.random.key(0), 2)
+    with pytest.raises(ValueError, match="q_init"):
+        sql.train_batch(keys, env, params, w, 5, q_init=jnp.zeros((3, env.n_states, 4)))
+    with pytest.raises(ValueError, match="alpha"):
+        sql.train_batch(keys, env, params, w, 5, hp=sql.SQLHyperparams(alpha=jnp.array([0.1, 0.2, 0.3])))
 
 
 @pytest.mark.parametrize(

@@ -11,8 +11,10 @@ How the loop is built, and why (measured on a 2-core CPU, see ``benchmarks/READM
 - one step-level ``while_loop`` with auto-reset rather than a loop of episodes: under ``vmap``
   an episode loop waits each episode for the slowest agent, a step loop does not;
 - the randomness of a block of ``BLOCK`` steps (exploration, tie-breaks, the env's own draws) is
-  drawn with one ``jax.random.uniform`` call, and the env is stepped with
-  ``step_from_uniforms``: one ``jax.random`` call per step costs several times more on a CPU;
+  drawn with one ``jax.random.bits`` call, one ``uint32`` per agent decision and per env draw,
+  and the env is stepped with ``step_from_uniforms``: a ``jax.random`` call per step, or six
+  float draws per step, cost several times more on a CPU;
+- the layout is turned into lookup tables once per rollout (``env.tables``);
 - a finished agent keeps stepping (``vmap`` runs the loop until every agent is done) but its
   updates are multiplied by zero and its records dropped, so no full-table ``select`` is paid.
 
@@ -233,7 +235,7 @@ def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int):
     return jax.vmap(_finish)(c, w)
 
 
-def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None, q_kind=None):
+def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None):
     if not isinstance(env, GridEnv):
         raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
     validation.check_positive_int("n_episodes", n_episodes)
@@ -250,8 +252,6 @@ def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=N
                 f"q_init must have shape {expected} for env {env.name!r} "
                 f"(states x actions{' x objectives' if kind == 'vector' else ''}), got {jnp.shape(q)}"
             )
-        if q_kind is not None and kind != q_kind:
-            raise ValueError(f"q_init is a {kind} table but q_kind={q_kind!r}")
         validation.check_finite("q_init", q)
 
 
@@ -324,13 +324,16 @@ def _batched(env: GridEnv, n_episodes: int, devices):
     return parallel.sharded(batch, devices)
 
 
-def _lead(x, n: int, unbatched_ndim: int):
+def _lead(field: str, x, n: int, unbatched_ndim: int):
     """``x`` with a leading agent axis of size ``n`` (broadcast when it has none)."""
     x = jnp.asarray(x)
     if x.ndim == unbatched_ndim:
         return jnp.broadcast_to(x, (n,) + x.shape)
     if x.ndim != unbatched_ndim + 1 or x.shape[0] != n:
-        raise ValueError(f"expected a shared value of rank {unbatched_ndim} or a batch of {n}, got shape {x.shape}")
+        raise ValueError(
+            f"{field} must be shared (rank {unbatched_ndim}) or one per agent (leading axis of "
+            f"{n}), got shape {x.shape}"
+        )
     return x
 
 
@@ -338,9 +341,13 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
     n = keys.shape[0]
     if params.obj_pos.ndim == 2:  # one layout shared by every agent
         params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
-    w = _lead(jnp.asarray(w, jnp.float32), n, 1)
-    q = _lead(q, n, 3 if q.ndim in (3, 4) and q.shape[-1] == env.n_objectives and q.shape[-2] == N_ACTIONS else 2)
-    hp = jax.tree_util.tree_map(lambda x: _lead(jnp.asarray(x, jnp.float32), n, 0), hp)
+    w = _lead("w", jnp.asarray(w, jnp.float32), n, 1)
+    # A vector table ends in (actions, objectives); a scalar one in (states, actions).
+    vector = q.ndim >= 3 and q.shape[-2:] == (N_ACTIONS, env.n_objectives)
+    q = _lead("q_init", q, n, 3 if vector else 2)
+    hp = SQLHyperparams(
+        **{f: _lead(f, jnp.asarray(getattr(hp, f), jnp.float32), n, 0) for f in ("alpha", "epsilon", "gamma")}
+    )
     return keys, params, w, q, hp
 
 
