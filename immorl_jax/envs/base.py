@@ -63,8 +63,8 @@ class GridTables:
 
     ``next_cell[cell * 4 + action]`` is the cell a move leads to (the same cell at an edge or
     in front of a blocked cell); ``slot[cell]`` is the object on a cell, ``n_objects`` for
-    none. One gather each instead of comparing the agent with every object: a precomputed
-    lookup ran a learner's step several times faster on a CPU.
+    none. One gather each instead of comparing the agent with every object: the lookups made
+    S-QL's batched loop about twice as fast on a CPU (``benchmarks/README.md``).
     """
 
     next_cell: chex.Array  # (n_cells * 4,) int32
