@@ -51,18 +51,9 @@ import immorl_jax
 U, D, L, R = 0, 1, 2, 3
 CODE = {"U": U, "D": D, "L": L, "R": R}
 
-# SPEC section 2, copied verbatim (row 0 first; O obstacle, F fire, H victim, S start).
-SAR_MAP = (
-    "S..O...FH",
-    "...O...F.",
-    ".F...O...",
-    ".F.O.O...",
-    "....FH...",
-    "OO.F.O...",
-    ".H.F.....",
-    "......OFF",
-    "......OFH",
-)
+# SPEC section 2's map (row 0 first; O obstacle, F fire, H victim, S start).
+from spec_maps import SAR_MAP  # noqa: E402
+
 # Victims in row-major order of the map (sar.py documents its slots in that order; the
 # rescued mask of the observation follows the slots).
 SAR_VICTIMS = [(0, 8), (4, 5), (6, 1), (8, 8)]

@@ -21,21 +21,9 @@ from immorl_jax.envs import layouts
 N_LAYOUT_KEYS = 200
 
 # SPEC section 2 maps, typed here.
-DST_DEPTHS = [1, 2, 3, 4, 4, 4, 7, 7, 9, 10]
-DST_CONCAVE = [1, 2, 3, 5, 8, 16, 24, 50, 74, 124]
+from spec_maps import DST_CONCAVE, DST_DEPTHS, SAR_GRID  # noqa: E402
+
 RG_OBJECTS = {"gold": (0, 2), "gem": (1, 4), "enemies": {(1, 2), (0, 3)}, "home": (4, 2)}
-SAR_MAP = (
-    "S..O...FH",
-    "...O...F.",
-    ".F...O...",
-    ".F.O.O...",
-    "....FH...",
-    "OO.F.O...",
-    ".H.F.....",
-    "......OFF",
-    "......OFH",
-)
-SAR_GRID = np.array([list(r) for r in SAR_MAP])
 
 # Object counts (SPEC) and ceil(25%) of them: DST 10 -> 3, RG 4 -> 1, SAR 24 -> 6.
 N_OBJECTS = {"dst": 10, "rg": 4, "sar": 24}
