@@ -42,3 +42,23 @@ def test_bad_device_count_is_refused(devices):
 
     with pytest.raises(ValueError, match="devices"):
         parallel.resolve_devices(devices)
+
+
+@pytest.mark.parametrize("n", [1, 5, 8])
+def test_sharded_vmap_equals_vmap_for_any_batch_size(n):
+    # Padding to a multiple of the device count must not leak into the results.
+    import jax
+    import jax.numpy as jnp
+
+    from immorl_jax import parallel
+
+    def per_agent(key, x):
+        return x * 2.0 + jax.random.uniform(key), jnp.sum(x)
+
+    keys = jax.random.split(jax.random.key(0), n)
+    xs = jnp.arange(n * 3, dtype=jnp.float32).reshape(n, 3)
+    got = parallel.sharded_vmap(per_agent)(keys, xs)
+    want = jax.vmap(per_agent)(keys, xs)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        assert bool(jnp.all(g == w))
