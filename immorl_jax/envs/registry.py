@@ -38,7 +38,5 @@ def make(name: str, **overrides):
     validation.check_choice("env name", key, ENV_NAMES + tuple(ALIASES))
     builder = _BUILDERS[key]
     allowed = tuple(inspect.signature(builder).parameters)
-    for field in overrides:
-        if field not in allowed:
-            validation.check_choice(f"override for env {key!r}", field, allowed)
+    validation.check_known_keys(f"override for env {key!r}", overrides, allowed)
     return builder(**overrides)
