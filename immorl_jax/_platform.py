@@ -41,3 +41,18 @@ def configure_host_devices() -> None:
     count = int(wanted) if wanted.isdigit() and int(wanted) > 0 else default_host_devices()
     if count > 1:
         os.environ["XLA_FLAGS"] = f"{flags} {_FLAG}={count}".strip()
+
+
+def rng_mode():
+    """The PRNG mode every compiled ``immorl_jax`` program traces and runs under.
+
+    ``jax_threefry_partitionable=False``: with the partitionable default, each vmapped random
+    draw compiled ~7x slower on XLA:CPU (about 2 s against 0.3 s per draw in jax 0.10, measured
+    here), and a training run has dozens of draws. We shard with ``shard_map`` (each device
+    draws its own agents' numbers), so partitionable draws buy nothing. Used as a context
+    around our entry points only, so the user's own JAX code keeps the global setting, and our
+    random streams do not depend on it.
+    """
+    import jax
+
+    return jax.threefry_partitionable(False)

@@ -18,6 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
+from immorl_jax import _platform
+
 AXIS = "agents"
 
 
@@ -80,7 +82,8 @@ class sharded:  # noqa: N801  (used like a function transform)
         n = batch_size(args)
         d = len(self.devices)
         n_pad = (-n) % d
-        out = self.compiled(*_pad(args, n_pad))
+        with _platform.rng_mode():
+            out = self.compiled(*_pad(args, n_pad))
         if n_pad == 0:
             return out
         return jax.tree_util.tree_map(lambda x: x[:n], out)

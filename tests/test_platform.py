@@ -50,7 +50,7 @@ def test_sharded_vmap_equals_vmap_for_any_batch_size(n):
     import jax
     import jax.numpy as jnp
 
-    from immorl_jax import parallel
+    from immorl_jax import _platform, parallel
 
     def per_agent(key, x):
         return x * 2.0 + jax.random.uniform(key), jnp.sum(x)
@@ -58,7 +58,8 @@ def test_sharded_vmap_equals_vmap_for_any_batch_size(n):
     keys = jax.random.split(jax.random.key(0), n)
     xs = jnp.arange(n * 3, dtype=jnp.float32).reshape(n, 3)
     got = parallel.sharded_vmap(per_agent)(keys, xs)
-    want = jax.vmap(per_agent)(keys, xs)
+    with _platform.rng_mode():  # our programs draw in this mode, whatever the global setting
+        want = jax.vmap(per_agent)(keys, xs)
     for g, w in zip(got, want):
         assert g.shape == w.shape
         assert bool(jnp.all(g == w))

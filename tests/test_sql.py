@@ -151,11 +151,11 @@ def test_batched_program_compiles_once_per_configuration():
     fn = sql._batched(env, 30, len(jax.local_devices()))
     assert fn.compiled._cache_size() == 1
     # A single agent: train and evaluate share one compiled program too.
-    sql._rollout_jit.clear_cache()
+    sql._rollout_compiled.clear_cache()
     q1, _ = sql.train(jax.random.key(0), env, params, jnp.array([0.5, 0.5]), 30)
     sql.evaluate(jax.random.key(1), env, params, q1, jnp.array([0.2, 0.8]), 30)
     sql.train(jax.random.key(2), env, params, jnp.array([0.1, 0.9]), 30, hp=sql.SQLHyperparams(0.3, 0.2, 0.9))
-    assert sql._rollout_jit._cache_size() == 1
+    assert sql._rollout_compiled._cache_size() == 1
 
 
 @pytest.mark.parametrize(

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from immorl_jax import parallel, validation
+from immorl_jax import _platform, parallel, validation
 from immorl_jax.envs.base import N_ACTIONS, GridEnv
 
 BLOCK = 32
@@ -256,8 +256,13 @@ def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=N
 
 
 @functools.partial(jax.jit, static_argnames=("env", "n_episodes"))
-def _rollout_jit(key, env, params, w, q, hp, n_episodes):
+def _rollout_compiled(key, env, params, w, q, hp, n_episodes):
     return _rollout(key, env, params, w, q, hp, n_episodes)
+
+
+def _rollout_jit(key, env, params, w, q, hp, n_episodes):
+    with _platform.rng_mode():  # the same random streams as the batched programs
+        return _rollout_compiled(key, env, params, w, q, hp, n_episodes)
 
 
 def _as_float32(hp: SQLHyperparams) -> SQLHyperparams:
@@ -407,3 +412,35 @@ def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="a
 def _device_key(devices):
     # Normalise so "all" and the matching count share one compiled program.
     return len(parallel.resolve_devices(devices))
+
+
+# ------------------------------------------------------------------------ inside larger programs
+@functools.lru_cache(maxsize=None)
+def make_rollout(env: GridEnv, n_episodes: int):
+    """``rollout(key, params, w, q, hp) -> (q, stats)`` for use inside a traced program.
+
+    The unchecked, unjitted S-QL loop of one agent (``train``'s body, evaluation with
+    ``_greedy`` hyperparameters), for callers that run S-QL as one stage of a bigger traced
+    program (the IM-MORL proposal loop, OLS, the test protocol). Under ``vmap`` it does not
+    become a ``vmap``-ed ``while_loop`` (which re-selects the whole carry, Q-tables included,
+    between old and new values at every iteration) but the batch-level loop of ``train_batch``,
+    through ``jax.custom_batching.custom_vmap``. Results are the same either way (tested).
+    """
+
+    @jax.custom_batching.custom_vmap
+    def rollout(key, params, w, q, hp):
+        return _rollout(key, env, params, w, q, hp, n_episodes)
+
+    @rollout.def_vmap
+    def _rule(axis_size, in_batched, key, params, w, q, hp):
+        def lead(x, batched):
+            return x if batched else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x))
+
+        key, params, w, q, hp = (
+            jax.tree_util.tree_map(lead, arg, flags)
+            for arg, flags in zip((key, params, w, q, hp), in_batched)
+        )
+        out = _rollout_batch(key, env, params, w, q, hp, n_episodes)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return rollout

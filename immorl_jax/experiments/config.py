@@ -1,0 +1,180 @@
+"""The IM-MORL / RM-MORL training config and its presets (paper sections 4-5.1; SPEC sections 5
+and 7).
+
+``IMMORLConfig`` is a frozen dataclass of every setting a run has; an ablation is a changed
+field (``config.replace(warmup_proposals=40)``), never a code edit. Its fields split in two:
+the sizes that set shapes and loop lengths (``static``: episodes, proposals, steps, widths,
+names) are compile-time constants, the numbers (``numbers``: learning rates, epsilon, gamma,
+tau, noise) are traced, so a sweep over them ``vmap``s without recompiling.
+
+Presets: ``"default"`` (SPEC's choices) and ``"paper"`` (the paper's literal values where they
+differ and fit a 2,500-episode budget: predictor learning rate 0.09, 100 episodes per proposal).
+The paper's 200-sample warm-up cannot fit its own budget (200 proposals x up to 100 episodes >
+2,500 episodes), so the ``paper`` preset keeps the warm-up at a fifth of its 25 proposals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Dict, Tuple
+
+import numpy as np
+from flax import struct
+
+from immorl_jax import validation
+from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
+from immorl_jax.explorers.predictor import LOSSES
+from immorl_jax.learners.sql import Q_KINDS
+
+METHODS = ("im-morl", "rm-morl")
+LAYOUTS = ("canonical", "random")
+
+
+@struct.dataclass
+class Numbers:
+    """The traced part of a config: float32 scalars (or stacked arrays for a vmapped sweep)."""
+
+    alpha: float
+    epsilon: float
+    gamma: float
+    predictor_lr: float
+    predictor_dropout: float
+    tau: float
+    explorer_gamma: float
+    actor_lr: float
+    critic_lr: float
+    ou_theta: float
+    ou_sigma: float
+
+
+NUMBER_FIELDS = tuple(f.name for f in dataclasses.fields(Numbers))
+
+
+@dataclasses.dataclass(frozen=True)
+class IMMORLConfig:
+    """Everything one IM-MORL (or RM-MORL) training run needs, defaults from SPEC 5 and 7."""
+
+    method: str = "im-morl"  # "im-morl" (DDPG explorer) or "rm-morl" (uniform proposals)
+    # Budgets (paper 5.1.1: 2,500 episodes per run)
+    n_episodes: int = 2500
+    episodes_per_proposal: int = 25  # S-QL episodes per proposed preference (paper: "max 100")
+    warmup_proposals: int = 20  # uniform proposals before the predictor is fitted (paper: 200)
+    layout: str = "canonical"  # "canonical" map for every run, or "random" per run (SPEC 2)
+    # S-QL (Algorithm 1, SPEC 3)
+    alpha: float = 0.1
+    epsilon: float = 0.1
+    gamma: float = 0.99
+    q_kind: str = "scalar"
+    # RFPB (Algorithm 2, Eq. 4)
+    robustness: str = "mean/std"
+    # Reward predictor (Table 2)
+    predictor_lr: float = 1e-3  # paper: 0.09 (the "paper" preset)
+    predictor_dropout: float = 0.3
+    predictor_loss: str = "bce"  # binary cross-entropy on the sigmoid output, or "mse"
+    predictor_fit_steps: int = 500  # full-batch Adam steps on the warm-up data
+    predictor_steps_per_sample: int = 20  # full-batch Adam steps after each new sample
+    # DDPG explorer (Table 3)
+    tau: float = 0.001
+    explorer_gamma: float = 0.99
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    ou_theta: float = 0.15
+    ou_sigma: float = 0.2
+    explorer_hidden: Tuple[int, ...] = (64, 64)
+    explorer_updates_per_proposal: int = 8
+    explorer_batch_size: int = 32
+
+    def __post_init__(self):
+        validation.check_choice("method", self.method, METHODS)
+        validation.check_choice("layout", self.layout, LAYOUTS)
+        validation.check_choice("q_kind", self.q_kind, Q_KINDS)
+        validation.check_choice("robustness", self.robustness, ROBUSTNESS_METRICS)
+        validation.check_choice("predictor_loss", self.predictor_loss, LOSSES)
+        for name in ("n_episodes", "episodes_per_proposal", "warmup_proposals", "predictor_fit_steps",
+                     "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size"):
+            validation.check_positive_int(name, getattr(self, name))
+        if self.n_episodes % self.episodes_per_proposal:
+            raise ValueError(
+                f"n_episodes ({self.n_episodes}) must be a multiple of episodes_per_proposal "
+                f"({self.episodes_per_proposal})"
+            )
+        if self.warmup_proposals >= self.n_proposals:
+            raise ValueError(
+                f"warmup_proposals ({self.warmup_proposals}) must be smaller than the run's "
+                f"{self.n_proposals} proposals (n_episodes / episodes_per_proposal), so that "
+                "some proposals come after the warm-up"
+            )
+        hidden = self.explorer_hidden
+        if not isinstance(hidden, tuple) or not hidden or not all(
+            isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hidden
+        ):
+            raise ValueError(f"explorer_hidden must be a non-empty tuple of positive ints, got {hidden!r}")
+        for name in ("alpha", "epsilon", "gamma", "explorer_gamma", "ou_theta"):
+            validation.check_unit_interval(name, getattr(self, name))
+        validation.check_unit_interval("tau", self.tau, open_low=True)
+        for name in ("predictor_lr", "actor_lr", "critic_lr"):
+            validation.check_unit_interval(name, getattr(self, name), open_low=True)
+        if not (0.0 <= float(self.predictor_dropout) < 1.0):
+            raise ValueError(f"predictor_dropout must lie in [0, 1), got {self.predictor_dropout!r}")
+        if not (np.isfinite(self.ou_sigma) and self.ou_sigma >= 0):
+            raise ValueError(f"ou_sigma must be finite and >= 0, got {self.ou_sigma!r}")
+
+    @property
+    def n_proposals(self) -> int:
+        return self.n_episodes // self.episodes_per_proposal
+
+    def replace(self, **changes) -> "IMMORLConfig":
+        """A copy with ``changes`` applied; unknown field names are refused."""
+        validation.check_known_keys("config field", changes, FIELDS)
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def numbers(self) -> Numbers:
+        """The traced fields, as float32-ready Python floats."""
+        return Numbers(**{f: float(getattr(self, f)) for f in NUMBER_FIELDS})
+
+    @property
+    def static(self) -> "IMMORLConfig":
+        """The shape-setting fields only: the hashable key of one compilation."""
+        return _Static.of(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Static:
+    """The shape-setting part of an ``IMMORLConfig`` (hashable; a ``jit`` static argument)."""
+
+    method: str
+    n_episodes: int
+    episodes_per_proposal: int
+    warmup_proposals: int
+    q_kind: str
+    robustness: str
+    predictor_loss: str
+    predictor_fit_steps: int
+    predictor_steps_per_sample: int
+    explorer_hidden: Tuple[int, ...]
+    explorer_updates_per_proposal: int
+    explorer_batch_size: int
+
+    @classmethod
+    def of(cls, cfg: IMMORLConfig) -> "_Static":
+        return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls)})
+
+    @property
+    def n_proposals(self) -> int:
+        return self.n_episodes // self.episodes_per_proposal
+
+
+FIELDS = tuple(f.name for f in dataclasses.fields(IMMORLConfig))
+
+PRESETS: Dict[str, Dict[str, object]] = {
+    "default": {},
+    "paper": {"predictor_lr": 0.09, "episodes_per_proposal": 100, "warmup_proposals": 5},
+}
+
+
+def preset(name: str = "default", **overrides) -> IMMORLConfig:
+    """The named preset with ``overrides`` (config field names) applied."""
+    validation.check_choice("preset", name, tuple(PRESETS))
+    validation.check_known_keys("config field", overrides, FIELDS)
+    return IMMORLConfig(**{**PRESETS[name], **overrides})

@@ -1,0 +1,269 @@
+"""The IM-MORL and RM-MORL training run (paper section 4 and Figure 8; SPEC sections 5 and 7).
+
+One run is a ``scan`` over proposals. Each proposal (SPEC 5):
+
+1. the explorer proposes a preference ``w``: uniform on the simplex during the warm-up and,
+   for RM-MORL, always; afterwards, for IM-MORL, the DDPG actor's action for the current region
+   plus Ornstein-Uhlenbeck noise, mapped onto the simplex;
+2. RFPB bootstraps S-QL's initial Q-table from the region bank (Algorithm 2, lines 1-9, 16-19);
+3. S-QL runs ``episodes_per_proposal`` episodes (Algorithm 1); the proposal's return is the
+   mean scalarized episode return, its robustness beta (Eq. 4) that of the same episodes;
+4. the policy is committed to the bank (Algorithm 2, lines 10-15);
+5. the predictor's error on the new sample is recorded *before* it trains on it (Table 4), the
+   sample joins the predictor's dataset, and the predictor trains (after the warm-up; at the
+   warm-up's end it is fitted on the warm-up data);
+6. the intrinsic reward (Eq. 11) is the predictor's accuracy on the explored region after
+   training minus before, and the explorer stores the transition (last region, action, reward,
+   new region) and takes ``explorer_updates_per_proposal`` DDPG steps.
+
+``run`` is the whole run of one seed as a pure function of ``(key, env, params, config)``;
+``run_seeds`` is ``jit(vmap(run))`` over seeds, sharded over the local devices, so all runs of
+an experiment are one compiled program. S-QL inside it runs as the batch-level loop of
+``learners.sql`` (``sql.make_rollout``), not as a vmapped ``while_loop``.
+
+Decision (SPEC 5 leaves the units open): prediction errors and accuracies are relative errors
+of the *scaled* return (the predictor's own [0, 1] units, scaled by ``env.return_bounds``), so
+a return of exactly 0 (common in RG) cannot blow the error up.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Tuple, Union
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from immorl_jax import _platform, parallel
+from immorl_jax.envs.base import GridEnv
+from immorl_jax.envs.layouts import initial_layout
+from immorl_jax.experiments.config import IMMORLConfig, Numbers, _Static
+from immorl_jax.explorers import ddpg, predictor, replay
+from immorl_jax.explorers.preferences import uniform_preference
+from immorl_jax.learners import sql
+from immorl_jax.rfpb import bank as rfpb_bank
+from immorl_jax.rfpb import membership
+
+
+@struct.dataclass
+class RunState:
+    """Everything a run carries from one proposal to the next (one seed)."""
+
+    key: chex.PRNGKey
+    params: chex.ArrayTree  # the env params: this run's layout
+    bank: rfpb_bank.RegionBank  # the policy repository Pi (Algorithm 2)
+    predictor: predictor.PredictorState
+    data: predictor.Dataset  # the predictor's training set, one row per proposal
+    explorer: ddpg.DDPGState  # carried (unused) by RM-MORL too, so both share one structure
+    replay: replay.ReplayBuffer
+    region: chex.Array  # () int32 region of the last proposal: the explorer's state
+
+
+@struct.dataclass
+class ProposalRecords:
+    """Per-proposal records (leading axis: proposals; with seeds in front from ``run_seeds``)."""
+
+    preference: chex.Array  # (P, M) proposed preference w
+    region: chex.Array  # (P,) int32 its fuzzy region
+    source: chex.Array  # (P,) int32 region whose policy bootstrapped S-QL, -1 for zeros
+    scalar_return: chex.Array  # (P,) mean scalarized return of the proposal's episodes
+    vector_return: chex.Array  # (P, M) mean vector return of those episodes
+    target: chex.Array  # (P,) scalar_return scaled to [0, 1] by env.return_bounds
+    prediction: chex.Array  # (P,) the predictor's output for the region, before training on it
+    error: chex.Array  # (P,) |prediction - target| / max(|target|, 1e-6) x 100 (SPEC 5)
+    intrinsic_reward: chex.Array  # (P,) Eq. 11 (0 during the warm-up)
+    beta: chex.Array  # (P,) robustness of the proposal's policy (Eq. 4)
+    warmup: chex.Array  # (P,) bool: a warm-up proposal (not counted in the prediction error)
+
+
+def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
+    return ddpg.DDPGHyperparams(
+        tau=n.tau, gamma=n.explorer_gamma, actor_lr=n.actor_lr, critic_lr=n.critic_lr,
+        ou_theta=n.ou_theta, ou_sigma=n.ou_sigma,
+    )
+
+
+def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Static):
+    """One seed's run, traced (``static`` and ``env`` are compile-time constants)."""
+    m = env.n_objectives
+    bank_cfg = rfpb_bank.RFPB(m, robustness=static.robustness)
+    n_regions = bank_cfg.n_regions
+    n_props, n_warm = static.n_proposals, static.warmup_proposals
+    spec = ddpg.DDPG(n_regions, m, tuple(static.explorer_hidden))
+    ddpg_hp = _ddpg_hp(numbers)
+    sql_hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+    rollout = sql.make_rollout(env, static.episodes_per_proposal)
+    lo, hi = env.return_bounds
+    im = static.method == "im-morl"
+
+    k_layout, k_pred, k_ddpg, k_loop = jax.random.split(key, 4)
+    q_shape = sql.zero_q(env, static.q_kind).shape
+    state = RunState(
+        key=k_loop,
+        params=initial_layout(env, k_layout, params),
+        bank=rfpb_bank.empty_bank(n_regions, q_shape),
+        predictor=predictor.init(k_pred, n_regions, numbers.predictor_lr),
+        data=predictor.empty_dataset(n_props),
+        explorer=ddpg.init(k_ddpg, spec, ddpg_hp),
+        replay=replay.empty(n_props, n_regions, m),
+        region=jnp.int32(0),
+    )
+
+    def train_predictor(k, pstate, data, p):
+        # p is the scan index, the same for every seed, so under vmap this switch stays a
+        # real branch: warm-up proposals pay for no predictor training at all.
+        def fit(n_steps):
+            return lambda: predictor.fit(
+                k, pstate, data, n_regions, n_steps, numbers.predictor_dropout, static.predictor_loss
+            )[0]
+
+        branch = jnp.where(p < n_warm - 1, 0, jnp.where(p == n_warm - 1, 1, 2))
+        return jax.lax.switch(
+            branch, [lambda: pstate, fit(static.predictor_fit_steps), fit(static.predictor_steps_per_sample)]
+        )
+
+    def train_explorer(k, explorer, buf):
+        def one(ex, kk):
+            return ddpg.update(spec, ex, replay.sample(kk, buf, static.explorer_batch_size), ddpg_hp)[0], None
+
+        return jax.lax.scan(one, explorer, jax.random.split(k, static.explorer_updates_per_proposal))[0]
+
+    def proposal(state: RunState, p):
+        key, k_w, k_act, k_sql, k_fit, k_upd = jax.random.split(state.key, 6)
+        warm = p < n_warm
+        s = jax.nn.one_hot(state.region, n_regions)
+
+        # 1. the proposal
+        w_uniform = uniform_preference(k_w, m)
+        if im:
+            a_explore, explorer = ddpg.act(k_act, spec, state.explorer, s, ddpg_hp)
+            action = jnp.where(warm, w_uniform, a_explore)  # to_simplex(w) == w on the simplex
+            w = jnp.where(warm, w_uniform, ddpg.to_simplex(a_explore))
+        else:
+            action, explorer, w = w_uniform, state.explorer, w_uniform
+        g = membership.region_of(w, bank_cfg.region_table, bank_cfg.sets)
+
+        # 2-4. RFPB bootstrap, S-QL, commit
+        q_init, source = rfpb_bank.bootstrap(bank_cfg, state.bank, w)
+        q, stats = rollout(k_sql, state.params, w, q_init, sql_hp)
+        ret = jnp.mean(stats.scalar_return)
+        beta = rfpb_bank.robustness(stats.scalar_return, jnp.ones_like(stats.scalar_return, bool), static.robustness)
+        bank = rfpb_bank.commit(bank_cfg, state.bank, w, q, beta)
+
+        # 5. the predictor: error before training on the sample, then train
+        y = jnp.clip((ret - lo) / (hi - lo), 0.0, 1.0)
+        pred = predictor.predict(state.predictor.params, g, n_regions)
+        data = predictor.add_sample(state.data, g, y)
+        acc_before = predictor.region_accuracy(state.predictor.params, data, g, n_regions)
+        pstate = train_predictor(k_fit, state.predictor, data, p)
+        acc_after = predictor.region_accuracy(pstate.params, data, g, n_regions)
+        r_int = jnp.where(warm, 0.0, acc_after - acc_before)
+
+        # 6. the explorer learns from its intrinsic reward (IM-MORL, after the warm-up)
+        buf = state.replay
+        if im:
+            def learn():
+                b = replay.add(buf, replay.Transition(s, action, r_int, jax.nn.one_hot(g, n_regions)))
+                return train_explorer(k_upd, explorer, b), b
+
+            explorer, buf = jax.lax.cond(warm, lambda: (explorer, buf), learn)
+
+        new = RunState(key=key, params=state.params, bank=bank, predictor=pstate, data=data,
+                       explorer=explorer, replay=buf, region=g)
+        rec = ProposalRecords(
+            preference=w, region=g, source=source, scalar_return=ret,
+            vector_return=jnp.mean(stats.vector_return, axis=0), target=y, prediction=pred,
+            error=100.0 * predictor.relative_error(pred, y), intrinsic_reward=r_int, beta=beta,
+            warmup=warm,
+        )
+        return new, rec
+
+    return jax.lax.scan(proposal, state, jnp.arange(n_props))
+
+
+def _as_numbers(config: IMMORLConfig) -> Numbers:
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), config.numbers)
+
+
+def _check(env: GridEnv, config: IMMORLConfig):
+    if not isinstance(env, GridEnv):
+        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
+    if not isinstance(config, IMMORLConfig):
+        raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")
+    if env.layout != config.layout:
+        raise ValueError(
+            f"config.layout={config.layout!r} but the env was made with layout={env.layout!r}; "
+            "build the env with immorl_jax.make(name, layout=config.layout)"
+        )
+
+
+@functools.partial(jax.jit, static_argnames=("env", "static"))
+def _run_jit(key, env, params, numbers, static):
+    return _run(key, env, params, numbers, static)
+
+
+def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig = IMMORLConfig()):
+    """One IM-MORL or RM-MORL training run (one seed), compiled once per (env, static config).
+
+    Args:
+        key: the run's PRNG key (its layout, networks, proposals and S-QL all derive from it).
+        env, params: from ``immorl_jax.make(name, layout=config.layout)``.
+        config: the run's settings; ``config.method`` picks IM-MORL or RM-MORL.
+
+    Returns:
+        ``(state, records)``: the final ``RunState`` (bank, predictor, explorer, ...) and the
+        per-proposal ``ProposalRecords``.
+    """
+    _check(env, config)
+    with _platform.rng_mode():  # the same random streams as run_seeds
+        return _run_jit(key, env, params, _as_numbers(config), config.static)
+
+
+@functools.lru_cache(maxsize=None)
+def _program(env: GridEnv, static: _Static, n_devices: int):
+    def one(key, params, numbers):
+        return _run(key, env, params, numbers, static)
+
+    return parallel.sharded_vmap(one, n_devices)
+
+
+def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
+    """The compiled batch program ``f(keys, params, numbers)`` behind ``run_seeds``.
+
+    Every argument has a leading seed axis; ``numbers`` is a ``Numbers`` of (n,) arrays, so
+    one compilation also serves a sweep over any traced number (see ``config.Numbers``).
+    """
+    _check(env, config)
+    return _program(env, config.static, len(parallel.resolve_devices(devices)))
+
+
+def run_seeds(
+    keys: Union[int, chex.PRNGKey],
+    env: GridEnv,
+    params,
+    config: IMMORLConfig = IMMORLConfig(),
+    devices: Union[str, int] = "all",
+) -> Tuple[RunState, ProposalRecords]:
+    """``run`` for many seeds in one compiled program, sharded over ``devices``.
+
+    Args:
+        keys: (n,) typed PRNG keys, one per seed.
+        env, params: from ``immorl_jax.make`` (one shared layout; with ``layout="random"`` each
+            seed draws its own from its key).
+        config: shared by every seed.
+        devices: ``"all"`` local devices or a count (results do not depend on it).
+
+    Returns:
+        ``(state, records)`` with a leading seed axis.
+    """
+    if not (jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and jnp.ndim(keys) == 1):
+        raise ValueError(
+            "keys must be a 1-D array of typed PRNG keys, one per seed "
+            "(e.g. jax.random.split(jax.random.key(0), 15))"
+        )
+    n = keys.shape[0]
+    fn = program(env, config, devices)
+    lead = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
+    return fn(keys, jax.tree_util.tree_map(lead, params), jax.tree_util.tree_map(lead, _as_numbers(config)))

@@ -1,0 +1,11 @@
+"""Preference explorers (paper section 4.2; SPEC section 5).
+
+``predictor`` is the reward predictor (Table 2) with its fixed-capacity dataset; ``ddpg`` the
+DDPG learner (Table 3, Eq. 6-10) with Ornstein-Uhlenbeck noise and the simplex map; ``replay``
+its pure replay buffer; ``preferences`` the uniform proposals of the random explorer (RM-MORL).
+The loop that ties them to S-QL and RFPB is ``immorl_jax.experiments.training``.
+"""
+
+from immorl_jax.explorers import ddpg, predictor, preferences, replay
+
+__all__ = ["ddpg", "predictor", "preferences", "replay"]

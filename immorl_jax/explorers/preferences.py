@@ -1,0 +1,16 @@
+"""Preferences on the simplex: the random explorer's proposals (RM-MORL, paper section 5.1.1)."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+
+def uniform_preference(key: chex.PRNGKey, n_objectives: int) -> chex.Array:
+    """(M,) float32 preference drawn uniformly from the simplex (Dirichlet(1, ..., 1)).
+
+    Normalised i.i.d. exponentials are Dirichlet(1) distributed, i.e. uniform on the simplex.
+    """
+    e = jax.random.exponential(key, (n_objectives,))
+    return e / jnp.sum(e)

@@ -1,0 +1,52 @@
+"""A pure, fixed-capacity circular replay buffer for the DDPG explorer (paper section 4.2).
+
+Transitions (state, action, reward, next state) are written at ``ptr`` and overwrite the oldest
+once ``capacity`` is reached; sampling draws uniformly among the filled rows. Fixed shapes, so it
+lives in a ``scan`` carry and ``vmap``s over seeds.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class Transition:
+    state: chex.Array  # (..., R) one-hot region of the previous proposal
+    action: chex.Array  # (..., M) the explorer's action in [0, 1]^M (before the simplex map)
+    reward: chex.Array  # (...,) intrinsic reward (Eq. 11)
+    next_state: chex.Array  # (..., R) one-hot region of the proposed preference
+
+
+@struct.dataclass
+class ReplayBuffer:
+    data: Transition  # leading axis: capacity
+    ptr: chex.Array  # () int32 next row to write
+    size: chex.Array  # () int32 rows filled (<= capacity)
+
+
+def empty(capacity: int, state_dim: int, action_dim: int) -> ReplayBuffer:
+    z = lambda *s: jnp.zeros((capacity,) + s, jnp.float32)  # noqa: E731
+    return ReplayBuffer(
+        data=Transition(z(state_dim), z(action_dim), z(), z(state_dim)),
+        ptr=jnp.int32(0),
+        size=jnp.int32(0),
+    )
+
+
+def add(buf: ReplayBuffer, t: Transition) -> ReplayBuffer:
+    capacity = buf.data.reward.shape[0]
+    data = jax.tree_util.tree_map(lambda d, x: d.at[buf.ptr].set(x), buf.data, t)
+    return ReplayBuffer(data=data, ptr=(buf.ptr + 1) % capacity, size=jnp.minimum(buf.size + 1, capacity))
+
+
+def sample(key: chex.PRNGKey, buf: ReplayBuffer, batch_size: int) -> Transition:
+    """``batch_size`` transitions drawn uniformly with replacement from the filled rows.
+
+    An empty buffer returns row 0 (zeros); callers gate updates on ``buf.size > 0``.
+    """
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    return jax.tree_util.tree_map(lambda d: d[idx], buf.data)
