@@ -84,9 +84,24 @@ class sharded:  # noqa: N801  (used like a function transform)
         n_pad = (-n) % d
         with _platform.rng_mode():
             out = self.compiled(*_pad(args, n_pad))
-        if n_pad == 0:
+        if d == 1:
             return out
-        return jax.tree_util.tree_map(lambda x: x[:n], out)
+        return jax.tree_util.tree_map(lambda x: _gather(x, n), out)
+
+
+def _gather(x, n: int):
+    """The first ``n`` rows of a result sharded over devices, as one array on one device.
+
+    Shards are copied through the host rather than joined by an XLA collective: on XLA:CPU
+    several concurrently dispatched gathers (one per output leaf) can hold every thread of the
+    pool while they wait for a device whose work has no thread left to run on; XLA aborts the
+    process after 40 s (seen once with 15 RG runs). A sharded result handed to the user would
+    set the same trap for their next ``jnp`` call on it.
+    """
+    if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+        impl = jax.random.key_impl(x)
+        return jax.random.wrap_key_data(_gather(jax.random.key_data(x), n), impl=impl)
+    return jnp.asarray(np.asarray(x)[:n])
 
 
 def sharded_vmap(fn: Callable, devices: Union[str, int] = "all") -> sharded:

@@ -131,13 +131,24 @@ class GridEnv(abc.ABC):
 
     @property
     def return_bounds(self) -> Tuple[float, float]:
-        """Bounds of a scalarized episode return ``w . R`` for any ``w`` on the simplex.
+        """Bounds of a scalarized episode return ``w . R`` valid for every ``w`` on the simplex.
 
         A convex combination of the objectives lies between the smallest lower bound and the
-        largest upper bound; the predictor scales its targets into [0, 1] with these (SPEC 5).
+        largest upper bound. See ``scalar_return_bounds`` for the tighter bounds of one ``w``.
         """
         lo, hi = self.objective_bounds
         return float(min(lo)), float(max(hi))
+
+    def scalar_return_bounds(self, w: chex.Array) -> Tuple[chex.Array, chex.Array]:
+        """``(w . lo, w . hi)``: the bounds of the scalarized return ``w . R`` for this ``w``.
+
+        The reward predictor scales its targets into [0, 1] with these (SPEC 5): the worst and
+        best return the objective bounds allow under the preference, so that the targets of
+        different preferences spread over [0, 1] instead of crowding into the narrow band that
+        the preference-free ``return_bounds`` leave them (DST: all within 0.44-0.46).
+        """
+        lo, hi = (jnp.asarray(b, jnp.float32) for b in self.objective_bounds)
+        return jnp.dot(w, lo), jnp.dot(w, hi)
 
     # ----------------------------------------------------------------- public API
     def reset(self, key: chex.PRNGKey, params):

@@ -28,6 +28,7 @@ from immorl_jax.learners.sql import Q_KINDS
 
 METHODS = ("im-morl", "rm-morl")
 LAYOUTS = ("canonical", "random")
+INTRINSIC_SAMPLES = ("earlier", "all")
 
 
 @struct.dataclass
@@ -73,6 +74,9 @@ class IMMORLConfig:
     predictor_loss: str = "bce"  # binary cross-entropy on the sigmoid output, or "mse"
     predictor_fit_steps: int = 500  # full-batch Adam steps on the warm-up data
     predictor_steps_per_sample: int = 20  # full-batch Adam steps after each new sample
+    # Intrinsic reward (Eq. 11): accuracy gain on the region's "earlier" samples, or on "all"
+    # of them including the new one (the ablation)
+    intrinsic_samples: str = "earlier"
     # DDPG explorer (Table 3)
     tau: float = 0.001
     explorer_gamma: float = 0.99
@@ -90,6 +94,7 @@ class IMMORLConfig:
         validation.check_choice("q_kind", self.q_kind, Q_KINDS)
         validation.check_choice("robustness", self.robustness, ROBUSTNESS_METRICS)
         validation.check_choice("predictor_loss", self.predictor_loss, LOSSES)
+        validation.check_choice("intrinsic_samples", self.intrinsic_samples, INTRINSIC_SAMPLES)
         for name in ("n_episodes", "episodes_per_proposal", "warmup_proposals", "predictor_fit_steps",
                      "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size"):
             validation.check_positive_int(name, getattr(self, name))
@@ -150,6 +155,7 @@ class _Static:
     q_kind: str
     robustness: str
     predictor_loss: str
+    intrinsic_samples: str
     predictor_fit_steps: int
     predictor_steps_per_sample: int
     explorer_hidden: Tuple[int, ...]

@@ -12,8 +12,8 @@ One run is a ``scan`` over proposals. Each proposal (SPEC 5):
 5. the predictor's error on the new sample is recorded *before* it trains on it (Table 4), the
    sample joins the predictor's dataset, and the predictor trains (after the warm-up; at the
    warm-up's end it is fitted on the warm-up data);
-6. the intrinsic reward (Eq. 11) is the predictor's accuracy on the explored region after
-   training minus before, and the explorer stores the transition (last region, action, reward,
+6. the intrinsic reward (Eq. 11) is the predictor's accuracy on the explored region's earlier
+   samples after training minus before (``intrinsic_samples``), and the explorer stores the transition (last region, action, reward,
    new region) and takes ``explorer_updates_per_proposal`` DDPG steps.
 
 ``run`` is the whole run of one seed as a pure function of ``(key, env, params, config)``;
@@ -22,8 +22,10 @@ an experiment are one compiled program. S-QL inside it runs as the batch-level l
 ``learners.sql`` (``sql.make_rollout``), not as a vmapped ``while_loop``.
 
 Decision (SPEC 5 leaves the units open): prediction errors and accuracies are relative errors
-of the *scaled* return (the predictor's own [0, 1] units, scaled by ``env.return_bounds``), so
-a return of exactly 0 (common in RG) cannot blow the error up.
+of the *scaled* return: the predictor's own [0, 1] units, where 0 and 1 are the worst and best
+scalarized returns the env's objective bounds allow under the proposal's ``w``
+(``env.scalar_return_bounds``). A raw return of exactly 0, common in RG, cannot blow the error
+up, and the targets of different preferences spread over [0, 1].
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class ProposalRecords:
     source: chex.Array  # (P,) int32 region whose policy bootstrapped S-QL, -1 for zeros
     scalar_return: chex.Array  # (P,) mean scalarized return of the proposal's episodes
     vector_return: chex.Array  # (P, M) mean vector return of those episodes
-    target: chex.Array  # (P,) scalar_return scaled to [0, 1] by env.return_bounds
+    target: chex.Array  # (P,) scalar_return scaled to [0, 1] by env.scalar_return_bounds(w)
     prediction: chex.Array  # (P,) the predictor's output for the region, before training on it
     error: chex.Array  # (P,) |prediction - target| / max(|target|, 1e-6) x 100 (SPEC 5)
     intrinsic_reward: chex.Array  # (P,) Eq. 11 (0 during the warm-up)
@@ -95,7 +97,6 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
     ddpg_hp = _ddpg_hp(numbers)
     sql_hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
     rollout = sql.make_rollout(env, static.episodes_per_proposal)
-    lo, hi = env.return_bounds
     im = static.method == "im-morl"
 
     k_layout, k_pred, k_ddpg, k_loop = jax.random.split(key, 4)
@@ -153,12 +154,18 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
         bank = rfpb_bank.commit(bank_cfg, state.bank, w, q, beta)
 
         # 5. the predictor: error before training on the sample, then train
+        lo, hi = env.scalar_return_bounds(w)
         y = jnp.clip((ret - lo) / (hi - lo), 0.0, 1.0)
         pred = predictor.predict(state.predictor.params, g, n_regions)
         data = predictor.add_sample(state.data, g, y)
-        acc_before = predictor.region_accuracy(state.predictor.params, data, g, n_regions)
+        # Eq. 11's accuracy is measured on the region's earlier samples (default), or on them
+        # and the new one ("all"): with the new sample in, the gain mostly measures how
+        # surprising that sample was, i.e. a prediction-error reward, which the paper (section
+        # 3.2) rejects because it draws the explorer to unpredictable regions.
+        scored = data if static.intrinsic_samples == "all" else state.data
+        acc_before = predictor.region_accuracy(state.predictor.params, scored, g, n_regions)
         pstate = train_predictor(k_fit, state.predictor, data, p)
-        acc_after = predictor.region_accuracy(pstate.params, data, g, n_regions)
+        acc_after = predictor.region_accuracy(pstate.params, scored, g, n_regions)
         r_int = jnp.where(warm, 0.0, acc_after - acc_before)
 
         # 6. the explorer learns from its intrinsic reward (IM-MORL, after the warm-up)

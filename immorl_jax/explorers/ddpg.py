@@ -129,14 +129,25 @@ def to_simplex(a: chex.Array) -> chex.Array:
 
 
 def act(key: chex.PRNGKey, spec: DDPG, state: DDPGState, s: chex.Array, hp: DDPGHyperparams):
-    """The exploring action: ``mu(s)`` plus the advanced OU noise, clipped to [0, 1]^M.
+    """The exploring action: ``mu(s)`` plus the advanced OU noise, folded into [0, 1]^M.
 
     Returns:
         ``(action, state)`` with the noise process advanced.
     """
     noise = ou_step(key, state.noise, hp.ou_theta, hp.ou_sigma)
-    a = jnp.clip(spec.actor.apply(state.actor, s) + noise, 0.0, 1.0)
+    a = reflect(spec.actor.apply(state.actor, s) + noise)
     return a, state.replace(noise=noise)
+
+
+def reflect(x: chex.Array) -> chex.Array:
+    """Folds ``x`` into [0, 1] by reflecting at both ends (period 2).
+
+    Clipping the noisy action instead would put a point mass on the bounds, and through
+    ``to_simplex`` on the simplex's faces and corners: with Table 3's noise about a fifth of
+    the proposals landed exactly on a one-objective corner.
+    """
+    y = jnp.mod(x, 2.0)
+    return jnp.where(y > 1.0, 2.0 - y, y)
 
 
 def update(spec: DDPG, state: DDPGState, batch: Transition, hp: DDPGHyperparams) -> Tuple[DDPGState, dict]:
