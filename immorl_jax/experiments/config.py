@@ -84,7 +84,7 @@ class IMMORLConfig:
     critic_lr: float = 1e-3
     ou_theta: float = 0.15
     ou_sigma: float = 0.2
-    explorer_hidden: Tuple[int, ...] = (64, 64)
+    explorer_hidden: Tuple[int, ...] = (32, 32)
     explorer_updates_per_proposal: int = 8
     explorer_batch_size: int = 32
 
@@ -109,6 +109,12 @@ class IMMORLConfig:
                 f"{self.n_proposals} proposals (n_episodes / episodes_per_proposal), so that "
                 "some proposals come after the warm-up"
             )
+        for name in NUMBER_FIELDS:  # before any range check, so a string or None gets this error
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
         hidden = self.explorer_hidden
         if not isinstance(hidden, tuple) or not hidden or not all(
             isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hidden
@@ -121,8 +127,8 @@ class IMMORLConfig:
             validation.check_unit_interval(name, getattr(self, name), open_low=True)
         if not (0.0 <= float(self.predictor_dropout) < 1.0):
             raise ValueError(f"predictor_dropout must lie in [0, 1), got {self.predictor_dropout!r}")
-        if not (np.isfinite(self.ou_sigma) and self.ou_sigma >= 0):
-            raise ValueError(f"ou_sigma must be finite and >= 0, got {self.ou_sigma!r}")
+        if self.ou_sigma < 0:
+            raise ValueError(f"ou_sigma must be >= 0, got {self.ou_sigma!r}")
 
     @property
     def n_proposals(self) -> int:

@@ -113,16 +113,15 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
     )
 
     def train_predictor(k, pstate, data, p):
-        # p is the scan index, the same for every seed, so under vmap this switch stays a
-        # real branch: warm-up proposals pay for no predictor training at all.
-        def fit(n_steps):
-            return lambda: predictor.fit(
-                k, pstate, data, n_regions, n_steps, numbers.predictor_dropout, static.predictor_loss
-            )[0]
-
-        branch = jnp.where(p < n_warm - 1, 0, jnp.where(p == n_warm - 1, 1, 2))
-        return jax.lax.switch(
-            branch, [lambda: pstate, fit(static.predictor_fit_steps), fit(static.predictor_steps_per_sample)]
+        # No training during the warm-up, a full fit at its end, a few steps after each sample.
+        # p is the scan index, the same for every seed, so under vmap the loop's trip count
+        # stays unbatched: warm-up proposals pay for no predictor step at all.
+        n_steps = jnp.where(
+            p < n_warm - 1, 0,
+            jnp.where(p == n_warm - 1, static.predictor_fit_steps, static.predictor_steps_per_sample),
+        )
+        return predictor.fit_steps(
+            k, pstate, data, n_regions, n_steps, numbers.predictor_dropout, static.predictor_loss
         )
 
     def train_explorer(k, explorer, buf):

@@ -33,20 +33,33 @@ REL_FLOOR = 1e-6  # SPEC 5: relative errors divide by max(|actual|, 1e-6)
 class RewardPredictor(nn.Module):
     """Table 2's network; returns the logit of the scaled return (shape ``x.shape[:-1]``).
 
-    Dropout is written out with a traced rate (``flax.linen.Dropout`` takes a Python float),
-    so a sweep can ``vmap`` over it.
+    ``masks`` (training only) are the dropout keep-masks of the ReLU layers, from
+    ``dropout_masks``; ``None`` evaluates without dropout.
     """
 
     @nn.compact
-    def __call__(self, x: chex.Array, dropout_rate: chex.Array = 0.0, key=None) -> chex.Array:
+    def __call__(self, x: chex.Array, dropout_rate: chex.Array = 0.0, masks=None) -> chex.Array:
         x = nn.sigmoid(nn.Dense(3)(x))
         for i, width in enumerate(HIDDEN):
             x = nn.relu(nn.Dense(width)(x))
-            if key is not None:  # training: inverted dropout, so evaluation needs no rescale
-                keep = 1.0 - dropout_rate
-                mask = jax.random.bernoulli(jax.random.fold_in(key, i), keep, x.shape)
-                x = jnp.where(mask, x / keep, 0.0)
+            if masks is not None:  # inverted dropout, so evaluation needs no rescale
+                x = jnp.where(masks[i], x / (1.0 - dropout_rate), 0.0)
         return nn.Dense(1)(x)[..., 0]
+
+
+def dropout_masks(key: chex.PRNGKey, batch_shape, dropout_rate: chex.Array):
+    """Keep-masks for the ReLU layers (each unit kept with probability 1 - ``dropout_rate``).
+
+    All layers' masks come from one ``jax.random.bits`` draw, two 16-bit uniforms per word
+    (the rate resolved to 2**-16): per-layer ``bernoulli`` draws made the random numbers
+    two thirds of a training step's time on a CPU (0.17 of 0.25 ms, measured).
+    """
+    units = sum(HIDDEN)
+    words = jax.random.bits(key, tuple(batch_shape) + ((units + 1) // 2,), jnp.uint32)
+    halves = jnp.concatenate([words >> 16, words & 0xFFFF], axis=-1)[..., :units]
+    keep = halves.astype(jnp.float32) >= dropout_rate * 65536.0
+    cuts = [sum(HIDDEN[:i]) for i in range(len(HIDDEN) + 1)]
+    return tuple(keep[..., a:b] for a, b in zip(cuts[:-1], cuts[1:]))
 
 
 @struct.dataclass
@@ -105,15 +118,54 @@ def predict(params: chex.ArrayTree, regions: chex.Array, n_regions: int) -> chex
     return jax.nn.sigmoid(RewardPredictor().apply(params, x))
 
 
-def loss(params, data: Dataset, n_regions: int, key, dropout_rate, kind: str = "bce") -> chex.Array:
-    """Mean loss over the filled rows of ``data`` (dropout on, drawn from ``key``)."""
-    logits = RewardPredictor().apply(params, jax.nn.one_hot(data.region, n_regions), dropout_rate, key)
-    if kind == "bce":
-        per = optax.sigmoid_binary_cross_entropy(logits, data.target)
-    else:
-        per = (jax.nn.sigmoid(logits) - data.target) ** 2
+@struct.dataclass
+class RegionStats:
+    """The dataset summarised per region: all a full-batch loss needs (inputs are one-hot)."""
+
+    count: chex.Array  # (R,) samples of each region
+    mean: chex.Array  # (R,) their mean target (0 where none)
+    total: chex.Array  # () samples in all
+    spread: chex.Array  # () sum over samples of (target - its region's mean)^2
+
+
+def region_stats(data: Dataset, n_regions: int) -> RegionStats:
     m = data.mask.astype(jnp.float32)
-    return jnp.sum(per * m) / jnp.maximum(jnp.sum(m), 1.0)
+    count = jax.ops.segment_sum(m, data.region, n_regions)
+    mean = jax.ops.segment_sum(m * data.target, data.region, n_regions) / jnp.maximum(count, 1.0)
+    spread = jnp.sum(m * (data.target - mean[data.region]) ** 2)
+    return RegionStats(count=count, mean=mean, total=jnp.sum(m), spread=spread)
+
+
+def _loss_from_stats(params, stats: RegionStats, key, dropout_rate, kind: str) -> chex.Array:
+    # The dataset has only R distinct inputs (one-hot regions), and both losses are, per
+    # region, its sample count times the loss at the region's mean target (BCE is linear in
+    # the target; MSE adds the within-region spread, a constant). So the net runs on R rows
+    # instead of C (vmapped over 15 seeds, 6.5x faster a step, measured), with the same value
+    # and gradient. With dropout, a region's samples share the step's mask.
+    n_regions = stats.count.shape[0]
+    masks = None if key is None else dropout_masks(key, (n_regions,), dropout_rate)
+    logits = RewardPredictor().apply(params, jnp.eye(n_regions, dtype=jnp.float32), dropout_rate, masks)
+    if kind == "bce":
+        per = optax.sigmoid_binary_cross_entropy(logits, stats.mean)
+        extra = 0.0
+    else:
+        per = (jax.nn.sigmoid(logits) - stats.mean) ** 2
+        extra = stats.spread
+    return (jnp.sum(stats.count * per) + extra) / jnp.maximum(stats.total, 1.0)
+
+
+def loss(params, data: Dataset, n_regions: int, key, dropout_rate, kind: str = "bce") -> chex.Array:
+    """Mean loss over the filled rows of ``data``: BCE on the sigmoid output, or MSE on it.
+
+    ``key`` draws the dropout masks (``None``: no dropout).
+    """
+    return _loss_from_stats(params, region_stats(data, n_regions), key, dropout_rate, kind)
+
+
+def _adam_step(state: PredictorState, stats: RegionStats, key, dropout_rate, kind: str):
+    value, grads = jax.value_and_grad(_loss_from_stats)(state.params, stats, key, dropout_rate, kind)
+    updates, opt_state = optimizer().update(grads, state.opt_state, state.params)
+    return PredictorState(optax.apply_updates(state.params, updates), opt_state), value
 
 
 def fit(
@@ -125,19 +177,43 @@ def fit(
     dropout_rate: chex.Array,
     kind: str = "bce",
 ) -> Tuple[PredictorState, chex.Array]:
-    """``n_steps`` full-batch Adam steps on ``data``; a fresh dropout key per step.
+    """``n_steps`` (static) full-batch Adam steps on ``data``; a fresh dropout key per step.
 
     Returns:
         ``(state, losses)`` with ``losses`` the (n_steps,) training losses.
     """
-    opt = optimizer()
+
+    stats = region_stats(data, n_regions)
 
     def step(state: PredictorState, k):
-        value, grads = jax.value_and_grad(loss)(state.params, data, n_regions, k, dropout_rate, kind)
-        updates, opt_state = opt.update(grads, state.opt_state, state.params)
-        return PredictorState(optax.apply_updates(state.params, updates), opt_state), value
+        return _adam_step(state, stats, k, dropout_rate, kind)
 
     return jax.lax.scan(step, state, jax.random.split(key, n_steps))
+
+
+def fit_steps(
+    key: chex.PRNGKey,
+    state: PredictorState,
+    data: Dataset,
+    n_regions: int,
+    n_steps: chex.Array,
+    dropout_rate: chex.Array,
+    kind: str = "bce",
+) -> PredictorState:
+    """``fit`` with a traced step count (0 allowed): one compiled loop serves every count.
+
+    The training run trains for 0 steps during the warm-up, ``predictor_fit_steps`` at its end
+    and ``predictor_steps_per_sample`` afterwards; one loop instead of a branch per count halves
+    the predictor's share of the compile time. Step ``i`` draws its dropout from
+    ``fold_in(key, i)``.
+    """
+
+    stats = region_stats(data, n_regions)
+
+    def body(i, state):
+        return _adam_step(state, stats, jax.random.fold_in(key, i), dropout_rate, kind)[0]
+
+    return jax.lax.fori_loop(0, n_steps, body, state)
 
 
 def relative_error(prediction: chex.Array, actual: chex.Array) -> chex.Array:
