@@ -145,36 +145,26 @@ class IMMORLConfig:
         return Numbers(**{f: float(getattr(self, f)) for f in NUMBER_FIELDS})
 
     @property
-    def static(self) -> "IMMORLConfig":
+    def static(self) -> "_Static":
         """The shape-setting fields only: the hashable key of one compilation."""
-        return _Static.of(self)
+        return _Static(**{name: getattr(self, name) for name in STATIC_FIELDS})
 
 
-@dataclasses.dataclass(frozen=True)
-class _Static:
-    """The shape-setting part of an ``IMMORLConfig`` (hashable; a ``jit`` static argument)."""
-
-    method: str
-    n_episodes: int
-    episodes_per_proposal: int
-    warmup_proposals: int
-    q_kind: str
-    robustness: str
-    predictor_loss: str
-    intrinsic_samples: str
-    predictor_fit_steps: int
-    predictor_steps_per_sample: int
-    explorer_hidden: Tuple[int, ...]
-    explorer_updates_per_proposal: int
-    explorer_batch_size: int
-
-    @classmethod
-    def of(cls, cfg: IMMORLConfig) -> "_Static":
-        return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls)})
-
-    @property
-    def n_proposals(self) -> int:
-        return self.n_episodes // self.episodes_per_proposal
+# Every field that is neither a traced number nor the layout (which is part of the env, and so
+# of the env's hash) sets shapes or code paths. Derived, so a new field cannot be forgotten.
+STATIC_FIELDS = tuple(
+    f.name for f in dataclasses.fields(IMMORLConfig) if f.name not in NUMBER_FIELDS + ("layout",)
+)
+_Static = dataclasses.make_dataclass(
+    "_Static",
+    [(f.name, f.type) for f in dataclasses.fields(IMMORLConfig) if f.name in STATIC_FIELDS],
+    frozen=True,
+    namespace={
+        "__doc__": "The shape-setting part of an ``IMMORLConfig`` (hashable; a ``jit`` static argument).",
+        "n_proposals": property(lambda self: self.n_episodes // self.episodes_per_proposal),
+    },
+)
+_Static.__module__ = __name__
 
 
 FIELDS = tuple(f.name for f in dataclasses.fields(IMMORLConfig))

@@ -4,9 +4,11 @@ SPEC section 5).
 A small feed-forward net maps a preference's fuzzy region (one-hot) to the return the current
 coverage set achieves there. Layers as Table 2: Dense(3, sigmoid), Dense(32, relu),
 Dense(16, relu), Dense(8, relu), Dense(1); dropout on the ReLU layers; Adam. Targets are
-scalarized returns scaled to [0, 1] by the env's return bounds, so the output is a sigmoid and
-the default loss is binary cross-entropy on it (the paper's "cross entropy"); ``"mse"`` on the
-sigmoid output is the ablation.
+scalarized returns scaled to [0, 1] by the return bounds of their preference
+(``GridEnv.scalar_return_bounds``), so the output is a sigmoid and the default loss is binary
+cross-entropy on it (the paper's "cross entropy"); ``"mse"`` on the sigmoid output is the
+ablation. Full-batch training runs the net on the R distinct one-hot rows, with each row's loss
+weighted by its sample count (the same value and gradient as over all samples).
 
 The training set is a fixed-capacity, masked ``Dataset`` (one row per proposal), so a run's
 shapes never change. Everything is written for one predictor; callers ``vmap`` over seeds.
