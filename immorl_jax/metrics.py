@@ -2,14 +2,26 @@
 
 - ``prediction_error``: Table 4's figure of one run, the mean over its post-warm-up proposals of
   the predictor's relative error (percent) on each new sample before training on it (SPEC 5).
+- ``sum_of_medians``: Tables 5 and 7, per test preference the median of its episodes'
+  undiscounted scalarized returns, summed over the test preferences.
+- ``hypervolume``: Tables 6 and 8, the hypervolume of the test points (one mean vector return
+  per test preference) with each objective scaled to [0, 1] by the env's objective bounds,
+  against the origin; exact, by moocore. ``hypervolume_raw`` is moocore's value for unscaled
+  points and any reference point.
+- ``expected_utility``: the mean over a uniform weight grid (``simplex_grid``) of the best
+  scalarized value among the points, as morl-baselines reports it (the paper does not).
 - ``welch_t_test``: the two-sided Welch t-test p-value the paper reports between methods
   (``scipy.stats.ttest_ind(equal_var=False)``).
+
+All take numpy arrays (or anything ``np.asarray`` reads) after a run, outside traced code.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+import itertools
+from typing import Sequence, Tuple
 
+import moocore
 import numpy as np
 from scipy import stats
 
@@ -44,3 +56,85 @@ def welch_t_test(a: Sequence[float], b: Sequence[float]) -> float:
     if np.ptp(a) == 0 and np.ptp(b) == 0:
         return 1.0 if a[0] == b[0] else 0.0  # no spread: equal samples or certainly different
     return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def sum_of_medians(scalar_returns: np.ndarray) -> np.ndarray:
+    """Sum over test preferences of the median episode return (Tables 5 and 7).
+
+    Args:
+        scalar_returns: (..., P, E) undiscounted scalarized returns of E episodes at each of P
+            test preferences.
+
+    Returns:
+        (...) float64 per run.
+    """
+    x = np.asarray(scalar_returns, np.float64)
+    if x.ndim < 2:
+        raise ValueError(f"scalar_returns must have shape (..., preferences, episodes), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("scalar_returns must be finite (no NaN or inf)")
+    return np.median(x, axis=-1).sum(axis=-1)
+
+
+def _check_points(points, n_objectives=None) -> np.ndarray:
+    pts = np.asarray(points, np.float64)
+    if pts.ndim != 2 or pts.shape[0] == 0:
+        raise ValueError(f"points must be an (n, M) array with n >= 1, got shape {pts.shape}")
+    if n_objectives is not None and pts.shape[1] != n_objectives:
+        raise ValueError(f"points must have {n_objectives} columns (one per objective), got {pts.shape[1]}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points must be finite (no NaN or inf)")
+    return pts
+
+
+def hypervolume_raw(points, ref) -> float:
+    """Exact hypervolume of ``points`` (n, M), maximising every objective, above ``ref`` (M,).
+
+    moocore's implementation (points not strictly better than ``ref`` add nothing).
+    """
+    pts = _check_points(points)
+    ref = np.asarray(ref, np.float64)
+    if ref.shape != (pts.shape[1],) or not np.all(np.isfinite(ref)):
+        raise ValueError(f"ref must be {pts.shape[1]} finite numbers, got {ref.tolist()}")
+    better = np.all(pts > ref, axis=1)  # moocore wants points that dominate the reference
+    if not np.any(better):
+        return 0.0
+    return float(moocore.hypervolume(pts[better], ref=ref, maximise=True))
+
+
+def scale_to_bounds(points, objective_bounds: Tuple[Sequence[float], Sequence[float]]) -> np.ndarray:
+    """Each objective mapped to [0, 1] by ``(lo, hi)`` (``env.objective_bounds``), clipped."""
+    lo, hi = (np.asarray(b, np.float64) for b in objective_bounds)
+    pts = _check_points(points, lo.shape[0])
+    if np.any(hi <= lo):
+        raise ValueError(f"objective_bounds must have hi > lo for every objective, got {lo.tolist()}, {hi.tolist()}")
+    return np.clip((pts - lo) / (hi - lo), 0.0, 1.0)
+
+
+def hypervolume(points, objective_bounds) -> float:
+    """Hypervolume in [0, 1] of ``points`` (n, M) scaled by ``objective_bounds``, against the
+    origin (SPEC 7; Tables 6 and 8). Dominated points add nothing, so no filter is needed."""
+    scaled = scale_to_bounds(points, objective_bounds)
+    return hypervolume_raw(scaled, np.zeros(scaled.shape[1]))
+
+
+def simplex_grid(n_objectives: int, divisions: int) -> np.ndarray:
+    """Every weight vector with entries in {0, 1/d, ..., 1} summing to 1: (C(d+M-1, M-1), M)."""
+    if isinstance(n_objectives, bool) or not isinstance(n_objectives, (int, np.integer)) or n_objectives < 2:
+        raise ValueError(f"n_objectives must be an integer >= 2, got {n_objectives!r}")
+    if isinstance(divisions, bool) or not isinstance(divisions, (int, np.integer)) or divisions < 1:
+        raise ValueError(f"divisions must be a positive integer, got {divisions!r}")
+    rows = [c for c in itertools.product(range(divisions + 1), repeat=n_objectives - 1) if sum(c) <= divisions]
+    grid = np.array([list(c) + [divisions - sum(c)] for c in rows], np.float64)
+    return grid / divisions
+
+
+def expected_utility(points, weights) -> float:
+    """Mean over ``weights`` (k, M) of max over ``points`` (n, M) of ``w . v``.
+
+    The morl-baselines definition (it uses raw, unscaled values), over the grid the caller
+    passes (e.g. ``simplex_grid(M, 10)``).
+    """
+    pts = _check_points(points)
+    w = _check_points(weights, pts.shape[1])
+    return float(np.mean(np.max(w @ pts.T, axis=1)))
