@@ -17,7 +17,7 @@ from immorl_jax import experiments, metrics
 from immorl_jax.experiments import training
 from immorl_jax.rfpb import bank as rfpb_bank
 
-N_SEEDS = 4
+N_SEEDS = 15  # the paper's run count: vmapped seeds must all differ
 SHORT_RM = dict(method="rm-morl", n_episodes=300, episodes_per_proposal=25, warmup_proposals=4)
 
 
