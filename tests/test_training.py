@@ -171,3 +171,17 @@ def test_bad_inputs_name_the_field(dst):
         training.run_seeds(jnp.arange(2), env, params, experiments.IMMORLConfig())
     with pytest.raises(ValueError, match="config"):
         training.run_seeds(keys, env, params, {"n_episodes": 100})
+
+
+def test_a_sweep_over_a_traced_number_reuses_the_program(dst, im_run):
+    # program() takes per-seed numbers: changing seed 0's epsilon changes seed 0's run only.
+    env, params = dst
+    cfg, keys, _, rec = im_run
+    fn = training.program(env, cfg)
+    lead = lambda x: jnp.broadcast_to(x, (N_SEEDS,) + jnp.shape(x))  # noqa: E731
+    numbers = jax.tree_util.tree_map(lead, training._as_numbers(cfg))
+    numbers = numbers.replace(epsilon=numbers.epsilon.at[0].set(0.3))
+    _, swept = fn(keys, jax.tree_util.tree_map(lead, params), numbers)
+    assert fn.compiled._cache_size() == 1
+    assert not np.array_equal(np.asarray(swept.scalar_return[0]), rec.scalar_return[0])
+    np.testing.assert_array_equal(np.asarray(swept.scalar_return[1:]), rec.scalar_return[1:])
