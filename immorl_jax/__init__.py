@@ -1,8 +1,13 @@
 """immorl_jax: a JAX reimplementation of IM-MORL (Abdelfattah, Kasmarik & Hu 2018).
 
 ``immorl_jax.make(name)`` builds a grid world; ``immorl_jax.learners`` holds scalarized
-Q-learning (paper Algorithm 1), batched over seeds with ``vmap``.
+Q-learning (paper Algorithm 1), ``immorl_jax.rfpb`` the region bank (Algorithm 2),
+``immorl_jax.explorers`` the predictor and DDPG (section 4.2), ``immorl_jax.experiments`` the
+IM-MORL / RM-MORL run and Experiment 1 (``immorl_jax.experiments.experiment1``),
+``immorl_jax.metrics`` the paper's metrics. Subpackages load on first use.
 """
+
+import importlib
 
 from immorl_jax import _platform
 
@@ -11,4 +16,13 @@ _platform.configure_host_devices()
 from immorl_jax.envs import make  # noqa: E402  (after the host-device set-up, on purpose)
 
 __version__ = "0.1.0"
-__all__ = ["make", "__version__"]
+_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "learners", "metrics", "parallel", "rfpb", "validation")
+__all__ = ["make", "__version__", *_SUBMODULES]
+
+
+def __getattr__(name):
+    # ``immorl_jax.experiments.experiment1(...)`` works after a plain ``import immorl_jax``,
+    # without making every import pay for flax and optax.
+    if name in _SUBMODULES:
+        return importlib.import_module(f"immorl_jax.{name}")
+    raise AttributeError(f"module 'immorl_jax' has no attribute {name!r}")

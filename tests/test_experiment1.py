@@ -92,3 +92,11 @@ def test_welch_p_value_by_hand():
     assert metrics.welch_t_test([1.0, 1.0], [1.0, 1.0]) == 1.0
     with pytest.raises(ValueError, match="finite"):
         metrics.welch_t_test([1.0, np.nan], [1.0, 2.0])
+
+
+def test_public_path_works_after_a_plain_import():
+    import immorl_jax as ij
+
+    assert ij.experiments.experiment1 is e1.experiment1
+    with pytest.raises(AttributeError):
+        ij.no_such_module  # noqa: B018
