@@ -62,3 +62,58 @@ def test_tlo_reduces_to_lexicographic_order_when_thresholds_are_unreachable(seed
     key = [tuple(r) for r in q[:, [1, 0]]]
     want = [i for i, k in enumerate(key) if k == max(key)]
     assert got == want
+
+
+# --- the learner: vector Q-learning acting with TLO's order ---------------------------------
+import jax  # noqa: E402
+
+from immorl_jax.learners import sql  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def dst():
+    return immorl_jax.make("dst")
+
+
+@pytest.mark.parametrize("w", [(0.5, 0.5), (0.8, 0.2), (0.2, 0.8)])
+def test_tlo_learner_finds_the_threshold_optimal_dst_policy(dst, w):
+    # Hand analysis with SPEC 2's front (steps 1..19 to treasures 1..124) and gamma 0.99:
+    # (0.5, 0.5) and (0.8, 0.2) rank time first with thresholds -50.5 and -20.8, and the
+    # 19-step path's discounted time -(1 - 0.99^19) / 0.01 = -17.4 meets both, so the best last
+    # objective, treasure 124, wins: (-19, 124). (0.2, 0.8) ranks treasure first with threshold
+    # 99.2; only 124 meets it (discounted 124 * 0.99^18 = 103.2), then the shortest time: (-19, 124).
+    # An optimistic treasure value (124) makes epsilon-greedy explore; from zeros every
+    # preference settles on the nearest treasure (the same as S-QL).
+    env, params = dst
+    q0 = sql.zero_q(env, "vector").at[..., 1].set(124.0)
+    for seed in range(3):
+        q, _ = tlo.train(jax.random.key(seed), env, params, jnp.array(w), 2500, q_init=q0)
+        greedy = tlo.evaluate(jax.random.key(100 + seed), env, params, q, jnp.array(w), 3)
+        np.testing.assert_allclose(np.asarray(greedy.vector_return), [[-19.0, 124.0]] * 3)
+
+
+def test_tlo_inside_a_vmapped_program_equals_separate_runs(dst):
+    env, params = dst
+    rollout = sql.make_rollout(env, 30)
+    w = jnp.array([[0.5, 0.5], [0.8, 0.2], [0.2, 0.8]])
+    prefs = jax.vmap(tlo.preference, in_axes=(0, None))(w, env.objective_bounds)
+    keys = jax.random.split(jax.random.key(5), 3)
+    q0 = sql.zero_q(env, "vector")
+    hp = sql._as_float32(sql.SQLHyperparams())
+    from immorl_jax import _platform
+
+    with _platform.rng_mode():
+        q, stats = jax.jit(jax.vmap(rollout, in_axes=(0, None, 0, None, None)))(keys, params, prefs, q0, hp)
+    for i in range(3):
+        qi, si = tlo.train(keys[i], env, params, w[i], 30)
+        assert bool(jnp.all(qi == q[i])) and bool(jnp.all(si.scalar_return == stats.scalar_return[i]))
+        # The scalarized record still uses the weights.
+        np.testing.assert_allclose(np.asarray(si.scalar_return), np.asarray(si.vector_return) @ np.asarray(w[i]), rtol=1e-6)
+
+
+def test_tlo_bad_input_names_the_field(dst):
+    env, params = dst
+    with pytest.raises(ValueError, match="w"):
+        tlo.train(jax.random.key(0), env, params, jnp.array([0.5, 0.6]), 10)
+    with pytest.raises(ValueError, match="q_init"):
+        tlo.train(jax.random.key(0), env, params, jnp.array([0.5, 0.5]), 10, q_init=sql.zero_q(env))

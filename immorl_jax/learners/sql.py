@@ -84,6 +84,23 @@ def greedy_action(values: chex.Array, u: chex.Array) -> chex.Array:
     return jnp.argmax(pick).astype(jnp.int32)
 
 
+def choose(q_s: chex.Array, w, u: chex.Array) -> chex.Array:
+    """The greedy action of one state's Q row under preference ``w``, ties broken by ``u``.
+
+    ``w`` is a weight vector (linear scalarization, Algorithm 1), or a preference object with
+    its own action rule and ``weights`` (``learners.tlo.TLOPreference``: TLO's thresholded
+    lexicographic order over a vector table). The rule is picked at trace time.
+    """
+    if hasattr(w, "greedy"):
+        return w.greedy(q_s, u)
+    return greedy_action(action_values(q_s, w), u)
+
+
+def weights_of(w) -> chex.Array:
+    """The weight vector of a preference (``w`` itself, or ``w.weights``)."""
+    return getattr(w, "weights", w)
+
+
 def _words_per_step(env: GridEnv) -> int:
     # one word for the agent (explore, random action, tie-break), one per env uniform
     return 1 + env.n_step_uniforms + env.n_reset_uniforms
@@ -155,7 +172,7 @@ def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_epi
 
         q = c.q
         q_s = q[c.s]  # one gather serves the action choice and the update
-        a_greedy = greedy_action(action_values(q_s, w), u_tie)
+        a_greedy = choose(q_s, w, u_tie)
         a = jnp.where(u_explore < hp.epsilon, a_random, a_greedy)
         obs, nstate, r, terminated, truncated = env.step_from_uniforms(
             u_env, c.state, a, params, tables
@@ -166,10 +183,10 @@ def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_epi
         # update is multiplied by zero rather than selected away (no table copy).
         keep = hp.gamma * (1.0 - terminated.astype(jnp.float32))
         if vector_q:
-            a_next = greedy_action(action_values(q[s_next], w), u_tie)
+            a_next = choose(q[s_next], w, u_tie)
             td = r + keep * q[s_next, a_next] - q_s[a]
         else:
-            td = jnp.dot(w, r) + keep * jnp.max(q[s_next]) - q_s[a]
+            td = jnp.dot(weights_of(w), r) + keep * jnp.max(q[s_next]) - q_s[a]
         q = q.at[c.s, a].add(hp.alpha * td * active)
 
         ret = c.ret + r
@@ -203,7 +220,7 @@ def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_epi
 
 
 def _finish(c: _Carry, w):
-    stats = EpisodeStats(vector_return=c.out_ret, scalar_return=c.out_ret @ w, length=c.out_len)
+    stats = EpisodeStats(vector_return=c.out_ret, scalar_return=c.out_ret @ weights_of(w), length=c.out_len)
     return c.q, stats
 
 

@@ -11,8 +11,17 @@ worth nothing. Action ``a`` beats ``b`` on the first of these keys that differs:
 2. the last-ranked objective's raw value;
 3. the raw values of the other objectives, in rank order.
 
-This module holds that choice as pure, fixed-shape functions; the TLO learner (vector
-Q-learning acting with it, issue 4) is not built yet.
+The learner is vector Q-learning (S-QL's loop with a states x actions x objectives table,
+``learners.sql``) that acts, and bootstraps its target, with this choice: ``train`` and
+``evaluate`` for one agent; inside a bigger traced program, ``sql.make_rollout(env, n)`` called
+with a ``TLOPreference`` (``preference(w, env.objective_bounds)``), which ``vmap``s to S-QL's
+batch-level loop. A ``TLOPreference`` carries the rule into that loop.
+
+Known behaviour (measured on DST, 2,500 episodes): from a zero table every preference settles
+on the nearest treasure, as S-QL does; with an optimistic treasure value TLO finds the
+threshold-optimal policy when the time threshold does not bind, but when it does (w_time >=
+0.85) it still settles on the nearest treasure: the thresholded time values of exploring
+actions fall below the threshold early and those actions are not chosen again.
 """
 
 from __future__ import annotations
@@ -20,8 +29,12 @@ from __future__ import annotations
 from typing import Tuple
 
 import chex
+import jax
 import jax.numpy as jnp
+from flax import struct
 
+from immorl_jax import validation
+from immorl_jax.learners import sql
 from immorl_jax.learners.sql import greedy_action
 
 
@@ -62,3 +75,51 @@ def greedy_tlo_action(q_s: chex.Array, order: chex.Array, thresholds: chex.Array
     """The TLO-greedy action of a state's (A, M) vector values; ties broken by uniform ``u``."""
     best = best_actions(q_s, order, thresholds)
     return greedy_action(jnp.where(best, 0.0, -1.0), u)
+
+
+@struct.dataclass
+class TLOPreference:
+    """A preference acted on with TLO's order (the ``w`` that S-QL's loop is handed)."""
+
+    weights: chex.Array  # (M,) the preference (its scalarized returns are still recorded)
+    order: chex.Array  # (M,) int32 objectives by decreasing weight
+    thresholds: chex.Array  # (M,) thresholds in rank order (the last unused)
+
+    def greedy(self, q_s: chex.Array, u: chex.Array) -> chex.Array:
+        chex.assert_rank(q_s, 2)  # TLO needs a vector row (actions x objectives)
+        return greedy_tlo_action(q_s, self.order, self.thresholds, u)
+
+
+def preference(w: chex.Array, objective_bounds) -> TLOPreference:
+    """``w`` (M,) with its TLO ranking and thresholds (SPEC 6)."""
+    order, thresholds = ranking(w, objective_bounds)
+    return TLOPreference(weights=jnp.asarray(w, jnp.float32), order=order, thresholds=thresholds)
+
+
+def _prepare(env, w, n_episodes, hp, batched: bool):
+    sql._check(env, w, n_episodes, hp)
+    w = jnp.asarray(w, jnp.float32)
+    make = jax.vmap(preference, in_axes=(0, None)) if batched and w.ndim == 2 else preference
+    return make(w, env.objective_bounds)
+
+
+def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQLHyperparams(), q_init=None):
+    """TLO Q-learning for one agent: a vector Q-table, acting and bootstrapping by TLO's order.
+
+    Returns:
+        ``(q, stats)``: the (S, 4, M) table and per-episode ``sql.EpisodeStats`` (the
+        scalarized return uses ``w``).
+    """
+    pref = _prepare(env, w, n_episodes, hp, batched=False)
+    q = sql.zero_q(env, "vector") if q_init is None else jnp.asarray(q_init, jnp.float32)
+    sql._check(env, w, n_episodes, None, q)
+    if q.ndim != 3:
+        raise ValueError(f"q_init for TLO must be a vector table (states x actions x objectives), got shape {q.shape}")
+    return sql._rollout_jit(key, env, params, pref, q, sql._as_float32(hp), n_episodes)
+
+
+def evaluate(key, env, params, q, w, n_episodes: int):
+    """Greedy TLO rollouts of a fixed vector table (no exploration, no update)."""
+    pref = _prepare(env, w, n_episodes, None, batched=False)
+    sql._check(env, w, n_episodes, None, q)
+    return sql._rollout_jit(key, env, params, pref, jnp.asarray(q, jnp.float32), sql._greedy(), n_episodes)[1]
