@@ -64,11 +64,29 @@ def test_unknown_env_suggests_a_name():
         e1.experiment1("dts")
 
 
-def test_cli_writes_results_after_each_env(tmp_path, capsys):
+def test_cli_refuses_a_budget_shorter_than_the_warmup(tmp_path, capsys):
     out = tmp_path / "e1.json"
     rc = e1.main(["--envs", "dst", "--seeds", "2", "--episodes", "250", "--out", str(out)])
     # 250 episodes leave 10 proposals for the default 20-proposal warm-up: refused, exit 2.
     assert rc == 2 and "warmup_proposals" in capsys.readouterr().err and not out.exists()
+
+
+def test_cli_keeps_finished_envs_when_interrupted(tmp_path, monkeypatch, result):
+    # The CLI rewrites its JSON after each env: an interruption in the second env must leave
+    # the first one's results on disk. (The run itself is replaced by the fixture's result.)
+    def fake(name, **kwargs):
+        if name == "rg":
+            raise KeyboardInterrupt
+        return result
+
+    monkeypatch.setattr(e1, "experiment1", fake)
+    out = tmp_path / "e1.json"
+    with pytest.raises(KeyboardInterrupt):
+        e1.main(["--envs", "dst", "rg", "--seeds", "3", "--out", str(out)])
+    saved = json.loads(out.read_text())
+    assert [r["env"] for r in saved] == ["dst"]
+    assert saved[0]["im-morl"]["prediction_error"] == result["im-morl"]["prediction_error"]
+    assert not (tmp_path / "e1.json.tmp").exists()
 
 
 def test_prediction_error_by_hand():

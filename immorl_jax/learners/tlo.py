@@ -29,11 +29,9 @@ from __future__ import annotations
 from typing import Tuple
 
 import chex
-import jax
 import jax.numpy as jnp
 from flax import struct
 
-from immorl_jax import validation
 from immorl_jax.learners import sql
 from immorl_jax.learners.sql import greedy_action
 
@@ -96,11 +94,9 @@ def preference(w: chex.Array, objective_bounds) -> TLOPreference:
     return TLOPreference(weights=jnp.asarray(w, jnp.float32), order=order, thresholds=thresholds)
 
 
-def _prepare(env, w, n_episodes, hp, batched: bool):
+def _prepare(env, w, n_episodes, hp):
     sql._check(env, w, n_episodes, hp)
-    w = jnp.asarray(w, jnp.float32)
-    make = jax.vmap(preference, in_axes=(0, None)) if batched and w.ndim == 2 else preference
-    return make(w, env.objective_bounds)
+    return preference(jnp.asarray(w, jnp.float32), env.objective_bounds)
 
 
 def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQLHyperparams(), q_init=None):
@@ -110,7 +106,7 @@ def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQL
         ``(q, stats)``: the (S, 4, M) table and per-episode ``sql.EpisodeStats`` (the
         scalarized return uses ``w``).
     """
-    pref = _prepare(env, w, n_episodes, hp, batched=False)
+    pref = _prepare(env, w, n_episodes, hp)
     q = sql.zero_q(env, "vector") if q_init is None else jnp.asarray(q_init, jnp.float32)
     sql._check(env, w, n_episodes, None, q)
     if q.ndim != 3:
@@ -120,6 +116,6 @@ def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQL
 
 def evaluate(key, env, params, q, w, n_episodes: int):
     """Greedy TLO rollouts of a fixed vector table (no exploration, no update)."""
-    pref = _prepare(env, w, n_episodes, None, batched=False)
+    pref = _prepare(env, w, n_episodes, None)
     sql._check(env, w, n_episodes, None, q)
     return sql._rollout_jit(key, env, params, pref, jnp.asarray(q, jnp.float32), sql._greedy(), n_episodes)[1]

@@ -16,7 +16,6 @@ import dataclasses
 from typing import Tuple
 
 import chex
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
