@@ -39,7 +39,8 @@ import jax
 import numpy as np
 
 from immorl_jax import envs
-from immorl_jax.experiments import IMMORLConfig, METHODS, training
+from immorl_jax.experiments import IMMORLConfig, training
+from immorl_jax.experiments.training import TRAINING_METHODS as METHODS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402

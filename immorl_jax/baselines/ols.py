@@ -3,8 +3,27 @@ the corner-weight geometry.
 
 OLS builds a convex coverage set by solving, one at a time, the single-objective problems at
 the *corner weights* of the current set's scalarized-value surface
-``V(w) = max_i w . v_i`` over the simplex. This module holds that geometry as a numpy helper
-for notebooks and tests; the OLS training loop over S-QL (issue 4) is not built yet.
+``V(w) = max_i w . v_i`` over the simplex. ``corner_weights`` is that geometry as a numpy helper
+for notebooks and tests; ``corners``, ``improvement_bound``, ``select``, ``add`` and ``ols``
+are the same steps in JAX with fixed shapes (a coverage set of ``capacity`` masked slots, a
+history of ``n_iter`` solved weights), so a batch of seeds ``vmap``s; ``train`` runs OLS with
+S-QL as its single-objective solver (SPEC 6).
+
+The loop (Roijers et al. 2014, Algorithm 1, with a fixed budget of ``n_iter`` solver calls):
+
+1. the first M calls solve the one-hot weights (the extrema, infinite priority);
+2. afterwards the queue is the set of corner weights of the current set's surface that have
+   not been solved yet, each with its optimistic improvement bound: the largest ``w . v`` a
+   vector ``v`` could reach without beating the set's value at any solved weight (an LP,
+   solved exactly by enumerating its vertices for M <= 3), minus the set's value at ``w``;
+   the corner with the largest bound is popped; OLS stops when no bound exceeds epsilon;
+3. the solver's policy joins the set when it improves its weight's value by more than
+   epsilon, and vectors no longer on the surface at any corner leave it.
+
+Decisions: the queue is recomputed from the current set at each step (equivalent to updating
+Roijers' queue, with bounds that use every solved weight so far); when OLS stops early the
+remaining calls run but change nothing, so the run's clock (and the non-stationary moves) goes
+on; a new policy that finds the set full after pruning is not added (``full`` in the records).
 
 For M <= 3 objectives no LP or vertex-enumeration library is needed: a corner of the surface
 is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value planes) and
@@ -15,8 +34,18 @@ is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value plan
 from __future__ import annotations
 
 import itertools
+from typing import Callable, Tuple
 
+import chex
+import jax
+import jax.numpy as jnp
 import numpy as np
+from flax import struct
+
+from immorl_jax.baselines import coverage_set
+from immorl_jax.baselines.coverage_set import CoverageSet
+from immorl_jax.envs.base import GridEnv
+from immorl_jax.learners import nonstationary, sql
 
 TOLERANCE = 1e-9
 
@@ -59,3 +88,214 @@ def corner_weights(values) -> np.ndarray:
         found.append(np.clip(w, 0.0, 1.0) / np.clip(w, 0.0, 1.0).sum())
     unique = np.unique(np.round(np.array(found), 9), axis=0)
     return unique
+
+
+# --------------------------------------------------------------------------- fixed-shape JAX
+SOLVE_TOL = 1e-4  # relative tolerance of the float32 corner and vertex tests
+
+
+def _combos(n: int, m: int, first_below: int) -> np.ndarray:
+    """Static index table: the m-subsets of range(n) with at least one index < first_below."""
+    rows = [c for c in itertools.combinations(range(n), m) if c[0] < first_below]
+    return np.array(rows, np.int32).reshape(-1, m)
+
+
+def _solve_all(a: chex.Array, b: chex.Array) -> Tuple[chex.Array, chex.Array]:
+    """Solves the batch ``a x = b``; ``ok`` is False where a system is singular or ill-posed."""
+    x = jnp.linalg.solve(a, b[..., None])[..., 0]
+    resid = jnp.max(jnp.abs(jnp.einsum("cij,cj->ci", a, x) - b), axis=-1)
+    scale = 1.0 + jnp.max(jnp.abs(b), axis=-1)
+    ok = jnp.all(jnp.isfinite(x), axis=-1) & (resid <= SOLVE_TOL * scale)
+    return jnp.where(ok[:, None], x, 0.0), ok
+
+
+def corners(values: chex.Array, mask: chex.Array) -> Tuple[chex.Array, chex.Array]:
+    """The candidate corner weights of the surface of the masked ``values`` (K, M), in JAX.
+
+    The same intersections as ``corner_weights`` with fixed shapes: every M-subset of the K
+    value planes and M simplex faces with at least one value plane. Returns ``(w, valid)``:
+    (C, M) weights and (C,) bool, valid where the subset meets in one point of the simplex on
+    the surface (duplicates possible; invalid rows are zeros).
+    """
+    k, m = values.shape
+    planes = jnp.concatenate([
+        jnp.concatenate([values, -jnp.ones((k, 1))], axis=1),
+        jnp.concatenate([jnp.eye(m), jnp.zeros((m, 1))], axis=1),
+    ])  # (K + M, M + 1): w . v_i - u = 0, then w_j = 0
+    usable = jnp.concatenate([mask, jnp.ones((m,), bool)])
+    idx = _combos(k + m, m, k)
+    simplex = jnp.broadcast_to(jnp.append(jnp.ones(m), 0.0), (idx.shape[0], 1, m + 1))
+    a = jnp.concatenate([planes[idx], simplex], axis=1)
+    b = jnp.broadcast_to(jnp.append(jnp.zeros(m), 1.0), (idx.shape[0], m + 1))
+    x, ok = _solve_all(a, b)
+    w, u = x[:, :m], x[:, m]
+    on_simplex = jnp.all(w >= -SOLVE_TOL, axis=1)
+    top = jnp.max(jnp.where(mask[None, :], w @ values.T, -jnp.inf), axis=1)
+    on_surface = u >= top - SOLVE_TOL * (1.0 + jnp.abs(top))
+    valid = ok & jnp.all(usable[idx], axis=1) & on_simplex & on_surface
+    w = jnp.clip(w, 0.0, None)
+    w = w / jnp.maximum(jnp.sum(w, axis=1, keepdims=True), 1e-12)
+    return jnp.where(valid[:, None], w, 0.0), valid
+
+
+def improvement_bound(
+    w: chex.Array, solved_w: chex.Array, solved_value: chex.Array, solved_mask: chex.Array
+) -> chex.Array:
+    """The optimistic value at each weight of ``w`` (C, M) given the solved weights (N, M).
+
+    ``max_v w . v`` subject to ``w_i . v <= solved_value[i]`` for every solved ``w_i``: the
+    best any undiscovered policy could do at ``w`` without beating the set where the solver
+    has already looked (Roijers et al. 2014, Theorem 8). The LP's maximum sits on a vertex of
+    its feasible set, so the vertices (M-subsets of constraints met with equality, feasible
+    for all) are enumerated. -inf where the LP has no vertex (fewer than M solved weights).
+    """
+    n, m = solved_w.shape
+    idx = _combos(n, m, n)
+    v, ok = _solve_all(solved_w[idx], solved_value[idx])
+    slack = jnp.where(solved_mask[None, :], v @ solved_w.T - solved_value[None, :], -jnp.inf)
+    feasible = ok & jnp.all(solved_mask[idx], axis=1) & jnp.all(
+        slack <= SOLVE_TOL * (1.0 + jnp.abs(solved_value))[None, :], axis=1
+    )
+    return jnp.max(jnp.where(feasible[None, :], w @ v.T, -jnp.inf), axis=1)
+
+
+@struct.dataclass
+class OLSState:
+    cs: CoverageSet
+    solved_w: chex.Array  # (N, M) the weights handed to the solver so far
+    solved_mask: chex.Array  # (N,) bool
+    done: chex.Array  # () bool: the queue emptied (no corner's bound exceeds epsilon)
+
+
+@struct.dataclass
+class OLSRecords:
+    """One row per solver call (leading axis: the ``n_iter`` calls)."""
+
+    weight: chex.Array  # (N, M) the popped weight
+    priority: chex.Array  # (N,) its improvement bound (inf for the extrema)
+    active: chex.Array  # (N,) bool: OLS was still running (False once the queue emptied)
+    value: chex.Array  # (N, M) the solver's policy's vector value
+    improvement: chex.Array  # (N,) w . value - V_S(w) before the call
+    added: chex.Array  # (N,) bool: the policy joined the set
+    full: chex.Array  # (N,) bool: it qualified but the set had no free slot
+    info: object  # whatever the solver reports (S-QL: objects moved)
+
+
+def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
+    """The weight OLS solves at call ``it``: ``(w, priority, go)`` (``go``: the queue is not empty)."""
+    m = state.solved_w.shape[1]
+    extremum = it < m
+    cw, valid = corners(state.cs.value, state.cs.mask)
+    at_solved = jax.vmap(lambda x: coverage_set.surface(state.cs, x))(state.solved_w)
+    optimistic = improvement_bound(cw, state.solved_w, at_solved, state.solved_mask)
+    delta = optimistic - jax.vmap(lambda x: coverage_set.surface(state.cs, x))(cw)
+    seen = jnp.any(
+        jnp.all(jnp.abs(cw[:, None, :] - state.solved_w[None, :, :]) < 1e-5, axis=-1) & state.solved_mask[None, :],
+        axis=1,
+    )
+    delta = jnp.where(valid & ~seen, delta, -jnp.inf)
+    j = jnp.argmax(delta)
+    w = jnp.where(extremum, jax.nn.one_hot(jnp.minimum(it, m - 1), m), cw[j])
+    priority = jnp.where(extremum, jnp.inf, delta[j])
+    return w, priority, extremum | (delta[j] > epsilon)
+
+
+def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array, chex.Array, chex.Array]:
+    """Adds the policy found at ``w`` if it improves ``V_S(w)`` by more than ``epsilon``.
+
+    Then prunes every vector that is on the surface at no corner, or Pareto-dominated by
+    another (Roijers et al.: vectors optimal for no weight leave the set). Returns
+    ``(cs, added, full, improvement)``.
+    """
+    capacity = cs.mask.shape[0]
+    improvement = w @ value - coverage_set.surface(cs, w)
+    qualifies = improvement > epsilon
+    values = jnp.concatenate([cs.value, value[None]])
+    mask = jnp.concatenate([cs.mask, qualifies[None]])
+    cw, valid = corners(values, mask)
+    scal = jnp.where(mask[None, :], cw @ values.T, -jnp.inf)
+    top = jnp.max(scal, axis=1, keepdims=True)
+    on = (scal >= top - SOLVE_TOL * (1.0 + jnp.abs(top))) & valid[:, None]
+    # A vector Pareto-dominated by another can still touch the surface where both score the
+    # same (a corner on the face where they differ only in objectives weighted 0); it is of
+    # no use at any weight, so it goes too.
+    geq = jnp.all(values[:, None, :] >= values[None, :, :], axis=-1)
+    gt = jnp.any(values[:, None, :] > values[None, :, :], axis=-1)
+    dominated = jnp.any(geq & gt & mask[:, None], axis=0)  # [i]: some filled j dominates i
+    keep = jnp.any(on, axis=0) & mask & ~dominated
+    order = jnp.argsort(~keep, stable=True)[:capacity]  # kept slots first, the newcomer last
+    pick = lambda old, new: jnp.concatenate([old, new[None]])[order]  # noqa: E731
+    new = CoverageSet(
+        q=pick(cs.q, q.astype(cs.q.dtype)), value=pick(cs.value, value),
+        weight=pick(cs.weight, w), mask=keep[order],
+    )
+    added = qualifies & jnp.any(order == capacity)
+    return new, added, qualifies & ~added, improvement
+
+
+def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry):
+    """OLS for ``n_iter`` solver calls (one traced ``scan``).
+
+    Args:
+        solve: ``solve(key, it, w, cs, carry) -> (q, value, carry, info)``: the single-objective
+            solver at weight ``w`` (S-QL in ``train``; value iteration in the tests).
+        cs0: the empty coverage set (its capacity and table shape).
+        carry: threaded through ``solve`` (S-QL: the env's layout).
+
+    Returns:
+        ``(state, carry, records)``.
+    """
+    m = cs0.value.shape[1]
+    state = OLSState(
+        cs=cs0, solved_w=jnp.zeros((n_iter, m), jnp.float32),
+        solved_mask=jnp.zeros((n_iter,), bool), done=jnp.asarray(False),
+    )
+
+    def call(c, it):
+        state, carry = c
+        w, priority, go = select(state, it, epsilon)
+        active = go & ~state.done
+        # The solver runs even once OLS has stopped (its episodes keep the run's clock going,
+        # and under vmap a branch would run anyway); its result is then discarded.
+        q, value, carry, info = solve(jax.random.fold_in(key, it), it, w, state.cs, carry)
+        cs, added, full, improvement = add(state.cs, w, q, value, epsilon)
+        cs = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), cs, state.cs)
+        state = OLSState(
+            cs=cs,
+            solved_w=state.solved_w.at[it].set(jnp.where(active, w, 0.0)),
+            solved_mask=state.solved_mask.at[it].set(active),
+            done=~active,
+        )
+        rec = OLSRecords(weight=w, priority=priority, active=active, value=value, improvement=improvement,
+                         added=added & active, full=full & active, info=info)
+        return (state, carry), rec
+
+    (state, carry), records = jax.lax.scan(call, (state, carry), jnp.arange(n_iter))
+    return state, carry, records
+
+
+def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, static, epsilon):
+    """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
+
+    ``static.n_episodes // static.episodes_per_weight`` solver calls, each S-QL for
+    ``episodes_per_weight`` episodes at the popped weight (warm-started from the set's best
+    policy there when ``static.ols_warm_start``), its policy's value the mean return of
+    ``eval_episodes`` greedy rollouts.
+
+    Returns:
+        ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
+        (``info``: objects moved during each call's episodes).
+    """
+    per = static.episodes_per_weight
+    q_shape = sql.zero_q(env, static.q_kind).shape
+    evaluator = sql.make_rollout(env, static.eval_episodes)
+
+    def solve(k, it, w, cs, params):
+        k_sql, k_eval = jax.random.split(k)
+        q0 = coverage_set.best(cs, w)[0] if static.ols_warm_start else jnp.zeros(q_shape, jnp.float32)
+        params, q, _, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
+        return q, coverage_set.policy_value(evaluator, k_eval, params, q, w), params, moved
+
+    cs0 = coverage_set.empty(static.coverage_set_size, q_shape, env.n_objectives)
+    state, params, records = ols(key, solve, cs0, static.n_episodes // per, epsilon, params)
+    return state.cs, params, records

@@ -26,8 +26,9 @@ from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
 from immorl_jax.explorers.predictor import LOSSES
 from immorl_jax.learners.sql import Q_KINDS
 
-METHODS = ("im-morl", "rm-morl")
+METHODS = ("im-morl", "rm-morl", "ols", "tlo")
 LAYOUTS = ("canonical", "random")
+CONDITIONS = ("stationary", "non-stationary")
 INTRINSIC_SAMPLES = ("earlier", "all")
 
 
@@ -46,16 +47,20 @@ class Numbers:
     critic_lr: float
     ou_theta: float
     ou_sigma: float
+    ols_epsilon: float
+    nonstationary: float  # 1.0 for condition="non-stationary", else 0.0: one program serves both
 
 
-NUMBER_FIELDS = tuple(f.name for f in dataclasses.fields(Numbers))
+# The config fields that are traced numbers (``nonstationary`` is derived from ``condition``).
+NUMBER_FIELDS = tuple(f.name for f in dataclasses.fields(Numbers) if f.name != "nonstationary")
 
 
 @dataclasses.dataclass(frozen=True)
 class IMMORLConfig:
     """Everything one IM-MORL (or RM-MORL) training run needs, defaults from SPEC 5 and 7."""
 
-    method: str = "im-morl"  # "im-morl" (DDPG explorer) or "rm-morl" (uniform proposals)
+    # "im-morl" (DDPG explorer), "rm-morl" (uniform proposals), or the baselines "ols", "tlo"
+    method: str = "im-morl"
     # Budgets (paper 5.1.1: 2,500 episodes per run)
     n_episodes: int = 2500
     episodes_per_proposal: int = 25  # S-QL episodes per proposed preference (paper: "max 100")
@@ -87,6 +92,21 @@ class IMMORLConfig:
     explorer_hidden: Tuple[int, ...] = (32, 32)
     explorer_updates_per_proposal: int = 8
     explorer_batch_size: int = 32
+    # Experiment 2's protocol (paper 5.1.2, SPEC 7). The condition is traced, not static: the
+    # stationary and non-stationary runs of one (env, method) share one compiled program.
+    condition: str = "stationary"  # or "non-stationary": objects move during training and test
+    relocate_every: int = 100  # episodes between moves in the non-stationary condition
+    relocate_fraction: float = 0.25  # share of the objects that move (rounded up)
+    test_preferences: int = 10  # uniform test preferences per run, the same for every method
+    test_episodes_per_preference: int = 250
+    eval_episodes: int = 10  # greedy rollouts measuring a coverage-set policy's vector value
+    # OLS (Roijers et al. 2014; SPEC 6)
+    episodes_per_weight: int = 250  # S-QL episodes per popped corner weight
+    coverage_set_size: int = 10  # the fixed capacity of the coverage set (>= objectives)
+    ols_epsilon: float = 0.01  # a policy joins the set if it improves its weight's value by more
+    ols_warm_start: bool = True  # S-QL at a corner starts from the set's best policy there
+    # TLO (Gabor et al. 1998; SPEC 6)
+    tlo_preferences: int = 10  # uniform preferences sharing the training budget
 
     def __post_init__(self):
         validation.check_choice("method", self.method, METHODS)
@@ -95,9 +115,20 @@ class IMMORLConfig:
         validation.check_choice("robustness", self.robustness, ROBUSTNESS_METRICS)
         validation.check_choice("predictor_loss", self.predictor_loss, LOSSES)
         validation.check_choice("intrinsic_samples", self.intrinsic_samples, INTRINSIC_SAMPLES)
+        validation.check_choice("condition", self.condition, CONDITIONS)
         for name in ("n_episodes", "episodes_per_proposal", "warmup_proposals", "predictor_fit_steps",
-                     "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size"):
+                     "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size",
+                     "relocate_every", "test_preferences", "test_episodes_per_preference",
+                     "eval_episodes", "episodes_per_weight", "coverage_set_size", "tlo_preferences"):
             validation.check_positive_int(name, getattr(self, name))
+        if not isinstance(self.ols_warm_start, (bool, np.bool_)):
+            raise ValueError(f"ols_warm_start must be True or False, got {self.ols_warm_start!r}")
+        for name in ("episodes_per_weight", "tlo_preferences"):  # OLS weights, TLO preferences
+            if self.n_episodes % getattr(self, name):
+                raise ValueError(
+                    f"n_episodes ({self.n_episodes}) must be a multiple of {name} "
+                    f"({getattr(self, name)}), so the training budget splits evenly"
+                )
         if self.n_episodes % self.episodes_per_proposal:
             raise ValueError(
                 f"n_episodes ({self.n_episodes}) must be a multiple of episodes_per_proposal "
@@ -129,6 +160,11 @@ class IMMORLConfig:
             raise ValueError(f"predictor_dropout must lie in [0, 1), got {self.predictor_dropout!r}")
         if self.ou_sigma < 0:
             raise ValueError(f"ou_sigma must be >= 0, got {self.ou_sigma!r}")
+        if self.ols_epsilon < 0:
+            raise ValueError(f"ols_epsilon must be >= 0 (an improvement threshold), got {self.ols_epsilon!r}")
+        rf = self.relocate_fraction
+        if isinstance(rf, bool) or not isinstance(rf, (int, float, np.integer, np.floating)) or not (0.0 < rf <= 1.0):
+            raise ValueError(f"relocate_fraction must be a number in (0, 1], got {rf!r}")
 
     @property
     def n_proposals(self) -> int:
@@ -142,7 +178,10 @@ class IMMORLConfig:
     @property
     def numbers(self) -> Numbers:
         """The traced fields, as float32-ready Python floats."""
-        return Numbers(**{f: float(getattr(self, f)) for f in NUMBER_FIELDS})
+        return Numbers(
+            **{f: float(getattr(self, f)) for f in NUMBER_FIELDS},
+            nonstationary=float(self.condition == "non-stationary"),
+        )
 
     @property
     def static(self) -> "_Static":
@@ -150,10 +189,12 @@ class IMMORLConfig:
         return _Static(**{name: getattr(self, name) for name in STATIC_FIELDS})
 
 
-# Every field that is neither a traced number nor the layout (which is part of the env, and so
-# of the env's hash) sets shapes or code paths. Derived, so a new field cannot be forgotten.
+# Every field that is neither a traced number, nor the condition (traced as
+# ``Numbers.nonstationary``), nor the layout (part of the env, and so of the env's hash) sets
+# shapes or code paths. Derived, so a new field cannot be forgotten.
 STATIC_FIELDS = tuple(
-    f.name for f in dataclasses.fields(IMMORLConfig) if f.name not in NUMBER_FIELDS + ("layout",)
+    f.name for f in dataclasses.fields(IMMORLConfig)
+    if f.name not in NUMBER_FIELDS + ("layout", "condition")
 )
 _Static = dataclasses.make_dataclass(
     "_Static",

@@ -27,8 +27,8 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, metrics, validation
-from immorl_jax.experiments.config import FIELDS, METHODS, preset
-from immorl_jax.experiments.training import run_seeds
+from immorl_jax.experiments.config import FIELDS, preset
+from immorl_jax.experiments.training import TRAINING_METHODS as METHODS, run_seeds
 
 # SPEC 8: Table 4, prediction error in percent, (mean, std) over 15 runs.
 PAPER_TABLE_4: Dict[str, Dict[str, tuple]] = {

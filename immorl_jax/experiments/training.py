@@ -6,7 +6,8 @@ One run is a ``scan`` over proposals. Each proposal (SPEC 5):
    for RM-MORL, always; afterwards, for IM-MORL, the DDPG actor's action for the current region
    plus Ornstein-Uhlenbeck noise, mapped onto the simplex;
 2. RFPB bootstraps S-QL's initial Q-table from the region bank (Algorithm 2, lines 1-9, 16-19);
-3. S-QL runs ``episodes_per_proposal`` episodes (Algorithm 1); the proposal's return is the
+3. S-QL runs ``episodes_per_proposal`` episodes (Algorithm 1; in the non-stationary condition
+   the objects move every ``relocate_every`` episodes, ``learners.nonstationary``); the proposal's return is the
    mean scalarized episode return, its robustness beta (Eq. 4) that of the same episodes;
 4. the policy is committed to the bank (Algorithm 2, lines 10-15);
 5. the predictor's error on the new sample is recorded *before* it trains on it (Table 4), the
@@ -44,9 +45,12 @@ from immorl_jax.envs.layouts import initial_layout
 from immorl_jax.experiments.config import IMMORLConfig, Numbers, _Static
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.explorers.preferences import uniform_preference
-from immorl_jax.learners import sql
+from immorl_jax.learners import nonstationary, sql
 from immorl_jax.rfpb import bank as rfpb_bank
 from immorl_jax.rfpb import membership
+
+
+TRAINING_METHODS = ("im-morl", "rm-morl")
 
 
 @struct.dataclass
@@ -78,6 +82,7 @@ class ProposalRecords:
     intrinsic_reward: chex.Array  # (P,) Eq. 11 (0 during the warm-up)
     beta: chex.Array  # (P,) robustness of the proposal's policy (Eq. 4)
     warmup: chex.Array  # (P,) bool: a warm-up proposal (not counted in the prediction error)
+    moved: chex.Array  # (P,) int32 objects moved during the proposal (non-stationary condition)
 
 
 def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
@@ -96,7 +101,8 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
     spec = ddpg.DDPG(n_regions, m, tuple(static.explorer_hidden))
     ddpg_hp = _ddpg_hp(numbers)
     sql_hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
-    rollout = sql.make_rollout(env, static.episodes_per_proposal)
+    n_per = static.episodes_per_proposal
+    clk = nonstationary.clock(key, numbers.nonstationary, static)
     im = static.method == "im-morl"
 
     k_layout, k_pred, k_ddpg, k_loop = jax.random.split(key, 4)
@@ -147,7 +153,9 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
 
         # 2-4. RFPB bootstrap, S-QL, commit
         q_init, source = rfpb_bank.bootstrap(bank_cfg, state.bank, w)
-        q, stats = rollout(k_sql, state.params, w, q_init, sql_hp)
+        params, q, stats, moved = nonstationary.segment(
+            env, clk, k_sql, state.params, w, q_init, sql_hp, p * n_per, n_per
+        )
         ret = jnp.mean(stats.scalar_return)
         beta = rfpb_bank.robustness(stats.scalar_return, jnp.ones_like(stats.scalar_return, bool), static.robustness)
         bank = rfpb_bank.commit(bank_cfg, state.bank, w, q, beta)
@@ -176,13 +184,13 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
 
             explorer, buf = jax.lax.cond(warm, lambda: (explorer, buf), learn)
 
-        new = RunState(key=key, params=state.params, bank=bank, predictor=pstate, data=data,
+        new = RunState(key=key, params=params, bank=bank, predictor=pstate, data=data,
                        explorer=explorer, replay=buf, region=g)
         rec = ProposalRecords(
             preference=w, region=g, source=source, scalar_return=ret,
             vector_return=jnp.mean(stats.vector_return, axis=0), target=y, prediction=pred,
             error=100.0 * predictor.relative_error(pred, y), intrinsic_reward=r_int, beta=beta,
-            warmup=warm,
+            warmup=warm, moved=moved,
         )
         return new, rec
 
@@ -198,6 +206,12 @@ def _check(env: GridEnv, config: IMMORLConfig):
         raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
     if not isinstance(config, IMMORLConfig):
         raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")
+    if config.method not in TRAINING_METHODS:
+        raise ValueError(
+            f"method={config.method!r}: this is the IM-MORL / RM-MORL training run "
+            f"(methods {', '.join(TRAINING_METHODS)}); run the baselines through "
+            "immorl_jax.experiments.experiment2 or experiments.methods.run_seeds"
+        )
     if env.layout != config.layout:
         raise ValueError(
             f"config.layout={config.layout!r} but the env was made with layout={env.layout!r}; "

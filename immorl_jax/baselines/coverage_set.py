@@ -1,0 +1,67 @@
+"""A fixed-capacity coverage set of policies, the thing OLS and TLO build (paper section 3.1.2;
+SPEC sections 6 and 7).
+
+Each slot holds a Q-table, the policy's vector value (measured by greedy rollouts, SPEC 6) and
+the weight it was learned for; a mask says which slots are filled. Fixed shapes, so a batch of
+seeds ``vmap``s.
+"""
+
+from __future__ import annotations
+
+from typing import Tuple
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from immorl_jax.learners import sql
+
+
+@struct.dataclass
+class CoverageSet:
+    q: chex.Array  # (K, S, A) or (K, S, A, M) the policies' tables
+    value: chex.Array  # (K, M) float32 each policy's vector value (mean greedy return)
+    weight: chex.Array  # (K, M) float32 the weight each policy was learned for
+    mask: chex.Array  # (K,) bool the slot is filled
+
+
+def empty(capacity: int, q_shape: Tuple[int, ...], n_objectives: int) -> CoverageSet:
+    return CoverageSet(
+        q=jnp.zeros((capacity,) + tuple(q_shape), jnp.float32),
+        value=jnp.zeros((capacity, n_objectives), jnp.float32),
+        weight=jnp.zeros((capacity, n_objectives), jnp.float32),
+        mask=jnp.zeros((capacity,), bool),
+    )
+
+
+def scalarized(cs: CoverageSet, w: chex.Array) -> chex.Array:
+    """(K,) ``w . value`` of every slot, -inf where empty."""
+    return jnp.where(cs.mask, cs.value @ w, -jnp.inf)
+
+
+def surface(cs: CoverageSet, w: chex.Array) -> chex.Array:
+    """``V_S(w) = max_i w . v_i`` over the filled slots (-inf for an empty set)."""
+    return jnp.max(scalarized(cs, w))
+
+
+def best(cs: CoverageSet, w: chex.Array) -> Tuple[chex.Array, chex.Array]:
+    """The starting policy at ``w`` (SPEC 7): the slot with the highest ``w . value``.
+
+    Returns:
+        ``(q, slot)``: its table (zeros for an empty set) and its index (-1 for an empty set).
+    """
+    vals = scalarized(cs, w)
+    slot = jnp.argmax(vals).astype(jnp.int32)
+    some = jnp.any(cs.mask)
+    return jnp.where(some, cs.q[slot], 0.0), jnp.where(some, slot, -1)
+
+
+def policy_value(rollout, key, params, q: chex.Array, w) -> chex.Array:
+    """(M,) mean undiscounted vector return of greedy rollouts of ``q`` under ``w`` (SPEC 6).
+
+    ``rollout`` is ``sql.make_rollout(env, n_eval)``; ``w`` a weight vector or a
+    ``TLOPreference``. Learning and exploration are off (alpha = epsilon = 0).
+    """
+    _, stats = rollout(key, params, w, q, sql._greedy())
+    return jnp.mean(stats.vector_return, axis=0)

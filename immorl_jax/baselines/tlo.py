@@ -1,0 +1,57 @@
+"""The TLO baseline (Gabor et al. 1998; paper section 3.1.2; SPEC section 6): a coverage set of
+TLO policies learned at uniform preferences.
+
+``tlo_preferences`` preferences drawn uniformly from the simplex share the training budget
+equally; at each, vector Q-learning acts and bootstraps with TLO's thresholded lexicographic
+order (``learners.tlo``), starting from a zero table. Every policy joins the coverage set with
+its vector value measured by greedy TLO rollouts; at a test preference the method starts from
+the policy with the highest ``w . value`` (SPEC 7).
+
+Decision: SPEC 6 fixes no acceptance threshold for TLO, so every learned policy is kept (a
+dominated one is never picked at test time, so keeping it changes no result).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+import chex
+
+from immorl_jax.baselines import coverage_set
+from immorl_jax.envs.base import GridEnv
+from immorl_jax.explorers.preferences import uniform_preference
+from immorl_jax.learners import nonstationary, sql
+from immorl_jax.learners import tlo as tlo_learner
+
+
+@struct.dataclass
+class TLORecords:
+    """One row per training preference (leading axis: ``tlo_preferences``)."""
+
+    weight: chex.Array  # (P, M) the training preference
+    value: chex.Array  # (P, M) its policy's vector value (greedy TLO rollouts)
+    scalar_return: chex.Array  # (P,) mean scalarized return of its training episodes
+    moved: chex.Array  # (P,) int32 objects moved during its episodes
+
+
+def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, static):
+    """TLO training, one seed, traced. Returns ``(cs, params, records)``."""
+    n_pref = static.tlo_preferences
+    per = static.n_episodes // n_pref
+    evaluator = sql.make_rollout(env, static.eval_episodes)
+    q0 = sql.zero_q(env, "vector")
+    k_prefs, k_loop = jax.random.split(key)
+    weights = jax.vmap(lambda k: uniform_preference(k, env.n_objectives))(jax.random.split(k_prefs, n_pref))
+
+    def one(params, i):
+        k_sql, k_eval = jax.random.split(jax.random.fold_in(k_loop, i))
+        pref = tlo_learner.preference(weights[i], env.objective_bounds)
+        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
+        value = coverage_set.policy_value(evaluator, k_eval, params, q, pref)
+        return params, (q, TLORecords(weights[i], value, jnp.mean(stats.scalar_return), moved))
+
+    params, (qs, records) = jax.lax.scan(one, params, jnp.arange(n_pref))
+    cs = coverage_set.CoverageSet(q=qs, value=records.value, weight=weights, mask=jnp.ones((n_pref,), bool))
+    return cs, params, records
