@@ -123,16 +123,18 @@ class IMMORLConfig:
             validation.check_positive_int(name, getattr(self, name))
         if not isinstance(self.ols_warm_start, (bool, np.bool_)):
             raise ValueError(f"ols_warm_start must be True or False, got {self.ols_warm_start!r}")
-        for name in ("episodes_per_weight", "tlo_preferences"):  # OLS weights, TLO preferences
-            if self.n_episodes % getattr(self, name):
-                raise ValueError(
-                    f"n_episodes ({self.n_episodes}) must be a multiple of {name} "
-                    f"({getattr(self, name)}), so the training budget splits evenly"
-                )
         if self.n_episodes % self.episodes_per_proposal:
             raise ValueError(
                 f"n_episodes ({self.n_episodes}) must be a multiple of episodes_per_proposal "
                 f"({self.episodes_per_proposal})"
+            )
+        # Checked for the method that splits its budget so, so that a short IM-MORL run is
+        # not refused for an OLS setting it does not use.
+        split = {"ols": "episodes_per_weight", "tlo": "tlo_preferences"}.get(self.method)
+        if split and self.n_episodes % getattr(self, split):
+            raise ValueError(
+                f"n_episodes ({self.n_episodes}) must be a multiple of {split} "
+                f"({getattr(self, split)}) for method={self.method!r}, so the training budget splits evenly"
             )
         if self.warmup_proposals >= self.n_proposals:
             raise ValueError(

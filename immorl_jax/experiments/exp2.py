@@ -19,6 +19,7 @@ written after each (env, condition), so an interrupted run keeps the finished on
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import itertools
 import json
@@ -217,8 +218,18 @@ def main(argv=None) -> int:
     p.add_argument("--key", type=int, default=0, help="master PRNG seed (default: 0)")
     p.add_argument("--episodes", type=int, default=None, help="training episodes per run (default: 2500)")
     p.add_argument("--out", default=None, help="JSON file for the results, rewritten after each (env, condition)")
+    p.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
+                   help="IMMORLConfig overrides, e.g. --set test_preferences=5 ols_epsilon=0.1")
     args = p.parse_args(argv)
     overrides = {} if args.episodes is None else {"n_episodes": args.episodes}
+    for item in args.set:
+        field, sep, text = item.partition("=")
+        if not sep:
+            p.error(f"--set: expected FIELD=VALUE, got {item!r}")
+        try:
+            overrides[field] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            overrides[field] = text  # a name such as layout=random
     done = []
     try:
         for name in args.envs:

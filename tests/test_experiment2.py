@@ -1,0 +1,227 @@
+"""Experiment 2's protocol (SPEC 7): every method's train + test program, the shared test
+preferences and layouts, the non-stationary moves, compile-once, the metrics, bad input.
+
+Small budgets keep it fast; the protocol's structure (who meets which preference, when objects
+move) does not depend on the budget. Expected counts are worked out by hand from the config in
+each test.
+"""
+
+import json
+import math
+
+import immorl_jax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from immorl_jax import _platform
+from immorl_jax.envs.layouts import relocate
+from immorl_jax.experiments import config as C
+from immorl_jax.experiments import exp2, methods, protocol
+from immorl_jax.learners import nonstationary
+
+SMALL = dict(
+    n_episodes=200, episodes_per_proposal=25, warmup_proposals=2, predictor_fit_steps=20,
+    predictor_steps_per_sample=2, explorer_updates_per_proposal=2, explorer_batch_size=4,
+    episodes_per_weight=50, tlo_preferences=4, test_preferences=3, test_episodes_per_preference=100,
+    eval_episodes=2,
+)
+METHODS = ("ols", "tlo", "im-morl")
+N_SEEDS = 3
+
+
+@pytest.fixture(scope="module")
+def dst_runs():
+    """Every method x condition on DST, 3 seeds, counting how often each program is traced."""
+    env, params = immorl_jax.make("dst")
+    keys = jax.random.split(jax.random.key(7), N_SEEDS)
+    traces = {m: 0 for m in METHODS}
+    real = methods.run_method
+
+    def counting(key, env_, params_, numbers, static):
+        traces[static.method] += 1
+        return real(key, env_, params_, numbers, static)
+
+    out = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(methods, "run_method", counting)
+        methods._program.cache_clear()
+        for m in METHODS:
+            for cond in C.CONDITIONS:
+                cfg = C.preset("default", method=m, condition=cond, **SMALL)
+                out[m, cond] = jax.tree_util.tree_map(np.asarray, methods.run_seeds(keys, env, params, cfg))
+    methods._program.cache_clear()  # later calls trace the real function again
+    return env, params, keys, out, traces
+
+
+def test_one_compilation_per_method_serves_both_conditions(dst_runs):
+    *_, traces = dst_runs
+    assert traces == {m: 1 for m in METHODS}
+
+
+def test_every_method_meets_the_same_test_preferences(dst_runs):
+    env, _, keys, out, _ = dst_runs
+    with _platform.rng_mode():  # the random streams every compiled program uses
+        want = np.stack([np.asarray(protocol.test_preferences(k, SMALL["test_preferences"], 2)) for k in keys])
+    np.testing.assert_allclose(want.sum(-1), 1.0, rtol=1e-6)
+    assert not np.allclose(want[0], want[1])  # runs differ
+    for run in out.values():
+        np.testing.assert_array_equal(run.test.preference, want)
+
+
+def test_non_stationary_runs_move_a_quarter_of_the_objects_every_100_episodes(dst_runs):
+    # DST has 10 treasures: ceil(0.25 * 10) = 3 move. Training is episodes 0-199, the test
+    # phase 200-499 (3 preferences x 100). Moves come before episodes 100, 200, 300, 400:
+    # one in training (IM-MORL's proposal 4 = episodes 100-124; OLS's call 2 = 100-149;
+    # TLO's preference 2 = 100-149), one before each test preference.
+    _, _, _, out, _ = dst_runs
+    n_move = math.ceil(0.25 * 10)
+    for m in METHODS:
+        moving, still = out[m, "non-stationary"], out[m, "stationary"]
+        np.testing.assert_array_equal(moving.test.moved, np.full((N_SEEDS, 3), n_move))
+        np.testing.assert_array_equal(still.test.moved, 0)
+        train_moved = moving.train.moved if m != "ols" else moving.train.info
+        expected = np.zeros(train_moved.shape[1], int)
+        expected[4 if m == "im-morl" else 2] = n_move
+        np.testing.assert_array_equal(train_moved, np.broadcast_to(expected, train_moved.shape))
+        still_moved = still.train.moved if m != "ols" else still.train.info
+        np.testing.assert_array_equal(still_moved, 0)
+
+
+def test_the_moves_counted_from_the_layouts_themselves():
+    # Independent of the `moved` counter: compare object positions before and after each
+    # possible move point of a 500-episode clock.
+    env, params = immorl_jax.make("sar")
+    # SAR's objects: 4 victims, 10 fires, 10 obstacles = 24; ceil(0.25 * 24) = 6 move.
+    assert params.obj_pos.shape[0] == 24
+    cfg = C.IMMORLConfig()
+    move = jax.jit(lambda clk, p, e: nonstationary._maybe_move(env, clk, p, e)[0])
+    with _platform.rng_mode():  # the random streams every compiled program uses
+        for flag, per_move in ((1.0, 6), (0.0, 0)):
+            clk = nonstationary.clock(jax.random.key(3), flag, cfg)
+            p = params
+            for e in range(0, 500, 50):
+                new = move(clk, p, jnp.int32(e))
+                changed = int(np.sum(np.any(np.asarray(new.obj_pos) != np.asarray(p.obj_pos), axis=1)))
+                assert changed == (per_move if e % 100 == 0 and e > 0 else 0), (flag, e)
+                p = new
+        # The move is the layouts module's relocate, drawn from the run's move stream.
+        clk = nonstationary.clock(jax.random.key(3), 1.0, cfg)
+        direct = relocate(env, jax.random.fold_in(clk.move_key, 1), params, 0.25)
+        np.testing.assert_array_equal(move(clk, params, jnp.int32(100)).obj_pos, direct.obj_pos)
+
+
+def test_baselines_start_each_test_preference_from_their_best_policy(dst_runs):
+    _, _, _, out, _ = dst_runs
+    for m in ("ols", "tlo"):
+        for cond in C.CONDITIONS:
+            run = out[m, cond]
+            scores = np.einsum("skm,stm->stk", run.held.value, run.test.preference)
+            scores = np.where(run.held.mask[:, None, :], scores, -np.inf)
+            np.testing.assert_array_equal(run.test.source, scores.argmax(-1))
+
+
+def test_im_morl_bootstraps_test_preferences_from_its_bank(dst_runs):
+    _, _, _, out, _ = dst_runs
+    run = out["im-morl", "stationary"]
+    assert np.all(run.test.source >= 0)  # the bank is never empty after training
+    assert np.all(run.held.occupied.sum(-1) >= 1)
+
+
+def test_ols_starts_with_the_extrema_and_tlo_keeps_every_policy(dst_runs):
+    _, _, _, out, _ = dst_runs
+    ols_rec = out["ols", "stationary"].train
+    np.testing.assert_array_equal(ols_rec.weight[:, 0], np.broadcast_to([1.0, 0.0], (N_SEEDS, 2)))
+    np.testing.assert_array_equal(ols_rec.weight[:, 1], np.broadcast_to([0.0, 1.0], (N_SEEDS, 2)))
+    assert np.all(ols_rec.added[:, 0])  # the first policy always improves an empty set
+    tlo_run = out["tlo", "stationary"]
+    assert tlo_run.held.mask.shape == (N_SEEDS, SMALL["tlo_preferences"]) and tlo_run.held.mask.all()
+
+
+def test_seeds_differ_and_every_metric_is_finite(dst_runs):
+    env, _, _, out, _ = dst_runs
+    for (m, cond), run in out.items():
+        r = run.test.scalar_return
+        assert r.shape == (N_SEEDS, 3, 100)
+        assert not all(np.array_equal(r[0], r[i]) for i in range(1, N_SEEDS)), (m, cond)
+        scores = exp2.score(run.test, env.objective_bounds, 2)
+        for name in exp2.METRICS:
+            assert scores[name].shape == (N_SEEDS,) and np.all(np.isfinite(scores[name])), (m, cond, name)
+        assert np.all((scores["hypervolume"] >= 0) & (scores["hypervolume"] <= 1))
+        # sum of medians recomputed by hand from the raw returns
+        np.testing.assert_allclose(scores["sum_of_medians"], [sum(np.median(x) for x in s) for s in r])
+
+
+def test_experiment2_returns_the_documented_structure(dst_runs):
+    res = exp2.experiment2("dst", "non-stationary", seeds=N_SEEDS, key=7, **SMALL)
+    for m in METHODS:
+        for name in exp2.METRICS:
+            assert len(res[m][name]) == N_SEEDS and all(isinstance(x, float) for x in res[m][name])
+            assert res[m]["mean"][name] == pytest.approx(np.mean(res[m][name]))
+        assert np.shape(res[m]["per_preference_median"]) == (N_SEEDS, 3)
+    # the same program as the fixture's (cached): the same numbers
+    _, _, _, out, _ = dst_runs
+    np.testing.assert_array_equal(res["ols"]["records"].test.scalar_return, out["ols", "non-stationary"].test.scalar_return)
+    assert set(res["p_values"]) == set(exp2.METRICS)
+    for ps in res["p_values"].values():
+        assert set(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}
+        assert all(0.0 <= p <= 1.0 for p in ps.values())
+    assert res["paper"]["sum_of_medians"] == {"ols": 314.2, "tlo": 295.6, "im-morl": 444.8}  # SPEC 8, Table 7
+    assert "Table 7" in exp2.format_tables([res]) and "Table 8" in exp2.format_tables([res])
+
+
+def test_ols_on_three_objectives():
+    env, params = immorl_jax.make("sar")
+    cfg = C.preset("default", method="ols", condition="stationary", **SMALL)
+    run = jax.tree_util.tree_map(np.asarray, methods.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg))
+    np.testing.assert_array_equal(run.train.weight[0, :3], np.eye(3))
+    assert np.all(run.held.mask.sum(-1) >= 1)
+    assert np.all(np.isfinite(run.test.vector_return))
+
+
+@pytest.mark.parametrize("field, value", [
+    ("ols_epsilon", -0.1), ("epsilon", -0.1), ("condition", "dynamic"), ("method", "nsga2"),
+    ("relocate_fraction", 0.0), ("relocate_every", 0), ("test_preferences", 0),
+    ("episodes_per_weight", 300), ("tlo_preferences", 3),
+])
+def test_bad_config_names_the_field(field, value):
+    method = {"episodes_per_weight": "ols", "tlo_preferences": "tlo"}.get(field, "im-morl")
+    kwargs = {"method": method, field: value}
+    with pytest.raises(ValueError, match=field):
+        C.IMMORLConfig(**kwargs)
+
+
+def test_a_coverage_set_smaller_than_the_objectives_is_refused():
+    env, params = immorl_jax.make("sar")
+    cfg = C.IMMORLConfig(method="ols", coverage_set_size=2)
+    with pytest.raises(ValueError, match="coverage_set_size"):
+        methods.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(condition="dynamic"), "condition"), (dict(methods=("ols", "moead")), "method"),
+    (dict(seeds=1), "seeds"), (dict(ols_epsilon=-1.0), "ols_epsilon"), (dict(bogus=1), "bogus"),
+])
+def test_experiment2_bad_input_names_the_field(kwargs, field):
+    args = {"condition": "stationary", **kwargs}
+    with pytest.raises(ValueError, match=field):
+        exp2.experiment2("dst", args.pop("condition"), **args)
+
+
+def test_training_run_refuses_the_baselines():
+    env, params = immorl_jax.make("dst")
+    with pytest.raises(ValueError, match="method"):
+        immorl_jax.experiments.run(jax.random.key(0), env, params, C.IMMORLConfig(method="ols"))
+
+
+def test_cli_writes_each_finished_env_and_condition(tmp_path, dst_runs):
+    out = tmp_path / "e2.json"
+    sets = [f"{k}={v}" for k, v in SMALL.items()]
+    rc = exp2.main(["--envs", "dst", "--conditions", "stationary", "non-stationary", "--seeds", "3",
+                    "--key", "7", "--out", str(out), "--set", *sets])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert [(d["env"], d["condition"]) for d in data] == [("dst", "stationary"), ("dst", "non-stationary")]
+    assert len(data[1]["im-morl"]["sum_of_medians"]) == 3
+    assert exp2.main(["--envs", "dst", "--set", "no_such_field=1"]) == 2
