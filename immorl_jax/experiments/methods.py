@@ -28,7 +28,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from immorl_jax import parallel
+from immorl_jax import _platform, parallel
 from immorl_jax.baselines import coverage_set, ols, tlo
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.envs.layouts import initial_layout
@@ -108,6 +108,22 @@ def check(env: GridEnv, config: IMMORLConfig):
             f"solver calls, fewer than the {m} one-hot weights OLS must solve first; "
             "lower episodes_per_weight"
         )
+
+
+@functools.partial(jax.jit, static_argnames=("env", "static"))
+def _run_jit(key, env, params, numbers, static):
+    return run_method(key, env, params, numbers, static)
+
+
+def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> MethodRun:
+    """One seed of ``config.method`` (training then test), compiled once per (env, static config).
+
+    The same numbers as that seed's row of ``run_seeds``; for a batch of seeds use
+    ``run_seeds``, which is one program for all of them.
+    """
+    check(env, config)
+    with _platform.rng_mode():  # the same random streams as run_seeds
+        return _run_jit(key, env, params, training._as_numbers(config), config.static)
 
 
 @functools.lru_cache(maxsize=None)
