@@ -183,7 +183,8 @@ def test_ols_on_three_objectives():
 @pytest.mark.parametrize("field, value", [
     ("ols_epsilon", -0.1), ("epsilon", -0.1), ("condition", "dynamic"), ("method", "nsga2"),
     ("relocate_fraction", 0.0), ("relocate_every", 0), ("test_preferences", 0),
-    ("episodes_per_weight", 300), ("tlo_preferences", 3),
+    ("episodes_per_weight", 300), ("tlo_preferences", 3), ("q_init", "pessimistic"),
+    ("ols_warm_start", "yes"), ("coverage_set_size", 0),
 ])
 def test_bad_config_names_the_field(field, value):
     method = {"episodes_per_weight": "ols", "tlo_preferences": "tlo"}.get(field, "im-morl")

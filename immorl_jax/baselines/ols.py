@@ -292,7 +292,9 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
 
     def solve(k, it, w, cs, params):
         k_sql, k_eval = jax.random.split(k)
-        q0 = coverage_set.best(cs, w)[0] if static.ols_warm_start else jnp.zeros(q_shape, jnp.float32)
+        fresh = sql.initial_q(env, static.q_kind, w, static.q_init)
+        q0, slot = coverage_set.best(cs, w)
+        q0 = jnp.where(slot >= 0, q0, fresh) if static.ols_warm_start else fresh
         params, q, _, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
         return q, coverage_set.policy_value(evaluator, k_eval, params, q, w), params, moved
 

@@ -3,7 +3,7 @@ TLO policies learned at uniform preferences.
 
 ``tlo_preferences`` preferences drawn uniformly from the simplex share the training budget
 equally; at each, vector Q-learning acts and bootstraps with TLO's thresholded lexicographic
-order (``learners.tlo``), starting from a zero table. Every policy joins the coverage set with
+order (``learners.tlo``), starting from a fresh table (``q_init``: zeros, or optimistic). Every policy joins the coverage set with
 its vector value measured by greedy TLO rollouts; at a test preference the method starts from
 the policy with the highest ``w . value`` (SPEC 7).
 
@@ -41,13 +41,13 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     n_pref = static.tlo_preferences
     per = static.n_episodes // n_pref
     evaluator = sql.make_rollout(env, static.eval_episodes)
-    q0 = sql.zero_q(env, "vector")
     k_prefs, k_loop = jax.random.split(key)
     weights = jax.vmap(lambda k: uniform_preference(k, env.n_objectives))(jax.random.split(k_prefs, n_pref))
 
     def one(params, i):
         k_sql, k_eval = jax.random.split(jax.random.fold_in(k_loop, i))
         pref = tlo_learner.preference(weights[i], env.objective_bounds)
+        q0 = sql.initial_q(env, "vector", weights[i], static.q_init)
         params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
         value = coverage_set.policy_value(evaluator, k_eval, params, q, pref)
         return params, (q, TLORecords(weights[i], value, jnp.mean(stats.scalar_return), moved))

@@ -24,7 +24,7 @@ from flax import struct
 from immorl_jax import validation
 from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
 from immorl_jax.explorers.predictor import LOSSES
-from immorl_jax.learners.sql import Q_KINDS
+from immorl_jax.learners.sql import Q_INITS, Q_KINDS
 
 METHODS = ("im-morl", "rm-morl", "ols", "tlo")
 LAYOUTS = ("canonical", "random")
@@ -71,6 +71,7 @@ class IMMORLConfig:
     epsilon: float = 0.1
     gamma: float = 0.99
     q_kind: str = "scalar"
+    q_init: str = "zeros"  # a fresh table's entries: "zeros" or "optimistic" (sql.initial_q)
     # RFPB (Algorithm 2, Eq. 4)
     robustness: str = "mean/std"
     # Reward predictor (Table 2)
@@ -104,7 +105,9 @@ class IMMORLConfig:
     episodes_per_weight: int = 250  # S-QL episodes per popped corner weight
     coverage_set_size: int = 10  # the fixed capacity of the coverage set (>= objectives)
     ols_epsilon: float = 0.01  # a policy joins the set if it improves its weight's value by more
-    ols_warm_start: bool = True  # S-QL at a corner starts from the set's best policy there
+    # S-QL at a corner starts from a fresh table (Roijers et al. 2014), or from the set's best
+    # policy there (reuse; a scalar table learned for another weight is a poor start)
+    ols_warm_start: bool = False
     # TLO (Gabor et al. 1998; SPEC 6)
     tlo_preferences: int = 10  # uniform preferences sharing the training budget
 
@@ -112,6 +115,7 @@ class IMMORLConfig:
         validation.check_choice("method", self.method, METHODS)
         validation.check_choice("layout", self.layout, LAYOUTS)
         validation.check_choice("q_kind", self.q_kind, Q_KINDS)
+        validation.check_choice("q_init", self.q_init, Q_INITS)
         validation.check_choice("robustness", self.robustness, ROBUSTNESS_METRICS)
         validation.check_choice("predictor_loss", self.predictor_loss, LOSSES)
         validation.check_choice("intrinsic_samples", self.intrinsic_samples, INTRINSIC_SAMPLES)

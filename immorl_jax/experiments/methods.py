@@ -59,7 +59,8 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static
         cfg = rfpb_bank.RFPB(env.n_objectives, robustness=static.robustness)
 
         def start(bank, w):
-            return rfpb_bank.bootstrap(cfg, bank, w)
+            q, source = rfpb_bank.bootstrap(cfg, bank, w)
+            return jnp.where(source >= 0, q, sql.initial_q(env, static.q_kind, w, static.q_init)), source
 
         def finish(bank, w, q, returns):
             beta = rfpb_bank.robustness(returns, jnp.ones_like(returns, bool), static.robustness)
@@ -75,8 +76,11 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static
         else:
             held, after, train_rec = tlo.train(k_method, env, clk, layout, hp, static)
 
+        kind = "vector" if static.method == "tlo" else static.q_kind
+
         def start(cs, w):
-            return coverage_set.best(cs, w)
+            q, slot = coverage_set.best(cs, w)
+            return jnp.where(slot >= 0, q, sql.initial_q(env, kind, w, static.q_init)), slot
 
         def finish(cs, w, q, returns):
             return cs  # OLS and TLO do not revise their set at test time

@@ -153,6 +153,7 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
 
         # 2-4. RFPB bootstrap, S-QL, commit
         q_init, source = rfpb_bank.bootstrap(bank_cfg, state.bank, w)
+        q_init = jnp.where(source >= 0, q_init, sql.initial_q(env, static.q_kind, w, static.q_init))
         params, q, stats, moved = nonstationary.segment(
             env, clk, k_sql, state.params, w, q_init, sql_hp, p * n_per, n_per
         )

@@ -39,6 +39,7 @@ from immorl_jax.envs.base import N_ACTIONS, GridEnv
 
 BLOCK = 32
 Q_KINDS = ("scalar", "vector")
+Q_INITS = ("zeros", "optimistic")
 
 
 @struct.dataclass
@@ -66,6 +67,22 @@ def zero_q(env: GridEnv, q_kind: str = "scalar") -> chex.Array:
     """The arbitrary initial Q of Algorithm 1, line 2: zeros of the right shape."""
     shape = (env.n_states, N_ACTIONS) + ((env.n_objectives,) if q_kind == "vector" else ())
     return jnp.zeros(shape, jnp.float32)
+
+
+def initial_q(env: GridEnv, q_kind: str, w, mode: str = "zeros") -> chex.Array:
+    """The "arbitrary" initial Q of Algorithm 1 for preference ``w``.
+
+    ``"zeros"`` (SPEC 3's default), or ``"optimistic"``: every entry at the best return the
+    env's objective bounds allow, ``w . hi`` for a scalar table and ``hi`` per objective for a
+    vector one. Optimism makes epsilon-greedy S-QL try every action until its value is
+    learned, where from zeros it settles on the first reward it meets (DST: the nearest
+    treasure at every preference).
+    """
+    q = zero_q(env, q_kind)
+    if mode == "zeros":
+        return q
+    hi = jnp.asarray(env.objective_bounds[1], jnp.float32)
+    return q + (hi if q_kind == "vector" else jnp.dot(weights_of(w), hi))
 
 
 def action_values(q_s: chex.Array, w: chex.Array) -> chex.Array:
