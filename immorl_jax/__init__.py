@@ -3,8 +3,9 @@
 ``immorl_jax.make(name)`` builds a grid world; ``immorl_jax.learners`` holds scalarized
 Q-learning (paper Algorithm 1), ``immorl_jax.rfpb`` the region bank (Algorithm 2),
 ``immorl_jax.explorers`` the predictor and DDPG (section 4.2), ``immorl_jax.experiments`` the
-IM-MORL / RM-MORL run and Experiment 1 (``immorl_jax.experiments.experiment1``),
-``immorl_jax.metrics`` the paper's metrics. Subpackages load on first use.
+IM-MORL / RM-MORL run, the test protocol, Experiment 1 (``immorl_jax.experiments.experiment1``)
+and Experiment 2 (``immorl_jax.experiments.experiment2``), ``immorl_jax.baselines`` OLS and
+TLO, ``immorl_jax.metrics`` the paper's metrics. Subpackages load on first use.
 """
 
 import importlib

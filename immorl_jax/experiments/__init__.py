@@ -1,13 +1,27 @@
 """The paper's protocols (section 5.1): configs and presets, the IM/RM training run, the test
-phase, Experiment 1 (Table 4) and Experiment 2 (Tables 5-8)."""
+phase, Experiment 1 (Table 4) and Experiment 2 (Tables 5-8).
+
+The experiment functions load on first use, so that ``python -m immorl_jax.experiments.exp2``
+does not import its own module twice.
+"""
+
+import importlib
 
 from immorl_jax.experiments.config import CONDITIONS, IMMORLConfig, METHODS, PRESETS, preset
 from immorl_jax.experiments.training import ProposalRecords, RunState, run, run_seeds
-from immorl_jax.experiments.exp1 import PAPER_TABLE_4, experiment1, format_table
-from immorl_jax.experiments.exp2 import PAPER_TABLES, experiment2, format_tables
+
+_LAZY = {
+    "experiment1": "exp1", "format_table": "exp1", "PAPER_TABLE_4": "exp1",
+    "experiment2": "exp2", "format_tables": "exp2", "PAPER_TABLES": "exp2",
+}
 
 __all__ = [
-    "CONDITIONS", "IMMORLConfig", "METHODS", "PAPER_TABLES", "PAPER_TABLE_4", "PRESETS",
-    "ProposalRecords", "RunState", "experiment1", "experiment2", "format_table", "format_tables",
-    "preset", "run", "run_seeds",
+    "CONDITIONS", "IMMORLConfig", "METHODS", "PRESETS", "ProposalRecords", "RunState", "preset",
+    "run", "run_seeds", *_LAZY,
 ]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"immorl_jax.experiments.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'immorl_jax.experiments' has no attribute {name!r}")

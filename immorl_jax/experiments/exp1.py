@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
 import sys
 import time
 from typing import Dict, Sequence
@@ -27,6 +25,7 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, metrics, validation
+from immorl_jax.experiments.results import write_json
 from immorl_jax.experiments.config import FIELDS, preset
 from immorl_jax.experiments.training import TRAINING_METHODS as METHODS, run_seeds
 
@@ -115,14 +114,6 @@ def _summary(result: dict) -> dict:
     return out
 
 
-def _write_json(path: str, payload) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(payload, f, indent=1)
-    os.replace(tmp, path)  # atomic: an interrupted write never leaves a broken file
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m immorl_jax.experiments.exp1",
@@ -143,7 +134,7 @@ def main(argv=None) -> int:
             print(f"{name}: IM-MORL {r['im-morl']['mean']:.1f} % ({r['im-morl']['seconds']:.1f} s), "
                   f"RM-MORL {r['rm-morl']['mean']:.1f} % ({r['rm-morl']['seconds']:.1f} s)", flush=True)
             if args.out:
-                _write_json(args.out, [_summary(x) for x in done])
+                write_json(args.out, [_summary(x) for x in done])
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

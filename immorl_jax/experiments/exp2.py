@@ -22,8 +22,6 @@ import argparse
 import ast
 import dataclasses
 import itertools
-import json
-import os
 import sys
 import time
 from typing import Dict, Sequence
@@ -33,6 +31,7 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, metrics, validation
+from immorl_jax.experiments.results import write_json
 from immorl_jax.experiments.config import CONDITIONS, FIELDS, METHODS as ALL_METHODS, preset
 from immorl_jax.experiments.methods import run_seeds
 
@@ -166,6 +165,11 @@ def experiment2(
     return result
 
 
+def _decimals(*xs: float) -> int:
+    big = max(abs(x) for x in xs if np.isfinite(x)) if any(np.isfinite(x) for x in xs) else 0.0
+    return 0 if big >= 100 else 1 if big >= 10 else 2 if big >= 0.1 else 3
+
+
 def format_tables(results: Sequence[dict]) -> str:
     """Tables 5-8 for ``results`` (``experiment2`` dicts), ours (mean +- std) beside the paper's."""
     blocks = []
@@ -179,9 +183,13 @@ def format_tables(results: Sequence[dict]) -> str:
             "".join(f" {m.upper() + ' (paper)':>16}" for m in METHODS) + f" {'p IM vs OLS':>12} {'p IM vs TLO':>12}"
         lines = [title, head, "-" * len(head)]
         for r in rows:
-            ours = "".join(f" {r[m]['mean'][metric]:>11.3g} +- {r[m]['std'][metric]:<5.2g}" for m in methods)
+            ours = ""
+            for m in methods:
+                mean, std = r[m]["mean"][metric], r[m]["std"][metric]
+                d = _decimals(mean)
+                ours += f" {f'{mean:.{d}f} +- {std:.{d}f}':>20}"
             paper = r["paper"].get(metric) or {}
-            theirs = "".join(f" {paper.get(m, float('nan')):>16.3g}" for m in METHODS)
+            theirs = "".join(f" {paper.get(m, float('nan')):>16.4g}" for m in METHODS)
             ps = r["p_values"][metric]
             pv = "".join(f" {ps.get(k, float('nan')):>12.2g}" for k in ("ols vs im-morl", "tlo vs im-morl"))
             lines.append(f"{r['env']:<5}{ours}{theirs}{pv}")
@@ -196,14 +204,6 @@ def _summary(result: dict) -> dict:
         if m in result:
             out[m] = {k: v for k, v in result[m].items() if k != "records"}
     return out
-
-
-def _write_json(path: str, payload) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(payload, f, indent=1)
-    os.replace(tmp, path)  # atomic: an interrupted write never leaves a broken file
 
 
 def main(argv=None) -> int:
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
                     f"{m} {r[m]['mean']['sum_of_medians']:.1f} / {r[m]['mean']['hypervolume']:.2f} "
                     f"({r[m]['seconds']:.1f} s)" for m in args.methods), flush=True)
                 if args.out:
-                    _write_json(args.out, [_summary(x) for x in done])
+                    write_json(args.out, [_summary(x) for x in done])
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

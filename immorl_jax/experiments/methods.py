@@ -146,12 +146,4 @@ def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"
 
 def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:
     """``run_method`` for every key of ``keys`` (typed, 1-D) in one compiled program."""
-    if not (jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and jnp.ndim(keys) == 1):
-        raise ValueError(
-            "keys must be a 1-D array of typed PRNG keys, one per seed "
-            "(e.g. jax.random.split(jax.random.key(0), 15))"
-        )
-    n = keys.shape[0]
-    fn = program(env, config, devices)
-    lead = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
-    return fn(keys, jax.tree_util.tree_map(lead, params), jax.tree_util.tree_map(lead, training._as_numbers(config)))
+    return training.call_seeds(program(env, config, devices), keys, params, config)

@@ -279,12 +279,17 @@ def run_seeds(
     Returns:
         ``(state, records)`` with a leading seed axis.
     """
+    return call_seeds(program(env, config, devices), keys, params, config)
+
+
+def call_seeds(fn, keys, params, config: IMMORLConfig):
+    """Calls a batch program ``fn(keys, params, numbers)`` (``program``, ``methods.program``)
+    with ``params`` and ``config``'s traced numbers broadcast to one row per key."""
     if not (jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and jnp.ndim(keys) == 1):
         raise ValueError(
             "keys must be a 1-D array of typed PRNG keys, one per seed "
             "(e.g. jax.random.split(jax.random.key(0), 15))"
         )
     n = keys.shape[0]
-    fn = program(env, config, devices)
     lead = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
     return fn(keys, jax.tree_util.tree_map(lead, params), jax.tree_util.tree_map(lead, _as_numbers(config)))
