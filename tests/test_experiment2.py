@@ -163,6 +163,7 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
     # the same program as the fixture's (cached): the same numbers
     _, _, _, out, _ = dst_runs
     np.testing.assert_array_equal(res["ols"]["records"].test.scalar_return, out["ols", "non-stationary"].test.scalar_return)
+    assert all(2 <= c <= 4 for c in res["ols"]["solver_calls"])  # 200 / 50 calls, the 2 extrema first
     assert set(res["p_values"]) == set(exp2.METRICS)
     for ps in res["p_values"].values():
         assert set(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}
@@ -226,3 +227,16 @@ def test_cli_writes_each_finished_env_and_condition(tmp_path, dst_runs):
     assert [(d["env"], d["condition"]) for d in data] == [("dst", "stationary"), ("dst", "non-stationary")]
     assert len(data[1]["im-morl"]["sum_of_medians"]) == 3
     assert exp2.main(["--envs", "dst", "--set", "no_such_field=1"]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", C.CONDITIONS)
+def test_full_size_experiment2_on_rg(condition):
+    # The paper's budget: 15 runs x (2,500 training + 10 x 250 test episodes).
+    res = exp2.experiment2("rg", condition, seeds=15, key=0)
+    for m in METHODS:
+        for name in exp2.METRICS:
+            assert len(res[m][name]) == 15 and np.all(np.isfinite(res[m][name]))
+        assert np.shape(res[m]["per_preference_median"]) == (15, 10)
+        assert np.all((np.asarray(res[m]["hypervolume"]) >= 0) & (np.asarray(res[m]["hypervolume"]) <= 1))
+    assert all(2 <= c <= 10 for c in res["ols"]["solver_calls"])  # at least the two extrema

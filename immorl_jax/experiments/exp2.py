@@ -119,7 +119,9 @@ def experiment2(
         ``hypervolume``, ``expected_utility`` (lists of per-run floats), ``mean`` and ``std``
         (``{metric: float}``, std with ddof 1), ``per_preference_median`` ((seeds, T) list;
         Figures 11 and 13), ``records`` (the raw ``MethodRun`` as numpy arrays) and
-        ``seconds`` (wall time, compilation included).
+        ``seconds`` (wall time, compilation included); for OLS also ``solver_calls`` (per run,
+        how many of its ``n_episodes / episodes_per_weight`` calls it made before its queue
+        emptied).
     """
     validation.check_choice("condition", condition, CONDITIONS)
     seeds = validation.check_positive_int("seeds", seeds)
@@ -150,6 +152,8 @@ def experiment2(
         entry["mean"] = {m: float(np.mean(scores[m])) for m in METRICS}
         entry["std"] = {m: float(np.std(scores[m], ddof=1)) for m in METRICS}
         entry["per_preference_median"] = scores["per_preference_median"].tolist()
+        if method == "ols":  # OLS stops when its queue empties: how much of the budget it used
+            entry["solver_calls"] = out.train.active.sum(axis=-1).tolist()
         entry["records"] = out
         entry["seconds"] = seconds
         result[method] = entry
