@@ -240,3 +240,15 @@ def test_full_size_experiment2_on_rg(condition):
         assert np.shape(res[m]["per_preference_median"]) == (15, 10)
         assert np.all((np.asarray(res[m]["hypervolume"]) >= 0) & (np.asarray(res[m]["hypervolume"]) <= 1))
     assert all(2 <= c <= 10 for c in res["ols"]["solver_calls"])  # at least the two extrema
+
+
+@pytest.mark.parametrize("method", ["ols", "im-morl"])
+def test_one_seed_run_equals_its_row_of_the_batch(dst_runs, method):
+    # The seed loop the benchmark times (methods.run) computes what the batch computes.
+    env, params, keys, out, _ = dst_runs
+    cfg = C.preset("default", method=method, condition="non-stationary", **SMALL)
+    one = jax.tree_util.tree_map(np.asarray, methods.run(keys[1], env, params, cfg))
+    batch = out[method, "non-stationary"]
+    np.testing.assert_array_equal(one.test.preference, batch.test.preference[1])
+    np.testing.assert_allclose(one.test.scalar_return, batch.test.scalar_return[1], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(one.test.moved, batch.test.moved[1])
