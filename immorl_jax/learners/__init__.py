@@ -1,4 +1,5 @@
-"""Tabular learners: scalarized Q-learning (paper Algorithm 1) and greedy evaluation."""
+"""Tabular learners: scalarized Q-learning (paper Algorithm 1) and greedy evaluation
+(``sql``), TLO's action choice (``tlo``), S-QL while objects move (``nonstationary``)."""
 
 from immorl_jax.learners.sql import (
     EpisodeStats,
@@ -7,8 +8,9 @@ from immorl_jax.learners.sql import (
     SQLHyperparams,
     evaluate,
     greedy_action,
+    initial_q,
     train,
     zero_q,
 )
 
-__all__ = ["EpisodeStats", "evaluate_batch", "train_batch", "SQLHyperparams", "evaluate", "greedy_action", "train", "zero_q"]
+__all__ = ["EpisodeStats", "evaluate_batch", "train_batch", "SQLHyperparams", "evaluate", "greedy_action", "initial_q", "train", "zero_q"]
