@@ -1,5 +1,5 @@
-"""The IM-MORL / RM-MORL training config and its presets (paper sections 4-5.1; SPEC sections 5
-and 7).
+"""The run config and its presets (paper sections 4-5.1; SPEC sections 3-7): IM-MORL / RM-MORL
+training, the OLS and TLO baselines, Experiment 2's test protocol and its two conditions.
 
 ``IMMORLConfig`` is a frozen dataclass of every setting a run has; an ablation is a changed
 field (``config.replace(warmup_proposals=40)``), never a code edit. Its fields split in two:
@@ -57,7 +57,8 @@ NUMBER_FIELDS = tuple(f.name for f in dataclasses.fields(Numbers) if f.name != "
 
 @dataclasses.dataclass(frozen=True)
 class IMMORLConfig:
-    """Everything one IM-MORL (or RM-MORL) training run needs, defaults from SPEC 5 and 7."""
+    """Everything one run needs, defaults from SPEC 3-7: the IM-MORL / RM-MORL training run,
+    the OLS and TLO baselines, and Experiment 2's test protocol and condition."""
 
     # "im-morl" (DDPG explorer), "rm-morl" (uniform proposals), or the baselines "ols", "tlo"
     method: str = "im-morl"
@@ -132,8 +133,8 @@ class IMMORLConfig:
                 f"n_episodes ({self.n_episodes}) must be a multiple of episodes_per_proposal "
                 f"({self.episodes_per_proposal})"
             )
-        # Checked for the method that splits its budget so, so that a short IM-MORL run is
-        # not refused for an OLS setting it does not use.
+        # Only the method that splits its budget this way is checked, so that a short IM-MORL
+        # run is not refused for an OLS setting it does not use.
         split = {"ols": "episodes_per_weight", "tlo": "tlo_preferences"}.get(self.method)
         if split and self.n_episodes % getattr(self, split):
             raise ValueError(

@@ -91,15 +91,7 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static
 
 def check(env: GridEnv, config: IMMORLConfig):
     """The checks ``run_seeds`` makes before compiling (errors name the field)."""
-    if not isinstance(env, GridEnv):
-        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
-    if not isinstance(config, IMMORLConfig):
-        raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")
-    if env.layout != config.layout:
-        raise ValueError(
-            f"config.layout={config.layout!r} but the env was made with layout={env.layout!r}; "
-            "build the env with immorl_jax.make(name, layout=config.layout)"
-        )
+    training.check_env_config(env, config)
     m = env.n_objectives
     if config.method == "ols" and config.coverage_set_size < m:
         raise ValueError(

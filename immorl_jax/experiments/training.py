@@ -202,21 +202,26 @@ def _as_numbers(config: IMMORLConfig) -> Numbers:
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), config.numbers)
 
 
-def _check(env: GridEnv, config: IMMORLConfig):
+def check_env_config(env: GridEnv, config: IMMORLConfig):
+    """The checks every run makes before compiling: an env from ``make`` and its config agree."""
     if not isinstance(env, GridEnv):
         raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
     if not isinstance(config, IMMORLConfig):
         raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")
+    if env.layout != config.layout:
+        raise ValueError(
+            f"config.layout={config.layout!r} but the env was made with layout={env.layout!r}; "
+            "build the env with immorl_jax.make(name, layout=config.layout)"
+        )
+
+
+def _check(env: GridEnv, config: IMMORLConfig):
+    check_env_config(env, config)
     if config.method not in TRAINING_METHODS:
         raise ValueError(
             f"method={config.method!r}: this is the IM-MORL / RM-MORL training run "
             f"(methods {', '.join(TRAINING_METHODS)}); run the baselines through "
             "immorl_jax.experiments.experiment2 or experiments.methods.run_seeds"
-        )
-    if env.layout != config.layout:
-        raise ValueError(
-            f"config.layout={config.layout!r} but the env was made with layout={env.layout!r}; "
-            "build the env with immorl_jax.make(name, layout=config.layout)"
         )
 
 
