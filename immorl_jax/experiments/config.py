@@ -106,8 +106,8 @@ class IMMORLConfig:
     episodes_per_weight: int = 250  # S-QL episodes per popped corner weight
     coverage_set_size: int = 10  # the fixed capacity of the coverage set (>= objectives)
     ols_epsilon: float = 0.01  # a policy joins the set if it improves its weight's value by more
-    # S-QL at a corner starts from a fresh table (Roijers et al. 2014), or from the set's best
-    # policy there (reuse; a scalar table learned for another weight is a poor start)
+    # S-QL at a corner starts from a fresh table (Roijers et al. 2014), or (True) from the
+    # set's best policy there: reuse of a scalar table that was learned for another weight
     ols_warm_start: bool = False
     # TLO (Gabor et al. 1998; SPEC 6)
     tlo_preferences: int = 10  # uniform preferences sharing the training budget
