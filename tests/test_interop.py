@@ -10,6 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from immorl_jax import interop
+from immorl_jax.interop import draws
 
 NAMES = ("dst", "rg", "sar")
 
@@ -63,20 +64,35 @@ def test_mo_gymnasium_wrappers_run():
 
 
 def jax_trajectory(name, seed, actions):
-    """Our JAX env driven by hand with the key use the adapter documents."""
+    """Our JAX env driven by hand (its *_from_uniforms API), with the draws the adapter documents."""
     env, params = immorl_jax.make(name)
-    key, k = jax.random.split(jax.random.key(seed))
-    obs, state = env.reset(k, params)
+    key, u_reset, _ = draws.draw(draws.seed_data(seed), env)
+    obs, state = env.reset_from_uniforms(u_reset, params)
     out = [np.asarray(obs)]
     for a in actions:
-        key, k = jax.random.split(key)
-        obs, state, r, term, trunc = env.step(k, state, int(a), params)
+        key, _, u_step = draws.draw(key, env)
+        obs, state, r, term, trunc = env.step_from_uniforms(u_step, state, int(a), params)
         out.append((np.asarray(obs), np.asarray(r), bool(term), bool(trunc)))
         if term or trunc:
-            key, k = jax.random.split(key)
-            obs, state = env.reset(k, params)
+            key, u_reset, _ = draws.draw(key, env)
+            obs, state = env.reset_from_uniforms(u_reset, params)
             out.append(np.asarray(obs))
     return out
+
+
+def test_draws_are_uniform_and_fresh():
+    env, _ = immorl_jax.make("sar")  # 4 reset uniforms (death times), 1 step uniform
+    key = draws.seed_data(0)
+    us = []
+    for _ in range(2000):
+        key, u_reset, u_step = draws.draw(key, env)
+        us.append(np.concatenate([u_reset, u_step]))
+    us = np.array(us)
+    assert us.shape == (2000, 5) and us.min() >= 0 and us.max() < 1
+    # mean 1/2 and variance 1/12 of U[0, 1), within 5 standard errors
+    np.testing.assert_allclose(us.mean(0), 0.5, atol=5 * np.sqrt(1 / 12 / 2000))
+    np.testing.assert_allclose(us.var(0), 1 / 12, atol=0.01)
+    assert abs(np.corrcoef(us[:-1, 0], us[1:, 0])[0, 1]) < 0.1  # successive steps not alike
 
 
 def adapter_trajectory(env, seed, actions):

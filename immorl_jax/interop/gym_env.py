@@ -10,22 +10,22 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, validation
-from immorl_jax.interop import render, spaces
+from immorl_jax.interop import draws, render, spaces
 
 
 @functools.lru_cache(maxsize=None)
 def _compiled(env):
     """The jitted reset and step of ``env`` (shared by every adapter of the same env)."""
 
-    def reset(key, params):
-        key, k = jax.random.split(key)
-        obs, state = env.reset(k, params)
-        return key, obs, state
+    def reset(key_data, params):
+        key_data, u_reset, _ = draws.draw(key_data, env)
+        obs, state = env.reset_from_uniforms(u_reset, params)
+        return key_data, obs, state
 
-    def step(key, state, action, params):
-        key, k = jax.random.split(key)
-        obs, state, reward, terminated, truncated = env.step(k, state, action, params)
-        return key, obs, state, reward, terminated, truncated
+    def step(key_data, state, action, params):
+        key_data, _, u_step = draws.draw(key_data, env)
+        obs, state, reward, terminated, truncated = env.step_from_uniforms(u_step, state, action, params)
+        return key_data, obs, state, reward, terminated, truncated
 
     return jax.jit(reset), jax.jit(step)
 
@@ -35,8 +35,9 @@ class GridWorldEnv(gymnasium.Env):
 
     ``step`` returns ``(obs, reward, terminated, truncated, info)`` with ``reward`` a float32
     numpy vector in the paper's objective order (``objective_names``), like MO-Gymnasium's envs.
-    Randomness is a JAX key seeded by ``reset(seed=...)`` (or the constructor's ``seed``) and
-    split at every reset and step. ``params`` is the layout (default: ``make``'s canonical one).
+    Randomness is a JAX key seeded by ``reset(seed=...)`` (or the constructor's ``seed``); every
+    reset and step draws its uniforms and the next key from it (``interop.draws``) and hands
+    the uniforms to ``env.reset_from_uniforms`` / ``env.step_from_uniforms``. ``params`` is the layout (default: ``make``'s canonical one).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -50,7 +51,7 @@ class GridWorldEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.objective_names = self.env.objective_names
         self._reset_fn, self._step_fn = _compiled(self.env)
-        self._key = jax.random.key(0 if seed is None else _check_seed(seed))
+        self._key = draws.seed_data(0 if seed is None else _check_seed(seed))
         obs_len = int(np.asarray(self.env.reset(jax.random.key(0), self.params)[0]).shape[0])
         self.observation_space = spaces.observation_space(self.env, obs_len)
         self.action_space = spaces.action_space()
@@ -60,7 +61,7 @@ class GridWorldEnv(gymnasium.Env):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._key = jax.random.key(_check_seed(seed))
+            self._key = draws.seed_data(_check_seed(seed))
         super().reset(seed=seed)  # seeds self.np_random (used by nothing here, kept for wrappers)
         self._key, obs, self._state = self._reset_fn(self._key, self.params)
         return np.asarray(obs, np.int32), {}

@@ -39,8 +39,8 @@ def check_action(action) -> int:
 def check_actions(actions, n: int) -> np.ndarray:
     """``n`` actions as an int32 array, or a ``ValueError`` naming them."""
     a = np.asarray(actions)
-    if a.shape != (n,) or not np.issubdtype(a.dtype, np.integer):
+    if a.shape != (n,) or a.dtype.kind not in "iu":
         raise ValueError(f"actions must be {n} integers (one per copy) in 0..{N_ACTIONS - 1}, got shape {a.shape} and dtype {a.dtype}")
-    if np.any((a < 0) | (a >= N_ACTIONS)):
+    if a.min() < 0 or a.max() >= N_ACTIONS:
         raise ValueError(f"actions must lie in 0..{N_ACTIONS - 1}, got {a[(a < 0) | (a >= N_ACTIONS)][:5].tolist()}")
-    return a.astype(np.int32)
+    return a if a.dtype == np.int32 else a.astype(np.int32)

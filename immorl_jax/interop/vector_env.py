@@ -9,7 +9,6 @@ Copy ``i`` after ``reset(seed=s)`` behaves exactly as ``GridWorldEnv`` after ``r
 
 from __future__ import annotations
 
-import functools
 from typing import Optional
 
 import jax
@@ -19,32 +18,86 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from immorl_jax import envs, validation
-from immorl_jax.interop import spaces
+from immorl_jax.interop import draws, spaces
 from immorl_jax.interop.gym_env import _check_seed
 
 
-@functools.lru_cache(maxsize=None)
-def _compiled(env):
-    """The jitted batch reset and auto-resetting batch step of ``env``."""
+class _Packer:
+    """Packs a batch of (stream, env state, auto-reset flag) into one (N, W) int32 array and back.
 
-    def reset_one(key, params):
-        key, k = jax.random.split(key)
-        obs, state = env.reset(k, params)
-        return key, obs, state
+    Every leaf of our env states is int32 or bool (and the streams uint32), so each becomes
+    int32 columns exactly. One array in and one out per call instead of a dozen: dispatch
+    costs about 5 us per array.
+    """
 
-    def step_one(key, state, action, autoreset, params):
-        key, k = jax.random.split(key)
-        # Both branches are cheap lookups; a select keeps the batch in lock-step.
-        obs_r, state_r = env.reset(k, params)
-        obs_s, state_s, reward, terminated, truncated = env.step(k, state, action, params)
+    def __init__(self, state_template):
+        leaves, self.treedef = jax.tree_util.tree_flatten(state_template)
+        self.shapes = [jnp.shape(x) for x in leaves]
+        self.dtypes = [jnp.asarray(x).dtype for x in leaves]
+        self.sizes = [int(np.prod(sh)) for sh in self.shapes]
+
+    def pack(self, stream, state, autoreset):
+        n = stream.shape[0]
+        cols = [jax.lax.bitcast_convert_type(stream, jnp.int32)]
+        cols += [x.reshape(n, -1).astype(jnp.int32) for x in jax.tree_util.tree_leaves(state)]
+        cols.append(autoreset[:, None].astype(jnp.int32))
+        return jnp.concatenate(cols, axis=1)
+
+    def unpack(self, packed):
+        n = packed.shape[0]
+        stream = jax.lax.bitcast_convert_type(packed[:, :2], jnp.uint32)
+        leaves, i = [], 2
+        for shape, dtype, size in zip(self.shapes, self.dtypes, self.sizes):
+            leaves.append(packed[:, i:i + size].reshape((n,) + shape).astype(dtype))
+            i += size
+        return stream, jax.tree_util.tree_unflatten(self.treedef, leaves), packed[:, i] > 0
+
+
+def _compiled(env, params):
+    """The jitted batch reset and auto-resetting batch step of ``env`` on layout ``params``.
+
+    At a few hundred copies a call costs mostly fixed overhead, so: a counter-based hash for
+    the randomness (``interop.draws``), the layout a compile-time constant, the copies'
+    streams, states and auto-reset flags kept on the device between calls as one packed int32
+    array (``_Packer``), the lookup tables built once per call rather than once per copy, and
+    the outputs returned in one float32 array (observations are small integers, exact in
+    float32).
+    """
+    packer = _Packer(env.reset(jax.random.key(0), params)[1])
+
+    def reset_one(stream):
+        stream, u_reset, _ = draws.draw(stream, env)
+        obs, state = env.reset_from_uniforms(u_reset, params)
+        return stream, obs, state
+
+    def step_one(stream, state, action, autoreset, tables):
+        stream, u_reset, u_step = draws.draw(stream, env)
+        # Both branches are cheap; a select keeps the batch in lock-step.
+        obs_r, state_r = env.reset_from_uniforms(u_reset, params)
+        obs_s, state_s, reward, terminated, truncated = env.step_from_uniforms(u_step, state, action, params, tables)
         pick = lambda a, b: jnp.where(autoreset, a, b)  # noqa: E731
         state = jax.tree_util.tree_map(pick, state_r, state_s)
-        return (key, pick(obs_r, obs_s), state, pick(jnp.zeros_like(reward), reward),
-                pick(False, terminated), pick(False, truncated))
+        return stream, pick(obs_r, obs_s), state, pick(jnp.zeros_like(reward), reward), \
+            pick(False, terminated), pick(False, truncated)
 
-    reset = jax.jit(jax.vmap(reset_one, in_axes=(0, None)))
-    step = jax.jit(jax.vmap(step_one, in_axes=(0, 0, 0, 0, None)))
-    return reset, step
+    def reset(streams):
+        streams, obs, state = jax.vmap(reset_one)(streams)
+        return packer.pack(streams, state, jnp.zeros(streams.shape[:1], bool)), obs
+
+    def step(carry, actions):
+        streams, state, autoreset = packer.unpack(carry)
+        tables = env.tables(params)
+        streams, obs, state, reward, term, trunc = jax.vmap(step_one, in_axes=(0, 0, 0, 0, None))(
+            streams, state, actions, autoreset, tables
+        )
+        out = jnp.concatenate(
+            [obs.astype(jnp.float32), reward, term[:, None].astype(jnp.float32), trunc[:, None].astype(jnp.float32)],
+            axis=1,
+        )
+        return packer.pack(streams, state, term | trunc), out
+
+    # The carry is consumed by each call: donating it lets XLA write the new one in place.
+    return jax.jit(reset), jax.jit(step, donate_argnums=0)
 
 
 class GridWorldVectorEnv(VectorEnv):
@@ -57,7 +110,7 @@ class GridWorldVectorEnv(VectorEnv):
         self.num_envs = validation.check_positive_int("num_envs", num_envs)
         self.env, default_params = envs.make(env_name, **make_kwargs)
         self.params = default_params if params is None else params
-        self._reset_fn, self._step_fn = _compiled(self.env)
+        self._reset_fn, self._step_fn = _compiled(self.env, self.params)
         obs_len = int(np.asarray(self.env.reset(jax.random.key(0), self.params)[0]).shape[0])
         self.single_observation_space = spaces.observation_space(self.env, obs_len)
         self.single_action_space = spaces.action_space()
@@ -66,26 +119,28 @@ class GridWorldVectorEnv(VectorEnv):
         self.reward_space = spaces.reward_space(self.env)
         self.objective_names = self.env.objective_names
         self._keys = self._seed_keys(0 if seed is None else _check_seed(seed))
-        self._state = None
-        self._autoreset = np.zeros(self.num_envs, bool)
+        self._carry = None  # the copies' streams, states and auto-reset flags, packed, on the device
+        self._obs_len = obs_len
 
     def _seed_keys(self, seed: int):
-        return jax.vmap(jax.random.key)(jnp.arange(seed, seed + self.num_envs, dtype=jnp.uint32))
+        return jax.vmap(draws.seed_data)(jnp.arange(seed, seed + self.num_envs, dtype=jnp.uint32))
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
             self._keys = self._seed_keys(_check_seed(seed))
-        self._keys, obs, self._state = self._reset_fn(self._keys, self.params)
-        self._autoreset = np.zeros(self.num_envs, bool)
+        elif self._carry is not None:
+            # continue each copy's stream (the packed carry's first two columns)
+            self._keys = jax.lax.bitcast_convert_type(self._carry[:, :2], jnp.uint32)
+        self._carry, obs = self._reset_fn(self._keys)
         return np.asarray(obs, np.int32), {}
 
     def step(self, actions):
-        if self._state is None:
+        if self._carry is None:
             raise RuntimeError("call reset() before step()")
         a = spaces.check_actions(actions, self.num_envs)
-        self._keys, obs, self._state, reward, terminated, truncated = self._step_fn(
-            self._keys, self._state, a, self._autoreset, self.params
-        )
-        terminated, truncated = np.asarray(terminated), np.asarray(truncated)
-        self._autoreset = terminated | truncated
-        return np.asarray(obs, np.int32), np.asarray(reward, np.float32), terminated, truncated, {}
+        self._carry, packed = self._step_fn(self._carry, a)
+        packed = np.asarray(packed)
+        k = self._obs_len
+        obs = packed[:, :k].astype(np.int32)
+        reward = np.ascontiguousarray(packed[:, k:-2])
+        return obs, reward, packed[:, -2] > 0.5, packed[:, -1] > 0.5, {}
