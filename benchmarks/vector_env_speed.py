@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--envs", default="dst,rg")
     p.add_argument("--copies", default="16,256,4096")
-    p.add_argument("--steps", type=int, default=200, help="vector steps timed for ours (default 200)")
+    p.add_argument("--steps", type=int, default=2000, help="vector steps timed for ours (default 2000)")
     p.add_argument("--min-seconds", type=float, default=3.0, help="MO-Gymnasium time budget per row")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
