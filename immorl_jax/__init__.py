@@ -17,7 +17,7 @@ _platform.configure_host_devices()
 from immorl_jax.envs import make  # noqa: E402  (after the host-device set-up, on purpose)
 
 __version__ = "0.1.0"
-_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "learners", "metrics", "parallel", "rfpb", "validation")
+_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "interop", "learners", "metrics", "parallel", "rfpb", "validation")
 __all__ = ["make", "__version__", *_SUBMODULES]
 
 
