@@ -17,15 +17,15 @@ from immorl_jax.interop import draws, render, spaces
 def _compiled(env):
     """The jitted reset and step of ``env`` (shared by every adapter of the same env)."""
 
-    def reset(key_data, params):
-        key_data, u_reset, _ = draws.draw(key_data, env)
+    def reset(stream, params):
+        stream, u_reset, _ = draws.draw(stream, env)
         obs, state = env.reset_from_uniforms(u_reset, params)
-        return key_data, obs, state
+        return stream, obs, state
 
-    def step(key_data, state, action, params):
-        key_data, _, u_step = draws.draw(key_data, env)
+    def step(stream, state, action, params):
+        stream, _, u_step = draws.draw(stream, env)
         obs, state, reward, terminated, truncated = env.step_from_uniforms(u_step, state, action, params)
-        return key_data, obs, state, reward, terminated, truncated
+        return stream, obs, state, reward, terminated, truncated
 
     return jax.jit(reset), jax.jit(step)
 
@@ -35,9 +35,9 @@ class GridWorldEnv(gymnasium.Env):
 
     ``step`` returns ``(obs, reward, terminated, truncated, info)`` with ``reward`` a float32
     numpy vector in the paper's objective order (``objective_names``), like MO-Gymnasium's envs.
-    Randomness is a JAX key seeded by ``reset(seed=...)`` (or the constructor's ``seed``); every
-    reset and step draws its uniforms and the next key from it (``interop.draws``) and hands
-    the uniforms to ``env.reset_from_uniforms`` / ``env.step_from_uniforms``. ``params`` is the layout (default: ``make``'s canonical one).
+    Randomness is a counter-based stream seeded by ``reset(seed=...)`` (or the constructor's
+    ``seed``); every reset and step draws its uniforms from it (``interop.draws``) and hands
+    them to ``env.reset_from_uniforms`` / ``env.step_from_uniforms``. ``params`` is the layout (default: ``make``'s canonical one).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -51,7 +51,7 @@ class GridWorldEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.objective_names = self.env.objective_names
         self._reset_fn, self._step_fn = _compiled(self.env)
-        self._key = draws.seed_data(0 if seed is None else _check_seed(seed))
+        self._stream = draws.seed_data(0 if seed is None else _check_seed(seed))
         obs_len = int(np.asarray(self.env.reset(jax.random.key(0), self.params)[0]).shape[0])
         self.observation_space = spaces.observation_space(self.env, obs_len)
         self.action_space = spaces.action_space()
@@ -61,17 +61,17 @@ class GridWorldEnv(gymnasium.Env):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._key = draws.seed_data(_check_seed(seed))
+            self._stream = draws.seed_data(_check_seed(seed))
         super().reset(seed=seed)  # seeds self.np_random (used by nothing here, kept for wrappers)
-        self._key, obs, self._state = self._reset_fn(self._key, self.params)
+        self._stream, obs, self._state = self._reset_fn(self._stream, self.params)
         return np.asarray(obs, np.int32), {}
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         a = spaces.check_action(action)
-        self._key, obs, self._state, reward, terminated, truncated = self._step_fn(
-            self._key, self._state, np.int32(a), self.params
+        self._stream, obs, self._state, reward, terminated, truncated = self._step_fn(
+            self._stream, self._state, np.int32(a), self.params
         )
         return np.asarray(obs, np.int32), np.asarray(reward, np.float32), bool(terminated), bool(truncated), {}
 

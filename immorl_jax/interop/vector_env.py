@@ -118,20 +118,20 @@ class GridWorldVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.reward_space = spaces.reward_space(self.env)
         self.objective_names = self.env.objective_names
-        self._keys = self._seed_keys(0 if seed is None else _check_seed(seed))
+        self._streams = self._seed_streams(0 if seed is None else _check_seed(seed))
         self._carry = None  # the copies' streams, states and auto-reset flags, packed, on the device
         self._obs_len = obs_len
 
-    def _seed_keys(self, seed: int):
+    def _seed_streams(self, seed: int):
         return jax.vmap(draws.seed_data)(jnp.arange(seed, seed + self.num_envs, dtype=jnp.uint32))
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._keys = self._seed_keys(_check_seed(seed))
+            self._streams = self._seed_streams(_check_seed(seed))
         elif self._carry is not None:
             # continue each copy's stream (the packed carry's first two columns)
-            self._keys = jax.lax.bitcast_convert_type(self._carry[:, :2], jnp.uint32)
-        self._carry, obs = self._reset_fn(self._keys)
+            self._streams = jax.lax.bitcast_convert_type(self._carry[:, :2], jnp.uint32)
+        self._carry, obs = self._reset_fn(self._streams)
         return np.asarray(obs, np.int32), {}
 
     def step(self, actions):
