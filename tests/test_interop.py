@@ -184,5 +184,7 @@ def test_bad_construction_names_the_field():
         interop.GridWorldVectorEnv("dst", num_envs=0)
     with pytest.raises(ValueError, match="seed"):
         interop.GridWorldEnv("dst").reset(seed=-3)
+    with pytest.raises(ValueError, match="seed"):
+        interop.GridWorldVectorEnv("dst", num_envs=2).reset(seed=2**40)
     with pytest.raises(RuntimeError, match="reset"):
         interop.GridWorldEnv("dst").step(0)

@@ -37,7 +37,8 @@ class GridWorldEnv(gymnasium.Env):
     numpy vector in the paper's objective order (``objective_names``), like MO-Gymnasium's envs.
     Randomness is a counter-based stream seeded by ``reset(seed=...)`` (or the constructor's
     ``seed``); every reset and step draws its uniforms from it (``interop.draws``) and hands
-    them to ``env.reset_from_uniforms`` / ``env.step_from_uniforms``. ``params`` is the layout (default: ``make``'s canonical one).
+    them to ``env.reset_from_uniforms`` / ``env.step_from_uniforms``. ``params`` is the layout
+    (default: ``make``'s canonical one).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -83,6 +84,6 @@ class GridWorldEnv(gymnasium.Env):
 
 
 def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
+        raise ValueError(f"seed must be an integer in [0, 2**31), got {seed!r}")
     return int(seed)
