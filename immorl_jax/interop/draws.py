@@ -2,11 +2,11 @@
 
 A step of an adapter needs the env's step uniforms and (vector env, auto-reset) its reset
 uniforms. Drawn with ``jax.random`` they cost a threefry evaluation per copy and step, which
-XLA:CPU runs as a small loop: at a few hundred copies most of a step's time (measured: the
-vector step took as long with threefry as the whole step of 256 DST copies should). Here a
-copy's stream is ``(seed word, counter)``; its k-th word at counter c is
-``lowbias32(seed word ^ lowbias32(c * 8 + k))`` (Wellons' lowbias32 integer hash), 24 bits of
-which make a uniform in [0, 1). The learners keep ``jax.random``; only the Gymnasium adapters
+XLA:CPU runs as a small loop: at 256 DST copies the vector env ran at 1.04 M steps/s with
+them and 1.40 M with this hash (benchmarks/README.md). Here a copy's stream is
+``(seed word, counter)``; its k-th word at counter c is
+``lowbias32(seed word ^ lowbias32(c * 8 + k))`` (Wellons' lowbias32 integer hash), 24 bits
+of which make a uniform in [0, 1). The learners keep ``jax.random``; only the Gymnasium adapters
 use this. The single and the vector adapter share it, so copy i of a vector env and a single
 env seeded alike walk the same stream.
 """
