@@ -53,8 +53,7 @@ class GridWorldEnv(gymnasium.Env):
         self.objective_names = self.env.objective_names
         self._reset_fn, self._step_fn = _compiled(self.env)
         self._stream = draws.seed_data(0 if seed is None else _check_seed(seed))
-        obs_len = int(np.asarray(self.env.reset(jax.random.key(0), self.params)[0]).shape[0])
-        self.observation_space = spaces.observation_space(self.env, obs_len)
+        self.observation_space = spaces.observation_space(self.env, self.params)
         self.action_space = spaces.action_space()
         self.reward_space = spaces.reward_space(self.env)
         self.reward_dim = self.env.n_objectives

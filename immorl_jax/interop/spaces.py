@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 from gymnasium import spaces
 
 from immorl_jax.envs.base import N_ACTIONS, GridEnv
 
 
-def observation_space(env: GridEnv, obs_len: int) -> spaces.Box:
+def observation_space(env: GridEnv, params) -> spaces.Box:
     """``[row, col, flags...]`` as int32: rows and cols of the grid, then 0/1 flags (RG's carried
-    resources, SAR's rescued victims)."""
+    resources, SAR's rescued victims). The length is read from the env's shape-only reset."""
+    obs_shape = jax.eval_shape(lambda: env.reset(jax.random.key(0), params)[0]).shape
+    obs_len = obs_shape[0]
     high = np.array([env.rows - 1, env.cols - 1] + [1] * (obs_len - 2), np.int32)
     return spaces.Box(low=np.zeros(obs_len, np.int32), high=high, dtype=np.int32)
 

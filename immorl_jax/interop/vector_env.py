@@ -32,8 +32,8 @@ class _Packer:
 
     def __init__(self, state_template):
         leaves, self.treedef = jax.tree_util.tree_flatten(state_template)
-        self.shapes = [jnp.shape(x) for x in leaves]
-        self.dtypes = [jnp.asarray(x).dtype for x in leaves]
+        self.shapes = [tuple(x.shape) for x in leaves]
+        self.dtypes = [x.dtype for x in leaves]
         self.sizes = [int(np.prod(sh)) for sh in self.shapes]
 
     def pack(self, stream, state, autoreset):
@@ -59,11 +59,14 @@ def _compiled(env, params):
     At a few hundred copies a call costs mostly fixed overhead, so: a counter-based hash for
     the randomness (``interop.draws``), the layout a compile-time constant, the copies'
     streams, states and auto-reset flags kept on the device between calls as one packed int32
-    array (``_Packer``), the lookup tables built once per call rather than once per copy, and
+    array (``_Packer``), the lookup tables built once per adapter, and
     the outputs returned in one float32 array (observations are small integers, exact in
     float32).
     """
-    packer = _Packer(env.reset(jax.random.key(0), params)[1])
+    packer = _Packer(jax.eval_shape(lambda: env.reset(jax.random.key(0), params)[1]))
+    # The layout is fixed for the adapter's life: its lookup tables are built once, here,
+    # and enter the compiled step as constants.
+    tables = env.tables(params)
 
     def reset_one(stream):
         stream, u_reset, _ = draws.draw(stream, env)
@@ -86,7 +89,6 @@ def _compiled(env, params):
 
     def step(carry, actions):
         streams, state, autoreset = packer.unpack(carry)
-        tables = env.tables(params)
         streams, obs, state, reward, term, trunc = jax.vmap(step_one, in_axes=(0, 0, 0, 0, None))(
             streams, state, actions, autoreset, tables
         )
@@ -111,8 +113,7 @@ class GridWorldVectorEnv(VectorEnv):
         self.env, default_params = envs.make(env_name, **make_kwargs)
         self.params = default_params if params is None else params
         self._reset_fn, self._step_fn = _compiled(self.env, self.params)
-        obs_len = int(np.asarray(self.env.reset(jax.random.key(0), self.params)[0]).shape[0])
-        self.single_observation_space = spaces.observation_space(self.env, obs_len)
+        self.single_observation_space = spaces.observation_space(self.env, self.params)
         self.single_action_space = spaces.action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -120,7 +121,7 @@ class GridWorldVectorEnv(VectorEnv):
         self.objective_names = self.env.objective_names
         self._streams = self._seed_streams(0 if seed is None else _check_seed(seed))
         self._carry = None  # the copies' streams, states and auto-reset flags, packed, on the device
-        self._obs_len = obs_len
+        self._obs_len = self.single_observation_space.shape[0]
 
     def _seed_streams(self, seed: int):
         return jax.vmap(draws.seed_data)(jnp.arange(seed, seed + self.num_envs, dtype=jnp.uint32))
