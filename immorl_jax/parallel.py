@@ -11,7 +11,7 @@ plain ``jit(vmap(fn))``. On a CPU, ``immorl_jax`` exposes one device per core (s
 
 from __future__ import annotations
 
-from typing import Callable, Union
+from typing import Callable, Optional, Union
 
 import jax
 import jax.numpy as jnp
@@ -60,13 +60,17 @@ class sharded:  # noqa: N801  (used like a function transform)
             slice, so anything it reduces over the batch, such as a loop's "any agent still
             running" condition, is reduced per device).
         devices: ``"all"`` or a device count.
+        max_rows_per_device: with several devices, a batch larger than this many rows per
+            device runs as several calls of that size (the last one padded), one compilation
+            for all of them. None: one call, whatever the size.
 
     The compiled program is cached per (device count, argument shapes), like ``jax.jit``.
     """
 
-    def __init__(self, fn: Callable, devices: Union[str, int] = "all"):
+    def __init__(self, fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None):
         self.fn = fn
         self.devices = tuple(resolve_devices(devices))
+        self.max_rows = None if max_rows_per_device is None else max_rows_per_device * len(self.devices)
         mesh = Mesh(np.array(self.devices), (AXIS,))
         spec = PartitionSpec(AXIS)
         if len(self.devices) == 1:
@@ -81,12 +85,25 @@ class sharded:  # noqa: N801  (used like a function transform)
     def __call__(self, *args):
         n = batch_size(args)
         d = len(self.devices)
+        if d > 1 and self.max_rows is not None and n > self.max_rows:
+            return self._chunked(args, n)
         n_pad = (-n) % d
         with _platform.rng_mode():
             out = self.compiled(*_pad(args, n_pad))
         if d == 1:
             return out
         return jax.tree_util.tree_map(lambda x: _gather(x, n), out)
+
+    def _chunked(self, args, n: int):
+        c = self.max_rows
+        parts = []
+        for start in range(0, n, c):
+            rows = min(c, n - start)
+            chunk = jax.tree_util.tree_map(lambda x, a=start, b=start + rows: x[a:b], args)
+            with _platform.rng_mode():
+                out = self.compiled(*_pad(chunk, c - rows))
+            parts.append(jax.tree_util.tree_map(lambda x, r=rows: _host(x)[:r], out))
+        return jax.tree_util.tree_map(lambda *xs: _device(_concatenate(xs)), *parts)
 
 
 def _gather(x, n: int):
@@ -98,12 +115,39 @@ def _gather(x, n: int):
     process after 40 s (seen once with 15 RG runs). A sharded result handed to the user would
     set the same trap for their next ``jnp`` call on it.
     """
+    return _device(_host(x)[:n])
+
+
+class _Keys:
+    """Typed PRNG keys on the host: their data and impl (a leaf to ``tree_map``, on purpose)."""
+
+    def __init__(self, data: np.ndarray, impl):
+        self.data, self.impl = data, impl
+
+    def __getitem__(self, index):
+        return _Keys(self.data[index], self.impl)
+
+
+def _concatenate(parts):
+    if isinstance(parts[0], _Keys):
+        return _Keys(np.concatenate([p.data for p in parts]), parts[0].impl)
+    return np.concatenate(parts)
+
+
+def _host(x):
+    """``x`` copied to the host: a numpy array (typed PRNG keys as their data and impl)."""
     if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
-        impl = jax.random.key_impl(x)
-        return jax.random.wrap_key_data(_gather(jax.random.key_data(x), n), impl=impl)
-    return jnp.asarray(np.asarray(x)[:n])
+        return _Keys(np.asarray(jax.random.key_data(x)), jax.random.key_impl(x))
+    return np.asarray(x)
 
 
-def sharded_vmap(fn: Callable, devices: Union[str, int] = "all") -> sharded:
+def _device(x):
+    """The inverse of ``_host``: one array on the default device."""
+    if isinstance(x, _Keys):
+        return jax.random.wrap_key_data(jnp.asarray(x.data), impl=x.impl)
+    return jnp.asarray(x)
+
+
+def sharded_vmap(fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None) -> sharded:
     """``jit(vmap(fn))`` of a per-agent ``fn``, sharded over ``devices``."""
-    return sharded(jax.vmap(fn), devices)
+    return sharded(jax.vmap(fn), devices, max_rows_per_device)

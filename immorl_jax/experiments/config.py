@@ -7,7 +7,7 @@ the sizes that set shapes and loop lengths (``static``: episodes, proposals, ste
 names) are compile-time constants, the numbers (``numbers``: learning rates, epsilon, gamma,
 tau, noise) are traced, so a sweep over them ``vmap``s without recompiling.
 
-Presets: ``"default"`` (SPEC's choices) and ``"paper"`` (the paper's literal values where they
+Presets: ``"default"`` (SPEC's choices), ``"quick"`` (a tenth of every budget) and ``"paper"`` (the paper's literal values where they
 differ and fit a 2,500-episode budget: predictor learning rate 0.09, 100 episodes per proposal).
 The paper's 200-sample warm-up cannot fit its own budget (200 proposals x up to 100 episodes >
 2,500 episodes), so the ``paper`` preset keeps the warm-up at a fifth of its 25 proposals.
@@ -23,6 +23,7 @@ from flax import struct
 
 from immorl_jax import validation
 from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
+from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
 from immorl_jax.explorers.predictor import LOSSES
 from immorl_jax.learners.sql import Q_INITS, Q_KINDS
 
@@ -75,6 +76,11 @@ class IMMORLConfig:
     q_init: str = "zeros"  # a fresh table's entries: "zeros" or "optimistic" (sql.initial_q)
     # RFPB (Algorithm 2, Eq. 4)
     robustness: str = "mean/std"
+    # S-QL starts from the bank's policy for the proposal's region (Algorithm 2, lines 1-9), or
+    # (False, the ablation) always from a fresh table; the bank keeps committing either way
+    bootstrap: bool = True
+    # The (a, b, c) corners of the low / medium / high fuzzy sets (Table 1; "fuzzy-sets" ablation)
+    fuzzy_sets: Tuple[Tuple[float, float, float], ...] = TABLE_1
     # Reward predictor (Table 2)
     predictor_lr: float = 1e-3  # paper: 0.09 (the "paper" preset)
     predictor_dropout: float = 0.3
@@ -126,8 +132,17 @@ class IMMORLConfig:
                      "relocate_every", "test_preferences", "test_episodes_per_preference",
                      "eval_episodes", "episodes_per_weight", "coverage_set_size", "tlo_preferences"):
             validation.check_positive_int(name, getattr(self, name))
-        if not isinstance(self.ols_warm_start, (bool, np.bool_)):
-            raise ValueError(f"ols_warm_start must be True or False, got {self.ols_warm_start!r}")
+        for name in ("ols_warm_start", "bootstrap"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        try:  # a < b < c per set; stored as a tuple of float tuples so the config stays hashable
+            object.__setattr__(self, "fuzzy_sets", FuzzySets(self.fuzzy_sets).abc)
+        except ValueError as err:
+            raise ValueError(str(err).replace("sets.abc", "fuzzy_sets")) from None
+        except TypeError:
+            raise ValueError(
+                f"fuzzy_sets must be 3 rows (low, medium, high) of (a, b, c) numbers, got {self.fuzzy_sets!r}"
+            ) from None
         if self.n_episodes % self.episodes_per_proposal:
             raise ValueError(
                 f"n_episodes ({self.n_episodes}) must be a multiple of episodes_per_proposal "
@@ -220,6 +235,64 @@ FIELDS = tuple(f.name for f in dataclasses.fields(IMMORLConfig))
 PRESETS: Dict[str, Dict[str, object]] = {
     "default": {},
     "paper": {"predictor_lr": 0.09, "episodes_per_proposal": 100, "warmup_proposals": 5},
+    # A tenth of every budget, for a smoke run of the whole paper (``immorl-jax reproduce
+    # --quick``): the run time then all but vanishes beside compilation (~12 s per program).
+    "quick": {
+        "n_episodes": 250, "episodes_per_proposal": 5, "warmup_proposals": 10,
+        "predictor_fit_steps": 100, "predictor_steps_per_sample": 5,
+        "explorer_updates_per_proposal": 4, "episodes_per_weight": 25,
+        "test_episodes_per_preference": 25, "eval_episodes": 5,
+    },
+}
+
+# The allowed values of every name-valued field (the CLI's choices).
+CHOICES: Dict[str, Tuple[str, ...]] = {
+    "method": METHODS, "layout": LAYOUTS, "q_kind": Q_KINDS, "q_init": Q_INITS,
+    "robustness": ROBUSTNESS_METRICS, "predictor_loss": LOSSES,
+    "intrinsic_samples": INTRINSIC_SAMPLES, "condition": CONDITIONS,
+}
+
+# One line per field: the CLI's help text (``immorl-jax run --help``).
+FIELD_HELP: Dict[str, str] = {
+    "method": "im-morl (DDPG explorer), rm-morl (uniform proposals), or the baselines ols, tlo",
+    "n_episodes": "training episodes per run (paper 5.1.1: 2500)",
+    "episodes_per_proposal": "S-QL episodes per proposed preference (paper: at most 100)",
+    "warmup_proposals": "uniform proposals before the reward predictor is fitted",
+    "layout": "canonical map for every run, or a random layout per run (SPEC 2)",
+    "alpha": "S-QL learning rate, in [0, 1]",
+    "epsilon": "S-QL exploration rate, in [0, 1]",
+    "gamma": "S-QL discount, in [0, 1]",
+    "q_kind": "Q-table kind: scalar (w . r learned directly) or vector (one value per objective)",
+    "q_init": "a fresh Q-table's entries: zeros, or optimistic (the best return the bounds allow)",
+    "robustness": "the region bank's robustness metric (Eq. 4: mean/std; ablations mean-std, mean)",
+    "bootstrap": "start S-QL from the region bank's policy (Algorithm 2), or always from a fresh table",
+    "fuzzy_sets": "(a, b, c) corners of the low, medium, high fuzzy sets (Table 1)",
+    "predictor_lr": "reward predictor learning rate, in (0, 1] (paper: 0.09)",
+    "predictor_dropout": "reward predictor dropout, in [0, 1)",
+    "predictor_loss": "reward predictor loss: bce or mse",
+    "predictor_fit_steps": "full-batch Adam steps fitting the predictor at the end of the warm-up",
+    "predictor_steps_per_sample": "full-batch Adam steps after each new sample",
+    "intrinsic_samples": "Eq. 11's accuracy gain on the region's earlier samples, or on all of them",
+    "tau": "DDPG target-network soft-update rate, in (0, 1]",
+    "explorer_gamma": "DDPG discount, in [0, 1]",
+    "actor_lr": "DDPG actor learning rate, in (0, 1]",
+    "critic_lr": "DDPG critic learning rate, in (0, 1]",
+    "ou_theta": "Ornstein-Uhlenbeck noise mean reversion, in [0, 1]",
+    "ou_sigma": "Ornstein-Uhlenbeck noise scale, >= 0",
+    "explorer_hidden": "DDPG hidden layer widths",
+    "explorer_updates_per_proposal": "DDPG updates after each proposal",
+    "explorer_batch_size": "DDPG replay batch size",
+    "condition": "stationary, or non-stationary (objects move during training and test)",
+    "relocate_every": "episodes between moves in the non-stationary condition",
+    "relocate_fraction": "share of the objects that move, in (0, 1] (rounded up)",
+    "test_preferences": "uniform test preferences per run, the same for every method",
+    "test_episodes_per_preference": "test episodes held at each test preference",
+    "eval_episodes": "greedy rollouts measuring a coverage-set policy's vector value",
+    "episodes_per_weight": "OLS: S-QL episodes per popped corner weight",
+    "coverage_set_size": "OLS: capacity of the coverage set (>= objectives)",
+    "ols_epsilon": "OLS: a policy joins the set if it improves its weight's value by more, >= 0",
+    "ols_warm_start": "OLS: S-QL at a corner starts from the set's best policy instead of a fresh table",
+    "tlo_preferences": "TLO: uniform preferences sharing the training budget",
 }
 
 

@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, metrics, validation
-from immorl_jax.experiments.results import write_json
+from immorl_jax.experiments.store import write_json
 from immorl_jax.experiments.config import FIELDS, preset
 from immorl_jax.experiments.training import TRAINING_METHODS as METHODS, run_seeds
 

@@ -31,7 +31,7 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, metrics, validation
-from immorl_jax.experiments.results import write_json
+from immorl_jax.experiments.store import write_json
 from immorl_jax.experiments.config import CONDITIONS, FIELDS, METHODS as ALL_METHODS, preset
 from immorl_jax.experiments.methods import run_seeds
 

@@ -56,11 +56,10 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static
     clk = nonstationary.clock(key, numbers.nonstationary, static)
     if static.method in training.TRAINING_METHODS:
         state, train_rec = training._run(key, env, params, numbers, static)
-        cfg = rfpb_bank.RFPB(env.n_objectives, robustness=static.robustness)
+        cfg = training.bank_config(env.n_objectives, static)
 
         def start(bank, w):
-            q, source = rfpb_bank.bootstrap(cfg, bank, w)
-            return jnp.where(source >= 0, q, sql.initial_q(env, static.q_kind, w, static.q_init)), source
+            return training.start_table(env, cfg, static, bank, w)
 
         def finish(bank, w, q, returns):
             beta = rfpb_bank.robustness(returns, jnp.ones_like(returns, bool), static.robustness)
@@ -122,12 +121,19 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
         return _run_jit(key, env, params, training._as_numbers(config), config.static)
 
 
+# On several host devices, XLA:CPU (jax 0.10) hangs for good, every thread idle, on some of
+# these programs past a batch size: SAR's OLS run with 10 or more rows per device, measured on
+# this 2-core machine (8 rows ran). Larger batches run as calls of 8 rows per device instead,
+# one compilation for all of them; rows are independent, so the numbers do not change.
+MAX_ROWS_PER_DEVICE = 8
+
+
 @functools.lru_cache(maxsize=None)
 def _program(env: GridEnv, static: _Static, n_devices: int):
     def one(key, params, numbers):
         return run_method(key, env, params, numbers, static)
 
-    return parallel.sharded_vmap(one, n_devices)
+    return parallel.sharded_vmap(one, n_devices, MAX_ROWS_PER_DEVICE)
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):

@@ -48,6 +48,7 @@ from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.rfpb import bank as rfpb_bank
 from immorl_jax.rfpb import membership
+from immorl_jax.rfpb.membership import FuzzySets
 
 
 TRAINING_METHODS = ("im-morl", "rm-morl")
@@ -95,7 +96,7 @@ def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
 def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Static):
     """One seed's run, traced (``static`` and ``env`` are compile-time constants)."""
     m = env.n_objectives
-    bank_cfg = rfpb_bank.RFPB(m, robustness=static.robustness)
+    bank_cfg = bank_config(m, static)
     n_regions = bank_cfg.n_regions
     n_props, n_warm = static.n_proposals, static.warmup_proposals
     spec = ddpg.DDPG(n_regions, m, tuple(static.explorer_hidden))
@@ -152,8 +153,7 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
         g = membership.region_of(w, bank_cfg.region_table, bank_cfg.sets)
 
         # 2-4. RFPB bootstrap, S-QL, commit
-        q_init, source = rfpb_bank.bootstrap(bank_cfg, state.bank, w)
-        q_init = jnp.where(source >= 0, q_init, sql.initial_q(env, static.q_kind, w, static.q_init))
+        q_init, source = start_table(env, bank_cfg, static, state.bank, w)
         params, q, stats, moved = nonstationary.segment(
             env, clk, k_sql, state.params, w, q_init, sql_hp, p * n_per, n_per
         )
@@ -196,6 +196,24 @@ def _run(key: chex.PRNGKey, env: GridEnv, params, numbers: Numbers, static: _Sta
         return new, rec
 
     return jax.lax.scan(proposal, state, jnp.arange(n_props))
+
+
+def bank_config(n_objectives: int, static: _Static) -> rfpb_bank.RFPB:
+    """The region bank's static config: the run's fuzzy sets (Table 1) and robustness (Eq. 4)."""
+    return rfpb_bank.RFPB(n_objectives, sets=FuzzySets(static.fuzzy_sets), robustness=static.robustness)
+
+
+def start_table(env: GridEnv, bank_cfg: rfpb_bank.RFPB, static: _Static, bank, w):
+    """S-QL's first Q-table for preference ``w`` and the region it came from (-1: a fresh one).
+
+    Algorithm 2, lines 1-9: the bank's policy for ``w``'s region (or a neighbour's); a fresh
+    ``initial_q`` table when the bank has none, or always with ``bootstrap=False`` (ablation).
+    """
+    fresh = sql.initial_q(env, static.q_kind, w, static.q_init)
+    if not static.bootstrap:
+        return fresh, jnp.int32(-1)
+    q, source = rfpb_bank.bootstrap(bank_cfg, bank, w)
+    return jnp.where(source >= 0, q, fresh), source
 
 
 def _as_numbers(config: IMMORLConfig) -> Numbers:

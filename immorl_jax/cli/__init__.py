@@ -1,0 +1,225 @@
+"""``immorl-jax``: the command line (``immorl-jax --help``; options in ``cli.options``).
+
+- ``immorl-jax run``: one configuration (env, method, condition, any config field), its metrics;
+- ``immorl-jax reproduce [--quick] [--out DIR]``: Experiments 1 and 2 on every env, method and
+  condition, each configuration saved as it finishes, then ``DIR/report.md`` with figures;
+- ``immorl-jax ablate NAME``: a named ablation (``experiments.ablations``) as a sweep;
+- ``immorl-jax report DIR``: renders a results folder's report again.
+
+A rerun of an interrupted ``reproduce`` or ``ablate`` with the same options reuses every
+finished configuration (``experiments.store``). A bad option value is one line on stderr that
+names the option and what is allowed, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+from typing import List, Optional
+
+import immorl_jax  # noqa: F401  (sets up the host devices before jax starts)
+
+from immorl_jax.cli import options as opts
+
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="immorl-jax",
+        description="IM-MORL (Abdelfattah, Kasmarik & Hu 2018) and its baselines in JAX: many seeds, "
+                    "one compiled program.",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = sub.add_parser("run", help="one configuration: train + test, print its metrics",
+                         description="Runs one configuration for --seeds seeds (training, then Experiment 2's "
+                                     "test phase) and prints its metrics.")
+    opts.add_options(run, opts.RunOptions)
+    opts.add_config_options(run)
+    rep = sub.add_parser("reproduce", help="Experiments 1 and 2 (Tables 4-8), then the report",
+                         description="Experiments 1 and 2 for every env, method and condition; each "
+                                     "configuration is saved as it finishes and reused on a rerun.")
+    opts.add_options(rep, opts.ReproduceOptions)
+    abl = sub.add_parser("ablate", help="a named ablation of the paper's choices, as a sweep",
+                         description="A named ablation: one config field swept; traced fields run as one program.")
+    opts.add_options(abl, opts.AblateOptions)
+    rpt = sub.add_parser("report", help="render a results folder's report.md again")
+    opts.add_options(rpt, opts.ReportOptions)
+    return p
+
+
+def _devices(text: str):
+    from immorl_jax import parallel
+
+    if text != "all" and not (text.isdigit() and int(text) >= 1):
+        raise ValueError(f"--devices must be 'all' or a positive integer, got {text!r}")
+    devices = text if text == "all" else int(text)
+    try:
+        parallel.resolve_devices(devices)
+    except ValueError as err:
+        raise ValueError(f"--devices: {err}") from None
+    return devices
+
+
+def _option_hint(message: str) -> str:
+    """Names the option behind a config error (``alpha must ...`` -> ``... (option --alpha)``)."""
+    from immorl_jax.experiments.config import FIELDS
+
+    m = re.match(r"[\w]+", message)
+    if m and (m.group(0) in FIELDS or m.group(0) in ("seeds", "key")):
+        return f"{message} (option --{m.group(0).replace('_', '-')})"
+    return message
+
+
+def _compile_cache(enabled: bool) -> None:
+    if not enabled:
+        return
+    import jax
+
+    path = os.environ.get("IMMORL_JAX_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "immorl_jax", "xla")
+    jax.config.update("jax_compilation_cache_dir", path)
+
+
+def _say(quiet: bool, *lines: str) -> None:
+    if not quiet:
+        for line in lines:
+            print(line, file=sys.stderr, flush=True)
+
+
+def _print_metrics(result: dict) -> None:
+    from immorl_jax.report.tables import METRIC_NAMES, fmt
+
+    print(f"{result['env']} {result['method']} {result['condition']}: {result['seeds']} seeds, "
+          f"{result['config']['n_episodes']} training episodes each (key {result['key']})")
+    for m, name in METRIC_NAMES.items():
+        if m in result["mean"]:
+            per_seed = ", ".join(f"{v:.3g}" for v in result["metrics"][m])
+            print(f"  {name:<24} {fmt(result['mean'][m], result['std'][m]):>18}   per seed: {per_seed}")
+
+
+# Each command is prepared (every input checked: a ValueError here is a usage error) and
+# returns the action that runs it, so an error from a run itself is never passed off as one.
+
+
+def _cmd_run(o: opts.RunOptions, overrides: dict):
+    from immorl_jax.experiments import jobs
+    from immorl_jax.experiments.config import preset
+
+    job = jobs.Job(o.env, preset(o.preset, **overrides), seeds=o.seeds, key=o.key)
+    jobs.check([job])
+    devices = _devices(o.devices)
+
+    def action():
+        _compile_cache(o.compile_cache)
+        result = jobs.run([job], o.out, devices=devices, progress=not o.quiet)[0]
+        _print_metrics(result)
+        if o.out:
+            print(f"saved: {os.path.join(o.out, 'runs')}")
+        return 0
+
+    return action
+
+
+def _run_study(o, study: str, job_list, out: str, options: dict):
+    from immorl_jax.experiments import jobs
+
+    jobs.check(job_list)
+    devices = _devices(o.devices)
+    return lambda: _execute_study(o, study, job_list, out, options, devices)
+
+
+def _execute_study(o, study: str, job_list, out: str, options: dict, devices) -> int:
+    from immorl_jax import report
+    from immorl_jax.experiments import jobs, store
+
+    store.record_study(out, study, job_list, options)
+    _compile_cache(o.compile_cache)
+
+    def told(job, result, reused):
+        if o.quiet:
+            return
+        how = "reused" if reused else f"done ({result['seconds']['group']:.1f} s for {result['seconds']['group_size']} config(s) in one program)"
+        from tqdm import tqdm
+
+        tqdm.write(f"{job.name}: {how}", file=sys.stderr)
+
+    try:
+        jobs.run(job_list, out, devices=devices, progress=not o.quiet, on_result=told)
+    except KeyboardInterrupt:
+        n = sum(store.find(out, j.hash) is not None for j in job_list)
+        print(f"interrupted: {n} of {len(job_list)} configurations are saved in {out}; "
+              "run the same command again to finish the rest", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    path = report.render(out, draw=o.figures)
+    print(f"report: {path}")
+    return 0
+
+
+def _cmd_reproduce(o: opts.ReproduceOptions):
+    from immorl_jax.experiments.reproduce import paper_jobs
+
+    job_list = paper_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
+                          conditions=o.conditions, **opts.parse_sets(o.set))
+    out = o.out or os.path.join("results", "paper-quick" if o.quick else "paper")
+    options = {"quick": o.quick, "envs": list(o.envs), "methods": list(o.methods), "conditions": list(o.conditions),
+               "set": list(o.set)}
+    return _run_study(o, "paper", job_list, out, options)
+
+
+def _cmd_ablate(o: opts.AblateOptions):
+    from immorl_jax.experiments.ablations import ABLATIONS, ablation_jobs
+    from immorl_jax.experiments.config import preset
+
+    sets = opts.parse_sets(o.set)
+    job_list = ablation_jobs(o.name, env=o.env, quick=o.quick, seeds=o.seeds, key=o.key, method=o.method,
+                             condition=o.condition, **sets)
+    ab = ABLATIONS[o.name]
+    base = preset("quick" if o.quick else "default", method=o.method, condition=o.condition, **sets)
+    # The variant with the base config's own value is the one the others are tested against.
+    baseline = next((j.label for j in job_list if getattr(j.config, ab.field) == getattr(base, ab.field)), job_list[0].label)
+    out = o.out or os.path.join("results", f"ablation-{o.name}" + ("-quick" if o.quick else ""))
+    options = {"env": o.env, "method": o.method, "condition": o.condition, "quick": o.quick,
+               "set": list(o.set), "baseline_label": baseline}
+    return _run_study(o, f"ablation/{o.name}", job_list, out, options)
+
+
+def _cmd_report(o: opts.ReportOptions):
+    from immorl_jax import report
+    from immorl_jax.experiments import store
+
+    if not os.path.isdir(o.dir):
+        raise ValueError(f"DIR={o.dir!r} is not a folder")
+    if not store.read_manifest(o.dir)["studies"]:
+        raise ValueError(f"DIR={o.dir!r} holds no results ({store.MANIFEST} is missing); "
+                         "it must be a folder written by `immorl-jax reproduce` or `ablate`")
+
+    def action():
+        print(f"report: {report.render(o.dir, draw=o.figures)}")
+        return 0
+
+    return action
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    sub = parser._subparsers._group_actions[0].choices[args.command]  # for its error format
+    try:
+        if args.command == "run":
+            action = _cmd_run(opts.build(opts.RunOptions, args), opts.config_overrides(args))
+        elif args.command == "reproduce":
+            action = _cmd_reproduce(opts.build(opts.ReproduceOptions, args))
+        elif args.command == "ablate":
+            action = _cmd_ablate(opts.build(opts.AblateOptions, args))
+        else:
+            action = _cmd_report(opts.build(opts.ReportOptions, args))
+    except ValueError as err:
+        sub.error(_option_hint(str(err)))  # usage + one line, exit code 2
+    return action()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

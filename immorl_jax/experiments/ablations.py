@@ -1,0 +1,117 @@
+"""Named ablations of the paper's choices, each a sweep of one config field (``immorl-jax
+ablate NAME``).
+
+An ablation is a list of ``Job``s that differ in one field. Where the field is a traced number
+(alpha, epsilon, gamma, the DDPG rates, tau, the OU noise) every variant has the same program,
+so ``jobs.run`` runs the whole sweep, K values x seeds, as one compiled call. Where it sets
+shapes or code paths (the robustness metric, the explorer, bootstrapping, episodes per
+proposal, the fuzzy sets, ...), each variant compiles its own program.
+
+Each variant is scored as Experiment 2 scores a run (the test phase's sum of medians,
+hypervolume and expected utility) and, for IM-MORL / RM-MORL, by Experiment 1's prediction
+error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Dict, List, Tuple
+
+from immorl_jax import validation
+from immorl_jax.experiments.config import IMMORLConfig, NUMBER_FIELDS, preset
+from immorl_jax.experiments.jobs import Job
+from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
+from immorl_jax.rfpb.membership import TABLE_1
+
+FUZZY_SETS = {  # "fuzzy-sets" variants, (a, b, c) of the low, medium, high sets
+    "table-1": TABLE_1,  # the paper's
+    "narrow": ((0.0, 0.18, 0.30), (0.33, 0.45, 0.57), (0.60, 0.75, 1.0)),  # gaps between sets
+    "wide": ((0.0, 0.10, 0.45), (0.20, 0.45, 0.70), (0.45, 0.80, 1.0)),  # more overlap
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Ablation:
+    """One field swept over ``values``; ``variant(base, value)`` builds that variant's config."""
+
+    field: str
+    values: Tuple
+    doc: str
+    variant: Callable[[IMMORLConfig, object], IMMORLConfig] = None
+
+    @property
+    def traced(self) -> bool:
+        """True when every variant shares one compiled program."""
+        return self.field in NUMBER_FIELDS
+
+    def config(self, base: IMMORLConfig, value) -> IMMORLConfig:
+        if self.variant is not None:
+            return self.variant(base, value)
+        return base.replace(**{self.field: value})
+
+
+def _episodes_per_proposal(base: IMMORLConfig, value: int) -> IMMORLConfig:
+    # The warm-up keeps its share of the training episodes, so only the proposal length changes.
+    warm_episodes = base.warmup_proposals * base.episodes_per_proposal
+    return base.replace(episodes_per_proposal=value, warmup_proposals=max(1, warm_episodes // value))
+
+
+ABLATIONS: Dict[str, Ablation] = {
+    "robustness": Ablation("robustness", ROBUSTNESS_METRICS, "the region bank's robustness metric (Eq. 4)"),
+    "explorer": Ablation("method", ("im-morl", "rm-morl"), "the preference explorer: intrinsic (DDPG) or random"),
+    "bootstrap": Ablation("bootstrap", (True, False), "RFPB bootstrapping of S-QL on or off (Algorithm 2)"),
+    "episodes-per-proposal": Ablation(
+        "episodes_per_proposal", (5, 25, 50, 100),
+        "S-QL episodes per proposed preference (the warm-up keeps its share of the budget)",
+        _episodes_per_proposal,
+    ),
+    "fuzzy-sets": Ablation(
+        "fuzzy_sets", tuple(FUZZY_SETS), "the low / medium / high fuzzy sets (Table 1 and two others)",
+        lambda base, name: base.replace(fuzzy_sets=FUZZY_SETS[name]),
+    ),
+    "intrinsic-samples": Ablation("intrinsic_samples", ("earlier", "all"), "Eq. 11's accuracy gain measured on earlier or all samples"),
+    "q-init": Ablation("q_init", ("zeros", "optimistic"), "a fresh Q-table's entries"),
+    # Traced numbers: one compiled program per sweep.
+    "alpha": Ablation("alpha", (0.05, 0.1, 0.2, 0.5), "S-QL learning rate"),
+    "epsilon": Ablation("epsilon", (0.05, 0.1, 0.2, 0.3), "S-QL exploration rate"),
+    "gamma": Ablation("gamma", (0.9, 0.95, 0.99, 1.0), "S-QL discount"),
+    "actor-lr": Ablation("actor_lr", (1e-5, 1e-4, 1e-3), "DDPG actor learning rate"),
+    "critic-lr": Ablation("critic_lr", (1e-4, 1e-3, 1e-2), "DDPG critic learning rate"),
+    "tau": Ablation("tau", (0.001, 0.01, 0.1), "DDPG target soft-update rate"),
+    "ou-sigma": Ablation("ou_sigma", (0.05, 0.2, 0.5), "Ornstein-Uhlenbeck noise scale"),
+    "predictor-lr": Ablation("predictor_lr", (1e-3, 1e-2, 0.09), "reward predictor learning rate (paper: 0.09)"),
+}
+
+
+def ablation_jobs(
+    name: str,
+    *,
+    env: str = "dst",
+    quick: bool = False,
+    seeds: int = 15,
+    key: int = 0,
+    method: str = "im-morl",
+    condition: str = "stationary",
+    **overrides,
+) -> List[Job]:
+    """The jobs of ablation ``name`` (a key of ``ABLATIONS``): one per value that fits the budget.
+
+    ``method`` and ``condition`` fix the run the ablation varies (the ``explorer`` ablation
+    varies the method itself); ``overrides`` are config fields on top of the preset. Values
+    that the budget cannot hold (episodes per proposal that do not divide ``n_episodes``, or
+    leave no proposal after the warm-up) are left out.
+    """
+    validation.check_choice("ablation", name, tuple(ABLATIONS))
+    ab = ABLATIONS[name]
+    base = preset("quick" if quick else "default", method=method, condition=condition, **overrides)
+    jobs = []
+    for value in ab.values:
+        try:
+            cfg = ab.config(base, value)
+        except ValueError:
+            if ab.field != "episodes_per_proposal":
+                raise
+            continue  # this proposal length does not fit the budget
+        label = f"{ab.field}={value}"
+        jobs.append(Job(env, cfg, seeds=seeds, key=key, label=label))
+    return jobs

@@ -1,0 +1,205 @@
+"""Configurations as jobs: run many of them, as few compiled programs as their shapes allow,
+and keep every finished one on disk.
+
+A ``Job`` is one configuration: an env, a full ``IMMORLConfig`` (method and condition
+included), a seed count and a master key. ``run(jobs)`` groups the jobs whose programs are the
+same (same env, layout, seed count and static config: they differ only in traced numbers such
+as alpha, a learning rate or the condition) and runs each group through **one compiled
+program** (``methods.program``), the group's seeds stacked on its batch axis. So the two
+conditions of an (env, method) share one program, and a sweep over K values of a traced
+hyperparameter is one compilation for K x seeds rows (run in calls of at most
+``methods.MAX_ROWS_PER_DEVICE`` rows per device). Every row is an independent run, so a job's
+numbers do not depend on the company it ran in (tests/test_jobs.py checks this).
+
+With ``out_dir``, each finished job is written by ``store.save`` as soon as its group returns,
+and a job whose result already exists there (same ``store.config_hash``) is loaded, not rerun.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable, Dict, List, Optional, Sequence, Union
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from immorl_jax import envs, metrics, validation
+from immorl_jax.experiments import methods, store, training
+from immorl_jax.experiments.config import IMMORLConfig
+from immorl_jax.experiments.exp2 import METRICS, score
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One configuration: ``seeds`` runs of ``config`` on ``env``, keys ``split(key(key), seeds)``."""
+
+    env: str
+    config: IMMORLConfig
+    seeds: int = 15
+    key: int = 0
+    label: str = ""  # a name for reports, e.g. "robustness=mean-std" (not hashed)
+
+    def __post_init__(self):
+        object.__setattr__(self, "env", envs.make(self.env)[0].name)  # canonical name; checks it
+        if not isinstance(self.config, IMMORLConfig):
+            raise ValueError(f"config must be an IMMORLConfig, got {type(self.config).__name__}")
+        validation.check_positive_int("seeds", self.seeds)
+        if isinstance(self.key, bool) or not isinstance(self.key, (int, np.integer)):
+            raise ValueError(f"key must be an integer seed, got {self.key!r}")
+
+    @property
+    def hash(self) -> str:
+        return store.config_hash(self.env, self.seeds, self.key, self.config)
+
+    @property
+    def name(self) -> str:
+        return f"{self.env} {self.config.method} {self.config.condition}" + (f" [{self.label}]" if self.label else "")
+
+    def program_key(self):
+        """Jobs with equal keys run through one compiled program."""
+        return (self.env, self.config.layout, self.config.static, self.seeds)
+
+
+def _tolists(tree) -> Dict[str, list]:
+    return {f.name: np.asarray(getattr(tree, f.name)).tolist() for f in dataclasses.fields(tree)}
+
+
+def summarize(job: Job, env, out: methods.MethodRun, seconds: float, group_size: int) -> dict:
+    """A JSON-ready result of one job from its rows of ``MethodRun`` (numpy, leading seed axis)."""
+    cfg = job.config
+    s = score(out.test, env.objective_bounds, env.n_objectives)
+    per_seed = {m: s[m].tolist() for m in METRICS}
+    if cfg.method in training.TRAINING_METHODS:
+        per_seed["prediction_error"] = metrics.prediction_error(out.train.error, out.train.warmup).tolist()
+    held = out.held
+    held_fields = ("beta", "occupied") if cfg.method in training.TRAINING_METHODS else ("value", "weight", "mask")
+    std = lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else None  # noqa: E731
+    result = {
+        "schema": store.SCHEMA, "hash": job.hash, "label": job.label,
+        "env": env.name, "method": cfg.method, "condition": cfg.condition,
+        "seeds": job.seeds, "key": int(job.key), "config": dataclasses.asdict(cfg),
+        "objective_names": list(env.objective_names),
+        "objective_bounds": np.asarray(env.objective_bounds).tolist(),
+        "versions": store.versions(),
+        # One compiled program ran the whole group: its wall time, compilation included.
+        "seconds": {"group": seconds, "group_size": group_size},
+        "metrics": per_seed,
+        "mean": {m: float(np.mean(v)) for m, v in per_seed.items()},
+        "std": {m: std(v) for m, v in per_seed.items()},
+        "per_preference_median": s["per_preference_median"].tolist(),
+        "records": {
+            "train": _tolists(out.train),
+            "test": _tolists(out.test),
+            "held": {f: np.asarray(getattr(held, f)).tolist() for f in held_fields},
+        },
+    }
+    if cfg.method in training.TRAINING_METHODS:
+        result["error_curve"] = np.asarray(out.train.error).mean(axis=0).tolist()
+    if cfg.method == "ols":  # OLS stops when its queue empties: how much of the budget it used
+        result["solver_calls"] = np.asarray(out.train.active).sum(axis=-1).tolist()
+    return result
+
+
+def _stack_numbers(group: Sequence[Job]):
+    rows = [
+        jax.tree_util.tree_map(lambda x, n=j.seeds: jnp.broadcast_to(x, (n,)), training._as_numbers(j.config))
+        for j in group
+    ]
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *rows)
+
+
+def check(jobs: Sequence[Job]) -> None:
+    """The checks a job's run makes before compiling (errors name the field), for every job."""
+    for j in jobs:
+        env, _ = envs.make(j.env, layout=j.config.layout)
+        methods.check(env, j.config)
+
+
+def run_group(group: Sequence[Job], devices: Union[str, int] = "all") -> List[dict]:
+    """Runs jobs that share a program (equal ``program_key``) through one compiled program."""
+    first = group[0]
+    if any(j.program_key() != first.program_key() for j in group):
+        raise ValueError("run_group: the jobs must share env, layout, seeds and static config")
+    env, params = envs.make(first.env, layout=first.config.layout)
+    for j in group:
+        methods.check(env, j.config)
+    keys = jnp.concatenate([jax.random.split(jax.random.key(int(j.key)), j.seeds) for j in group])
+    n = keys.shape[0]
+    params_b = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
+    fn = methods.program(env, first.config, devices)
+    start = time.perf_counter()
+    out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, _stack_numbers(group)))
+    seconds = time.perf_counter() - start
+    results, row = [], 0
+    for j in group:
+        rows = jax.tree_util.tree_map(lambda x, a=row, b=row + j.seeds: x[a:b], out)
+        results.append(summarize(j, env, rows, seconds, len(group)))
+        row += j.seeds
+    return results
+
+
+def groups(jobs: Sequence[Job]) -> List[List[Job]]:
+    """``jobs`` split into groups that share a program, in first-seen order."""
+    out: Dict[object, List[Job]] = {}
+    for j in jobs:
+        out.setdefault(j.program_key(), []).append(j)
+    return list(out.values())
+
+
+def run(
+    jobs: Sequence[Job],
+    out_dir: Optional[str] = None,
+    *,
+    devices: Union[str, int] = "all",
+    progress: bool = False,
+    on_result: Optional[Callable[[Job, dict, bool], None]] = None,
+) -> List[dict]:
+    """Runs ``jobs`` (grouped into as few compiled calls as their shapes allow).
+
+    Args:
+        jobs: the configurations; repeated hashes are run once.
+        out_dir: a results folder: finished jobs found there are loaded, new ones are saved
+            there (``store.save``) as soon as their group returns. None: nothing is written.
+        devices: ``"all"`` local devices or a count (results do not depend on it).
+        progress: a progress bar over the jobs (on stderr), with elapsed and remaining time.
+        on_result: called as ``on_result(job, result, reused)`` for every job, in order done.
+
+    Returns:
+        One result dict per job, in the order of ``jobs``.
+    """
+    jobs = list(jobs)
+    if not jobs:
+        raise ValueError("jobs must not be empty")
+    done: Dict[str, dict] = {}
+    pending = []
+    for j in jobs:
+        path = store.find(out_dir, j.hash) if out_dir else None
+        if path:
+            done[j.hash] = store.load(path)
+            if on_result:
+                on_result(j, done[j.hash], True)
+        elif j.hash not in {p.hash for p in pending}:
+            pending.append(j)
+    bar = _bar(len(jobs), len(jobs) - len(pending), progress)
+    try:
+        for group in groups(pending):
+            bar.set_description(f"{group[0].env} {group[0].config.method} x{len(group)}")
+            for j, result in zip(group, run_group(group, devices)):
+                if out_dir:
+                    store.save(out_dir, result)
+                done[j.hash] = result
+                if on_result:
+                    on_result(j, result, False)
+                bar.update(1)
+    finally:
+        bar.close()
+    return [done[j.hash] for j in jobs]
+
+
+def _bar(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, unit="config", dynamic_ncols=True,
+                bar_format="{desc}: {n_fmt}/{total_fmt} configs |{bar}| {elapsed} elapsed, {remaining} left")

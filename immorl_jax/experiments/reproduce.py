@@ -1,0 +1,52 @@
+"""The paper's two experiments as one list of jobs (paper section 5.1; SPEC 7-8).
+
+Experiment 2 (Tables 5-8) is every method (OLS, TLO, IM-MORL, and RM-MORL beside them) on
+every env in both conditions; its stationary IM-MORL and RM-MORL runs are also Experiment 1
+(Table 4, Figure 10): the same config and the same run keys as ``experiment1`` uses, so their
+training phase is the very run ``experiment1`` makes (tests/test_jobs.py checks the records are
+equal), and reproducing the paper compiles 12 programs, not 18. Each (env, method) is one
+compiled call that serves both conditions (``jobs.run``).
+"""
+
+from __future__ import annotations
+
+from typing import List, Sequence
+
+from immorl_jax import envs as envs_mod
+from immorl_jax import validation
+from immorl_jax.experiments.config import CONDITIONS, METHODS, preset
+from immorl_jax.experiments.jobs import Job
+
+ENVS = ("sar", "dst", "rg")  # the paper's table order
+PAPER_METHODS = ("ols", "tlo", "im-morl", "rm-morl")
+
+
+def paper_jobs(
+    *,
+    quick: bool = False,
+    seeds: int = 15,
+    key: int = 0,
+    envs: Sequence[str] = ENVS,
+    methods: Sequence[str] = PAPER_METHODS,
+    conditions: Sequence[str] = CONDITIONS,
+    **overrides,
+) -> List[Job]:
+    """The jobs of Experiments 1 and 2: every (env, method, condition) asked for.
+
+    Args:
+        quick: the ``"quick"`` preset (a tenth of every budget) instead of ``"default"``.
+        seeds, key: runs per configuration (paper: 15) and the master PRNG seed.
+        envs, methods, conditions: subsets of the paper's grid.
+        **overrides: ``IMMORLConfig`` fields applied on top of the preset.
+    """
+    for field, names, allowed in (("env", envs, envs_mod.ENV_NAMES), ("method", methods, METHODS),
+                                  ("condition", conditions, CONDITIONS)):
+        if isinstance(names, str) or not names:
+            raise ValueError(f"{field}s must be a non-empty list, got {names!r}")
+        for n in names:
+            validation.check_choice(field, n, allowed)
+    base = preset("quick" if quick else "default", **overrides)
+    return [
+        Job(env, base.replace(method=m, condition=c), seeds=seeds, key=key)
+        for env in envs for m in methods for c in conditions
+    ]

@@ -1,0 +1,143 @@
+"""Results on disk: one JSON file (and a CSV of its per-seed metrics) per configuration, named
+by a hash of everything that determines the numbers, written so that no interruption leaves a
+truncated or half-written file.
+
+Layout of a results folder::
+
+    DIR/runs/<env>-<method>-<condition>-<hash>.json   config, versions, seeds, per-seed
+                                                      metrics, per-proposal and test records
+    DIR/runs/<env>-<method>-<condition>-<hash>.csv    one row per seed: its metrics
+
+The hash covers the env, the seed count, the master key and every config field (not the
+package versions, so an upgrade of a dependency does not throw finished runs away; they are
+recorded in the file). A sweep skips a configuration whose JSON exists: an interrupted
+``immorl-jax reproduce`` resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import glob
+import hashlib
+import io
+import json
+import os
+import platform
+import sys
+from typing import Dict, List, Optional
+
+SCHEMA = 1  # bumped when a result's content changes meaning, so old files are not reused
+
+
+def config_hash(env: str, seeds: int, key: int, config) -> str:
+    """A 12-hex-digit hash of what determines a configuration's numbers."""
+    spec = {"schema": SCHEMA, "env": env, "seeds": int(seeds), "key": int(key),
+            "config": dataclasses.asdict(config)}
+    text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def versions() -> Dict[str, str]:
+    """The versions a result was computed with (recorded, not hashed)."""
+    import jax
+    import jaxlib
+    import numpy
+
+    from immorl_jax import __version__
+
+    return {"immorl_jax": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+            "numpy": numpy.__version__, "python": platform.python_version(),
+            "platform": f"{sys.platform} {platform.machine()}"}
+
+
+def stem(env: str, method: str, condition: str, digest: str) -> str:
+    return f"{env}-{method}-{condition}-{digest}"
+
+
+def runs_dir(out_dir: str) -> str:
+    return os.path.join(out_dir, "runs")
+
+
+def atomic_write(path: str, text: str) -> None:
+    """``text`` to ``path`` through a temporary file in the same folder and a rename: a reader
+    (or a resumed sweep) sees the old file or the whole new one, never a part."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_json(path: str, payload) -> None:
+    """Writes ``payload`` as JSON to ``path`` atomically."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    atomic_write(path, json.dumps(payload, indent=1))
+
+
+def _csv_text(result: dict) -> str:
+    per_seed = result["metrics"]
+    names = list(per_seed)
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["env", "method", "condition", "seed", *names])
+    for i in range(result["seeds"]):
+        writer.writerow([result["env"], result["method"], result["condition"], i,
+                         *(per_seed[n][i] for n in names)])
+    return buf.getvalue()
+
+
+def save(out_dir: str, result: dict) -> str:
+    """Writes ``result`` (from ``jobs.run``) as its CSV, then its JSON; returns the JSON path.
+
+    The JSON goes last: its presence is what marks the configuration finished.
+    """
+    folder = runs_dir(out_dir)
+    os.makedirs(folder, exist_ok=True)
+    base = os.path.join(folder, stem(result["env"], result["method"], result["condition"], result["hash"]))
+    atomic_write(base + ".csv", _csv_text(result))
+    write_json(base + ".json", result)
+    return base + ".json"
+
+
+def find(out_dir: str, digest: str) -> Optional[str]:
+    """The finished result file with this hash in ``out_dir``, or None."""
+    hits = glob.glob(os.path.join(glob.escape(runs_dir(out_dir)), f"*-{digest}.json"))
+    return hits[0] if hits else None
+
+
+def load(path: str) -> dict:
+    with open(path) as f:
+        return json.load(f)
+
+
+def load_all(out_dir: str) -> List[dict]:
+    """Every finished result in ``out_dir`` (sorted by file name)."""
+    paths = sorted(glob.glob(os.path.join(glob.escape(runs_dir(out_dir)), "*.json")))
+    return [load(p) for p in paths]
+
+
+# --- the manifest: what each study (the paper, an ablation) asked for -------------------------
+
+MANIFEST = "manifest.json"
+
+
+def read_manifest(out_dir: str) -> dict:
+    """``DIR/manifest.json``: ``{"studies": {study: {"options": ..., "jobs": [...]}}}``."""
+    path = os.path.join(out_dir, MANIFEST)
+    if not os.path.exists(path):
+        return {"studies": {}}
+    return load(path)
+
+
+def record_study(out_dir: str, study: str, jobs, options: dict) -> None:
+    """Adds (or replaces) ``study``'s job list in the manifest, before its jobs run, so a report
+    of an interrupted run knows what is still missing."""
+    manifest = read_manifest(out_dir)
+    manifest["studies"][study] = {
+        "options": options,
+        "jobs": [{"hash": j.hash, "env": j.env, "method": j.config.method,
+                  "condition": j.config.condition, "label": j.label} for j in jobs],
+    }
+    write_json(os.path.join(out_dir, MANIFEST), manifest)

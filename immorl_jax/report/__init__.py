@@ -1,0 +1,131 @@
+"""The reproduction report: ``render(DIR)`` writes ``DIR/report.md`` and ``DIR/figures/*.png``
+from a results folder (``experiments.store``), for every study its manifest names: the paper's
+Tables 4-8 beside SPEC 8's numbers with p-values and a verdict per table, and each ablation's
+table. A folder can be rendered again at any time (``immorl-jax report DIR``), also while a
+run is still filling it; missing configurations are listed, not guessed.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+from typing import Dict, List, Tuple
+
+from immorl_jax.experiments import store
+from immorl_jax.report import figures, tables
+
+REPORT = "report.md"
+DIFFERENCES = (
+    "Our numbers need not match the paper's: its layouts, reward scales and several "
+    "hyperparameters are unpublished (SPEC 8 and the decisions table of the README), so the "
+    "comparison that matters is the ordering of the methods within a table, and whether the "
+    "paper's claim about it survives our runs."
+)
+
+
+def _load(out_dir: str, study: dict) -> Tuple[List[dict], List[dict]]:
+    done, missing = [], []
+    for j in study["jobs"]:
+        path = store.find(out_dir, j["hash"])
+        if path:
+            r = store.load(path)
+            r["label"] = j["label"]  # a run shared by two studies keeps each study's name for it
+            done.append(r)
+        else:
+            missing.append(j)
+    return done, missing
+
+
+def _settings(results: List[dict], options: dict) -> str:
+    r = results[0]
+    cfg = r["config"]
+    budget = (f"{cfg['n_episodes']} training episodes per run, {cfg['test_preferences']} test preferences x "
+              f"{cfg['test_episodes_per_preference']} episodes, {r['seeds']} runs per configuration, key {r['key']}")
+    versions = ", ".join(f"{k} {v}" for k, v in r["versions"].items())
+    extra = ", ".join(f"{k}={v}" for k, v in options.items() if v not in (None, [], ()))
+    return f"- Budget: {budget}.\n- Options: {extra or 'defaults'}.\n- Versions: {versions}."
+
+
+def _figure(lines: List[str], draw, rel: str, out_dir: str, *args) -> None:
+    draw(*args, os.path.join(out_dir, rel))
+    lines += [f"![{rel}]({rel})", ""]
+
+
+def _missing(lines: List[str], missing: List[dict]) -> None:
+    if missing:
+        lines += [f"**{len(missing)} configuration(s) not run yet:** " +
+                  ", ".join(f"{j['env']} {j['method']} {j['condition']}" + (f" [{j['label']}]" if j["label"] else "")
+                            for j in missing), ""]
+
+
+def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
+    results, missing = _load(out_dir, study)
+    lines = ["## The paper's experiments", ""]
+    _missing(lines, missing)
+    if not results:
+        return lines
+    runs: Dict[tuple, dict] = {(r["env"], r["method"], r["condition"]): r for r in results}
+    lines += [_settings(results, study["options"]), "", DIFFERENCES, "",
+              "Table 4 comes from the training phase of Experiment 2's stationary IM-MORL and "
+              "RM-MORL runs: the same config and run keys as `experiment1`, hence the same runs.", ""]
+    for number, title, table, verdict in tables.paper_tables(runs):
+        lines += [f"### {title}", "", table, "", verdict, ""]
+        if not draw:
+            continue
+        if number == 4:
+            _figure(lines, figures.prediction_error, "figures/fig10_prediction_error.png", out_dir, runs)
+        elif number in (5, 7):
+            cond = "stationary" if number == 5 else "non-stationary"
+            fig = 11 if number == 5 else 13
+            _figure(lines, figures.per_preference_medians, f"figures/fig{fig}_per_preference_medians_{cond}.png",
+                    out_dir, runs, cond)
+        else:
+            cond = "stationary" if number == 6 else "non-stationary"
+            fig = 12 if number == 6 else 14
+            _figure(lines, figures.hypervolume_bars, f"figures/fig{fig}_hypervolume_{cond}.png", out_dir, runs, cond)
+            _figure(lines, figures.coverage_sets, f"figures/coverage_sets_{cond}.png", out_dir, runs, cond)
+    return lines
+
+
+def _ablation_section(out_dir: str, name: str, study: dict, draw: bool) -> List[str]:
+    from immorl_jax.experiments.ablations import ABLATIONS
+
+    results, missing = _load(out_dir, study)
+    ab = ABLATIONS.get(name)
+    lines = [f"## Ablation: {name}", "", f"{ab.doc if ab else ''}; {study['options'].get('method', '')} on "
+             f"{study['options'].get('env', '').upper()}, {study['options'].get('condition', '')}.", ""]
+    _missing(lines, missing)
+    if not results:
+        return lines
+    base = study["options"].get("baseline_label")
+    idx = next((i for i, r in enumerate(results) if r["label"] == base), 0)
+    lines += [_settings(results, study["options"]), "", tables.ablation_table(results, idx), "",
+              f"p-values: Welch, against `{results[idx]['label']}`."
+              + (" All variants ran as one compiled program." if ab and ab.traced else ""), ""]
+    if draw:
+        _figure(lines, figures.ablation_bars, f"figures/ablation_{name}.png", out_dir, results, f"Ablation: {name}")
+    return lines
+
+
+def render(out_dir: str, *, draw: bool = True) -> str:
+    """Writes ``out_dir/report.md`` (and, with matplotlib and ``draw``, its figures); returns its path.
+
+    Raises:
+        ValueError: ``out_dir`` holds no results manifest.
+    """
+    manifest = store.read_manifest(out_dir)
+    if not manifest["studies"]:
+        raise ValueError(f"DIR={out_dir!r} holds no results (no {store.MANIFEST}); run `immorl-jax reproduce --out DIR` first")
+    draw = draw and figures.available()
+    lines = ["# immorl_jax: reproduction report", "",
+             f"Rendered {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} from `{store.runs_dir(out_dir)}`.", ""]
+    if not draw:
+        lines += ["*(No figures: install matplotlib, `pip install \"immorl_jax[report]\"`, then `immorl-jax report DIR`.)*", ""]
+    studies = manifest["studies"]
+    if "paper" in studies:
+        lines += _paper_section(out_dir, studies["paper"], draw)
+    for study in sorted(s for s in studies if s.startswith("ablation/")):
+        lines += _ablation_section(out_dir, study.split("/", 1)[1], studies[study], draw)
+    path = os.path.join(out_dir, REPORT)
+    store.atomic_write(path, "\n".join(lines))
+    return path

@@ -1,0 +1,154 @@
+"""The reproduction report's figures (matplotlib, the ``report`` extra), drawn from results files.
+
+- ``prediction_error``: per-proposal error of IM-MORL and RM-MORL, mean over runs (Figure 10);
+- ``per_preference_medians``: the median scalarized return at each test preference (Figures 11, 13);
+- ``hypervolume_bars``: each method's scaled hypervolume, mean ± std (Figures 12, 14);
+- ``coverage_sets``: each method's test-phase mean vector returns in objective space, the
+  points its hypervolume is measured on;
+- ``ablation_bars``: an ablation's variants side by side.
+
+Each function takes ``runs`` (``{(env, method, condition): result}``) or a list of results and
+a file path, and writes one PNG.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from immorl_jax.report.tables import ENV_ORDER, METHOD_ORDER, METRIC_NAMES, NAMES
+
+COLOURS = {"ols": "tab:blue", "tlo": "tab:orange", "im-morl": "tab:green", "rm-morl": "tab:red"}
+
+
+def available() -> bool:
+    """True when matplotlib is installed (``pip install "immorl_jax[report]"``)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: no display needed, safe in CI and over ssh
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _envs(runs, condition=None):
+    present = {e for e, _, c in runs if condition is None or c == condition}
+    return [e for e in ENV_ORDER if e in present] + sorted(present - set(ENV_ORDER))
+
+
+def _save(fig, path: str) -> str:
+    import os
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp.png"
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _grid(n: int, width: float = 4.2, height: float = 3.3):
+    plt = _plt()
+    fig, axes = plt.subplots(1, n, figsize=(width * n, height), squeeze=False)
+    return fig, axes[0]
+
+
+def prediction_error(runs, path: str) -> str:
+    """Figure 10: prediction error per proposal (mean over runs), IM-MORL against RM-MORL."""
+    envs = [e for e in _envs(runs, "stationary") if (e, "im-morl", "stationary") in runs]
+    fig, axes = _grid(len(envs))
+    for ax, env in zip(axes, envs):
+        for m in ("im-morl", "rm-morl"):
+            r = runs.get((env, m, "stationary"))
+            if r is None:
+                continue
+            err = np.asarray(r["records"]["train"]["error"], float)  # (seeds, proposals)
+            warm = np.asarray(r["records"]["train"]["warmup"], bool)[0]
+            x = np.arange(err.shape[1])[~warm]
+            ax.plot(x, np.median(err[:, ~warm], axis=0), label=NAMES[m], color=COLOURS[m])
+        ax.set(title=env.upper(), xlabel="proposal (after the warm-up)", ylabel="prediction error, % (median over runs)")
+        ax.set_yscale("log")
+        ax.legend()
+    fig.suptitle("Figure 10: reward-prediction error during training")
+    return _save(fig, path)
+
+
+def per_preference_medians(runs, condition: str, path: str) -> str:
+    """Figures 11 / 13: median scalarized return at each test preference, mean over runs."""
+    envs = _envs(runs, condition)
+    fig, axes = _grid(len(envs))
+    for ax, env in zip(axes, envs):
+        methods = [m for m in METHOD_ORDER if (env, m, condition) in runs]
+        width = 0.8 / max(1, len(methods))
+        for i, m in enumerate(methods):
+            med = np.asarray(runs[env, m, condition]["per_preference_median"], float)  # (seeds, T)
+            x = np.arange(med.shape[1])
+            ax.bar(x + (i - (len(methods) - 1) / 2) * width, med.mean(0), width, label=NAMES[m], color=COLOURS[m])
+        ax.set(title=env.upper(), xlabel="test preference", ylabel="median scalarized return (mean over runs)")
+        ax.legend(fontsize="small")
+    number = 11 if condition == "stationary" else 13
+    fig.suptitle(f"Figure {number}: median reward per test preference, {condition}")
+    return _save(fig, path)
+
+
+def hypervolume_bars(runs, condition: str, path: str) -> str:
+    """Figures 12 / 14: scaled hypervolume per method, mean ± std over runs."""
+    envs = _envs(runs, condition)
+    fig, axes = _grid(len(envs), width=3.4)
+    for ax, env in zip(axes, envs):
+        methods = [m for m in METHOD_ORDER if (env, m, condition) in runs]
+        hv = [np.asarray(runs[env, m, condition]["metrics"]["hypervolume"], float) for m in methods]
+        ax.bar([NAMES[m] for m in methods], [h.mean() for h in hv],
+               yerr=[h.std(ddof=1) if h.size > 1 else 0 for h in hv], capsize=3,
+               color=[COLOURS[m] for m in methods])
+        ax.set(title=env.upper(), ylabel="hypervolume (scaled to [0, 1])", ylim=(0, 1))
+        ax.tick_params(axis="x", labelrotation=30)
+    number = 12 if condition == "stationary" else 14
+    fig.suptitle(f"Figure {number}: hypervolume, {condition}")
+    return _save(fig, path)
+
+
+def coverage_sets(runs, condition: str, path: str) -> str:
+    """Each method's test-phase points (mean vector return per test preference, every run) in
+    objective space: its first two objectives (the third, where there is one, as marker size)."""
+    envs = _envs(runs, condition)
+    fig, axes = _grid(len(envs), width=4.4, height=3.8)
+    for ax, env in zip(axes, envs):
+        names = None
+        for m in METHOD_ORDER:
+            r = runs.get((env, m, condition))
+            if r is None:
+                continue
+            names = r["objective_names"]
+            pts = np.asarray(r["records"]["test"]["vector_return"], float).reshape(-1, len(names))
+            size = 14 if pts.shape[1] < 3 else 6 + 30 * (pts[:, 2] - pts[:, 2].min()) / (np.ptp(pts[:, 2]) + 1e-9)
+            ax.scatter(pts[:, 0], pts[:, 1], s=size, alpha=0.5, label=NAMES[m], color=COLOURS[m])
+        if names:
+            extra = f" (size: {names[2]})" if len(names) > 2 else ""
+            ax.set(title=env.upper() + extra, xlabel=names[0], ylabel=names[1])
+        ax.legend(fontsize="small")
+    fig.suptitle(f"Coverage sets in objective space: test-phase mean returns, {condition}")
+    return _save(fig, path)
+
+
+def ablation_bars(results: Sequence[dict], title: str, path: str) -> str:
+    """An ablation's variants: each metric's mean ± std over runs, one panel per metric."""
+    names = [m for m in METRIC_NAMES if all(m in r["metrics"] for r in results)]
+    fig, axes = _grid(len(names), width=3.6)
+    labels = [r["label"].split("=", 1)[-1] for r in results]
+    for ax, m in zip(axes, names):
+        vals = [np.asarray(r["metrics"][m], float) for r in results]
+        ax.bar(labels, [v.mean() for v in vals], yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals], capsize=3)
+        ax.set(title=METRIC_NAMES[m])
+        ax.tick_params(axis="x", labelrotation=30)
+    fig.suptitle(title)
+    return _save(fig, path)
