@@ -1,6 +1,20 @@
-"""Shared pytest set-up: long runs are opt-in with ``--slow``."""
+"""Shared pytest set-up: long runs are opt-in with ``--slow``; one XLA compile cache per session.
+
+The cache (a fresh temporary folder, or ``$IMMORL_JAX_CACHE_DIR``) is shared with the CLI and
+notebook runs the tests start, so a program compiled once in the session is loaded, not
+compiled again, by the next process that needs it.
+"""
+
+import os
+import tempfile
 
 import pytest
+
+os.environ.setdefault("IMMORL_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="immorl_jax_xla_"))
+
+import jax  # noqa: E402  (after the cache folder is chosen)
+
+jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])
 
 
 def pytest_addoption(parser):

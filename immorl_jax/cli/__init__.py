@@ -27,8 +27,15 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with an error as one line (and a pointer to --help) instead of the usage."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="immorl-jax",
         description="IM-MORL (Abdelfattah, Kasmarik & Hu 2018) and its baselines in JAX: many seeds, "
                     "one compiled program.",
@@ -64,13 +71,18 @@ def _devices(text: str):
     return devices
 
 
-def _option_hint(message: str) -> str:
-    """Names the option behind a config error (``alpha must ...`` -> ``... (option --alpha)``)."""
+def _option_hint(message: str, command: str) -> str:
+    """Names the option behind a config error (``alpha must ...`` -> ``... (option --alpha)``;
+    outside ``run``, config fields come from ``--set``)."""
     from immorl_jax.experiments.config import FIELDS
 
     m = re.match(r"[\w]+", message)
-    if m and (m.group(0) in FIELDS or m.group(0) in ("seeds", "key")):
-        return f"{message} (option --{m.group(0).replace('_', '-')})"
+    if m and m.group(0) in ("seeds", "key"):
+        return f"{message} (option --{m.group(0)})"
+    if m and m.group(0) in FIELDS:
+        if command == "run":
+            return f"{message} (option --{m.group(0).replace('_', '-')})"
+        return f"{message} (from --set {m.group(0)}=...)"
     return message
 
 
@@ -217,7 +229,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         else:
             action = _cmd_report(opts.build(opts.ReportOptions, args))
     except ValueError as err:
-        sub.error(_option_hint(str(err)))  # usage + one line, exit code 2
+        sub.error(_option_hint(str(err), args.command))  # usage + one line, exit code 2
     return action()
 
 

@@ -18,6 +18,7 @@ and a job whose result already exists there (same ``store.config_hash``) is load
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Union
 
@@ -99,7 +100,8 @@ def summarize(job: Job, env, out: methods.MethodRun, seconds: float, group_size:
         result["error_curve"] = np.asarray(out.train.error).mean(axis=0).tolist()
     if cfg.method == "ols":  # OLS stops when its queue empties: how much of the budget it used
         result["solver_calls"] = np.asarray(out.train.active).sum(axis=-1).tolist()
-    return result
+    # As it will read back from its file (tuples as lists): a fresh result equals a loaded one.
+    return json.loads(json.dumps(result))
 
 
 def _stack_numbers(group: Sequence[Job]):

@@ -116,10 +116,10 @@ def render(out_dir: str, *, draw: bool = True) -> str:
     manifest = store.read_manifest(out_dir)
     if not manifest["studies"]:
         raise ValueError(f"DIR={out_dir!r} holds no results (no {store.MANIFEST}); run `immorl-jax reproduce --out DIR` first")
-    draw = draw and figures.available()
     lines = ["# immorl_jax: reproduction report", "",
              f"Rendered {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} from `{store.runs_dir(out_dir)}`.", ""]
-    if not draw:
+    if draw and not figures.available():
+        draw = False
         lines += ["*(No figures: install matplotlib, `pip install \"immorl_jax[report]\"`, then `immorl-jax report DIR`.)*", ""]
     studies = manifest["studies"]
     if "paper" in studies:

@@ -127,7 +127,7 @@ def paper_tables(runs) -> List[Tuple[int, str, str, str]]:
 def ablation_table(results: Sequence[dict], baseline: int = 0) -> str:
     """One row per variant: each metric's mean ± std and its Welch p against variant ``baseline``."""
     names = [m for m in METRIC_NAMES if all(m in r["metrics"] for r in results)]
-    head = ["variant"] + [METRIC_NAMES[m] for m in names] + [f"p {m.split('_')[0]} vs {results[baseline]['label']}" for m in names]
+    head = ["variant"] + [METRIC_NAMES[m] for m in names] + [f"p: {METRIC_NAMES[m]}" for m in names]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         cells = [fmt(r["mean"][m], r["std"][m]) for m in names]

@@ -1,0 +1,136 @@
+"""The ``immorl-jax`` command line, run as a user runs it: in a subprocess.
+
+Every run shares the session's compile cache (conftest), and the runs that compile use one
+small grid (DST, TLO and RM-MORL, the quick preset, 3 seeds), so each program compiles once.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+SMALL = ["--quick", "--seeds", "3", "--envs", "dst", "--methods", "tlo", "rm-morl"]
+
+
+def _command():
+    script = os.path.join(os.path.dirname(sys.executable), "immorl-jax")
+    if os.path.exists(script):  # the console script pyproject.toml declares
+        return [script]
+    return [sys.executable, "-m", "immorl_jax.cli"]  # a checkout run without installing
+
+
+def cli(*args, timeout=600, cwd=None):
+    return subprocess.run([*_command(), *args], capture_output=True, text=True, timeout=timeout, cwd=cwd,
+                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def test_the_console_script_is_installed():
+    if not os.path.exists(_command()[0]):
+        pytest.skip("package not installed (pip install .): the console script is absent")
+    assert "reproduce" in cli("--help").stdout
+
+
+ERRORS = [
+    (["run", "--env", "dsx"], "--env"),
+    (["run", "--method", "moead"], "--method"),
+    (["run", "--seeds", "0"], "--seeds"),
+    (["run", "--alpha", "1.5"], "--alpha"),
+    (["run", "--relocate-fraction", "nan"], "--relocate-fraction"),
+    (["run", "--devices", "0"], "--devices"),
+    (["reproduce", "--envs", "dst", "moon"], "--envs"),
+    (["reproduce", "--set", "alpha"], "--set"),
+    (["reproduce", "--set", "gamma=1.5"], "--set gamma"),
+    (["ablate", "robustnes"], "name"),
+    (["report", "/no/such/folder"], "DIR"),
+]
+
+
+@pytest.fixture(scope="module")
+def error_runs():
+    """Every bad command line of ERRORS, started at once (each is a jax start-up, ~3 s)."""
+    procs = [subprocess.Popen([*_command(), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for args, _ in ERRORS]
+    return [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+
+
+@pytest.mark.parametrize("case", range(len(ERRORS)), ids=[" ".join(a) for a, _ in ERRORS])
+def test_a_bad_option_is_one_line_and_exit_code_2(error_runs, case):
+    code, stderr = error_runs[case]
+    option = ERRORS[case][1]
+    assert code == 2, stderr
+    assert "Traceback" not in stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "error:" in lines[0] and option in lines[0], lines
+
+
+def test_report_refuses_a_folder_without_results(tmp_path):
+    p = cli("report", str(tmp_path), timeout=120)
+    assert p.returncode == 2 and "holds no results" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_run_prints_its_metrics(tmp_path):
+    # 6 seeds of one condition: the same program (and batch) as reproduce's two conditions x 3
+    p = cli("run", "--env", "dst", "--method", "tlo", "--preset", "quick", "--seeds", "6", "--quiet",
+            "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    assert "dst tlo stationary: 6 seeds, 250 training episodes" in p.stdout
+    assert "sum of median rewards" in p.stdout and "hypervolume" in p.stdout
+    (saved,) = [f for f in os.listdir(tmp_path / "runs") if f.endswith(".json")]
+    with open(tmp_path / "runs" / saved) as f:
+        result = json.load(f)
+    assert result["seeds"] == 6 and len(result["metrics"]["hypervolume"]) == 6
+
+
+def test_reproduce_then_report(tmp_path):
+    out = tmp_path / "paper"
+    p = cli("reproduce", *SMALL, "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert f"report: {out / 'report.md'}" in p.stdout
+    jsons = [f for f in os.listdir(out / "runs") if f.endswith(".json")]
+    assert len(jsons) == 4  # 2 methods x 2 conditions
+    text = (out / "report.md").read_text()
+    for n in (5, 6, 7, 8):
+        assert f"### Table {n}:" in text
+    assert sorted(os.listdir(out / "figures")) and all(f.endswith(".png") for f in os.listdir(out / "figures"))
+    # the report renders again from the folder alone
+    os.remove(out / "report.md")
+    shutil.rmtree(out / "figures")
+    p = cli("report", str(out))
+    assert p.returncode == 0, p.stderr
+    assert (out / "report.md").read_text().count("### Table") == 4 and os.listdir(out / "figures")
+
+
+def test_an_interrupted_reproduce_resumes_and_keeps_what_finished(tmp_path):
+    out = tmp_path / "paper"
+    proc = subprocess.Popen([*_command(), "reproduce", *SMALL, "--out", str(out), "--no-figures"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = out / "runs"
+    first = None
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        done = sorted(f for f in os.listdir(runs) if f.endswith(".json")) if runs.exists() else []
+        if done:
+            first = done[0]
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert first is not None, "no configuration finished before the deadline"
+    kept = {f: (runs / f).read_bytes() for f in os.listdir(runs) if f.endswith(".json")}
+    for f, data in kept.items():
+        json.loads(data)  # every file left behind is whole
+    assert 1 <= len(kept) < 4
+    stamps = {f: os.stat(runs / f).st_mtime_ns for f in kept}
+
+    p = cli("reproduce", *SMALL, "--out", str(out), "--no-figures")
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.count(": reused") == len(kept)
+    final = sorted(f for f in os.listdir(runs) if f.endswith(".json"))
+    assert len(final) == 4
+    for f, data in kept.items():  # reused unchanged
+        assert (runs / f).read_bytes() == data and os.stat(runs / f).st_mtime_ns == stamps[f]

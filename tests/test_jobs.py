@@ -1,0 +1,164 @@
+"""Jobs, sweeps, the results store, presets and ablations (experiments.jobs, .store, .reproduce,
+.ablations).
+
+Expected values: a sweep's rows must equal the runs made alone (the definition of a sweep), and
+Table 4's runs must equal ``training.run_seeds``'s (what reproduce's docs promise); no number
+here comes from the code under test alone.
+"""
+
+import copy
+import csv
+import dataclasses
+import os
+
+import jax
+import numpy as np
+import pytest
+
+import immorl_jax
+from immorl_jax.experiments import ablations, jobs, methods, reproduce, store, training
+from immorl_jax.experiments import config as C
+
+# The budgets of test_experiment2.SMALL, so the in-session compile cache serves both.
+TINY = dict(
+    n_episodes=200, episodes_per_proposal=25, warmup_proposals=2, predictor_fit_steps=20,
+    predictor_steps_per_sample=2, explorer_updates_per_proposal=2, explorer_batch_size=4,
+    episodes_per_weight=50, tlo_preferences=4, test_preferences=3, test_episodes_per_preference=100,
+    eval_episodes=2,
+)
+ALPHAS = (0.1, 0.3, 0.5)
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    """A TLO sweep over alpha on DST (3 seeds each), counting how often the program is traced."""
+    traces = []
+    real = methods.run_method
+
+    def counting(*args):
+        traces.append(args[-1].method)
+        return real(*args)
+
+    base = C.preset("default", method="tlo", **TINY)
+    js = [jobs.Job("dst", base.replace(alpha=a), seeds=3, key=7, label=f"alpha={a}") for a in ALPHAS]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(methods, "run_method", counting)
+        methods._program.cache_clear()
+        results = jobs.run(js)
+        n_traces = len(traces)
+        alone = [jobs.run([j])[0] for j in js]
+    methods._program.cache_clear()
+    return js, results, alone, n_traces
+
+
+def test_a_sweep_of_traced_values_compiles_once(sweep):
+    js, results, _, n_traces = sweep
+    assert len(jobs.groups(js)) == 1
+    assert n_traces == 1
+
+
+def test_a_sweep_equals_its_settings_run_alone(sweep):
+    _, results, alone, _ = sweep
+    for r, a in zip(results, alone):
+        assert r["metrics"] == a["metrics"]
+        assert r["records"] == a["records"]
+    # and the settings did differ: alpha changes the numbers
+    assert results[0]["records"]["test"]["scalar_return"] != results[2]["records"]["test"]["scalar_return"]
+
+
+def test_table4_runs_are_the_runs_of_experiment1():
+    """reproduce takes Table 4 from Experiment 2's stationary IM-MORL runs: their training
+    phase must be the very run training.run_seeds (experiment1's program) makes."""
+    env, params = immorl_jax.make("dst")
+    keys = jax.random.split(jax.random.key(7), 3)
+    cfg = C.preset("default", method="im-morl", **TINY)
+    _, exp1 = training.run_seeds(keys, env, params, cfg)
+    exp2 = methods.run_seeds(keys, env, params, cfg).train
+    for f in dataclasses.fields(exp1):
+        np.testing.assert_array_equal(np.asarray(getattr(exp1, f.name)), np.asarray(getattr(exp2, f.name)), err_msg=f.name)
+
+
+def test_a_result_round_trips_through_its_files(sweep, tmp_path):
+    _, results, _, _ = sweep
+    path = store.save(str(tmp_path), results[0])
+    assert store.load(path) == results[0]
+    with open(path[:-5] + ".csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["seed"]) for r in rows] == [0, 1, 2]
+    assert [float(r["hypervolume"]) for r in rows] == results[0]["metrics"]["hypervolume"]
+    assert not [p for p in os.listdir(tmp_path / "runs") if ".tmp" in p]  # no temporary left behind
+
+
+def test_finished_jobs_are_loaded_not_rerun(sweep, tmp_path, monkeypatch):
+    js, results, _, _ = sweep
+    for r in results[:2]:
+        store.save(str(tmp_path), r)
+    ran = []
+    real = jobs.run_group
+    monkeypatch.setattr(jobs, "run_group", lambda group, devices="all": ran.append(group) or real(group, devices))
+    seen = []
+    out = jobs.run(js, str(tmp_path), on_result=lambda j, r, reused: seen.append((j.label, reused)))
+    assert [g for grp in ran for g in grp] == [js[2]]  # only the missing one ran
+    assert seen == [("alpha=0.1", True), ("alpha=0.3", True), ("alpha=0.5", False)]
+    assert out[:2] == results[:2] and out[2]["metrics"] == results[2]["metrics"]
+
+
+def test_the_hash_follows_the_numbers_not_the_label():
+    cfg = C.preset("quick")
+    h = jobs.Job("dst", cfg).hash
+    assert jobs.Job("deep-sea-treasure", cfg, label="x").hash == h  # alias and label: same run
+    for other in (jobs.Job("rg", cfg), jobs.Job("dst", cfg, seeds=14), jobs.Job("dst", cfg, key=1),
+                  jobs.Job("dst", cfg.replace(alpha=0.2)), jobs.Job("dst", cfg.replace(condition="non-stationary"))):
+        assert other.hash != h
+
+
+def test_presets_build_without_mutating_their_input():
+    before = copy.deepcopy(C.PRESETS)
+    for name in C.PRESETS:
+        cfg = C.preset(name)
+        for k, v in C.PRESETS[name].items():
+            assert getattr(cfg, k) == v
+        changed = C.preset(name, alpha=0.5, n_episodes=5000)
+        assert changed.alpha == 0.5 and cfg.alpha == C.IMMORLConfig.alpha
+        assert cfg.replace(epsilon=0.3) != cfg and cfg.epsilon == C.IMMORLConfig.epsilon
+    assert C.PRESETS == before
+
+
+@pytest.mark.parametrize("quick", [True, False])
+@pytest.mark.parametrize("name", sorted(ablations.ABLATIONS))
+def test_every_ablation_builds_its_variants(name, quick):
+    ab = ablations.ABLATIONS[name]
+    js = ablations.ablation_jobs(name, quick=quick, seeds=3)
+    assert len({j.label for j in js}) == len(js) >= 2
+    values = [getattr(j.config, ab.field) for j in js]
+    assert len({repr(v) for v in values}) == len(js)  # each variant changes the field
+    if ab.traced:
+        assert len(jobs.groups(js)) == 1  # the whole sweep is one program
+
+
+def test_episodes_per_proposal_keeps_the_warm_up_share():
+    js = ablations.ablation_jobs("episodes-per-proposal")  # default budget: 2,500 episodes, 20 x 25 warm-up
+    warm = {j.config.episodes_per_proposal: j.config.warmup_proposals * j.config.episodes_per_proposal for j in js}
+    assert warm == {5: 500, 25: 500, 50: 500, 100: 500}
+    quick = ablations.ablation_jobs("episodes-per-proposal", quick=True)  # 250 episodes: 100 does not divide
+    assert [j.config.episodes_per_proposal for j in quick] == [5, 25, 50]
+
+
+def test_paper_jobs_cover_the_grid():
+    js = reproduce.paper_jobs(quick=True)
+    assert len(js) == 3 * 4 * 2 and len({j.hash for j in js}) == len(js)
+    assert len(jobs.groups(js)) == 12  # both conditions of an (env, method) share a program
+
+
+@pytest.mark.parametrize("call, field", [
+    (lambda: ablations.ablation_jobs("robustnes"), "ablation"),
+    (lambda: reproduce.paper_jobs(envs=["dsx"]), "env"),
+    (lambda: reproduce.paper_jobs(methods=["moead"]), "method"),
+    (lambda: reproduce.paper_jobs(conditions="stationary"), "conditions"),
+    (lambda: jobs.Job("dst", C.preset("quick"), seeds=0), "seeds"),
+    (lambda: jobs.Job("dst", C.preset("quick"), key=1.5), "key"),
+    (lambda: jobs.run([]), "jobs"),
+])
+def test_bad_job_inputs_name_the_field(call, field):
+    with pytest.raises(ValueError, match=field):
+        call()
