@@ -6,6 +6,8 @@ bug in the verdict, not a borderline p-value.
 """
 
 import os
+import re
+import zlib
 
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ SEEDS, T, P = 4, 3, 6
 
 def fake(env, method, condition, level, digest, m=2):
     """A result shaped like jobs.summarize's, every metric ``level`` plus small noise."""
-    rng = np.random.default_rng(abs(hash((env, method, condition))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{env} {method} {condition}".encode()))
     noise = lambda: (level + 0.01 * rng.standard_normal(SEEDS)).tolist()  # noqa: E731
     metrics = {"sum_of_medians": noise(), "hypervolume": noise(), "expected_utility": noise()}
     train = {}
@@ -66,7 +68,7 @@ def test_table4_verdicts():
               ("rg", "im-morl", "stationary"): 40, ("rg", "rm-morl", "stationary"): 10}
     text, holds = tables.table4(runs(levels))
     assert holds == {"dst": True, "rg": False}
-    assert "| DST | 10.0 ± 0.0 | 40.0 ± 0.0 |" in text
+    assert re.search(r"\| DST \| 10\.0+ ± 0\.0+ \| 40\.0+ ± 0\.0+ \|", text), text
     assert "7.60 ± 2.90 | 38.7 ± 5.1" in text  # the paper's DST row (SPEC 8)
     verdict = tables._verdict(4, holds)
     assert "holds in part" in verdict and "it holds on DST" in verdict and "it fails on RG" in verdict
