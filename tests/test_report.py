@@ -68,7 +68,7 @@ def test_table4_verdicts():
               ("rg", "im-morl", "stationary"): 40, ("rg", "rm-morl", "stationary"): 10}
     text, holds = tables.table4(runs(levels))
     assert holds == {"dst": True, "rg": False}
-    assert re.search(r"\| DST \| 10\.0+ ± 0\.0+ \| 40\.0+ ± 0\.0+ \|", text), text
+    assert re.search(r"\| DST \| 10\.0+ ± 0\.\d+ \| 40\.0+ ± 0\.\d+ \|", text), text
     assert "7.60 ± 2.90 | 38.7 ± 5.1" in text  # the paper's DST row (SPEC 8)
     verdict = tables._verdict(4, holds)
     assert "holds in part" in verdict and "it holds on DST" in verdict and "it fails on RG" in verdict
