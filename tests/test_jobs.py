@@ -63,7 +63,7 @@ def test_a_sweep_equals_its_settings_run_alone(sweep):
         assert r["metrics"] == a["metrics"]
         assert r["records"] == a["records"]
     # and the settings did differ: alpha changes the numbers
-    assert results[0]["records"]["test"]["scalar_return"] != results[2]["records"]["test"]["scalar_return"]
+    assert results[0]["per_preference_median"] != results[2]["per_preference_median"]
 
 
 def test_table4_runs_are_the_runs_of_experiment1():
@@ -162,3 +162,42 @@ def test_paper_jobs_cover_the_grid():
 def test_bad_job_inputs_name_the_field(call, field):
     with pytest.raises(ValueError, match=field):
         call()
+
+
+SHARDING_PROBE = """
+import json, sys
+import jax
+import immorl_jax
+from immorl_jax.experiments import jobs
+from immorl_jax.experiments import config as C
+assert jax.local_device_count() == 2, jax.local_device_count()
+base = C.preset("default", method="tlo", **json.loads(sys.argv[1]))
+# 9 seeds x 2 settings = 18 rows: more than one call of 8 rows per device, and odd per job
+sweep = [jobs.Job("dst", base.replace(alpha=a), seeds=9, key=3) for a in (0.1, 0.4)]
+odd = [jobs.Job("dst", base, seeds=3, key=5)]  # 3 seeds on 2 devices: one padded row
+out = {}
+for devices in (2, 1):
+    out[devices] = [r["records"] for r in jobs.run(sweep, devices=devices) + jobs.run(odd, devices=devices)]
+print(json.dumps(out[2] == out[1]))
+"""
+
+
+def test_sharded_and_unsharded_runs_are_identical():
+    """On 2 host devices (forced by XLA_FLAGS, in a fresh process) every per-seed record equals
+    the 1-device run's: with padding (3 seeds) and with chunked calls (18 rows)."""
+    import json
+    import subprocess
+    import sys
+
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    p = subprocess.run([sys.executable, "-c", SHARDING_PROBE, json.dumps(TINY)], capture_output=True,
+                       text=True, timeout=600, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip().splitlines()[-1] == "true"
+
+
+def test_sweep_sets_one_field_and_checks_it():
+    with pytest.raises(ValueError, match="sweep field"):
+        jobs.sweep("dst", "alpah", [0.1])
+    with pytest.raises(ValueError, match="values"):
+        jobs.sweep("dst", "alpha", [])

@@ -1,5 +1,7 @@
 """The paper's protocols (section 5.1): configs and presets, the IM/RM training run, the test
-phase, Experiment 1 (Table 4) and Experiment 2 (Tables 5-8).
+phase, Experiment 1 (Table 4) and Experiment 2 (Tables 5-8); configurations as jobs
+(``jobs.Job``, ``jobs.run``), sweeps (``sweep``), the paper's grid (``reproduce.paper_jobs``) and
+the named ablations (``ablations``).
 
 The experiment functions load on first use, so that ``python -m immorl_jax.experiments.exp2``
 does not import its own module twice.
@@ -13,6 +15,7 @@ from immorl_jax.experiments.training import ProposalRecords, RunState, run, run_
 _LAZY = {
     "experiment1": "exp1", "format_table": "exp1", "PAPER_TABLE_4": "exp1",
     "experiment2": "exp2", "format_tables": "exp2", "PAPER_TABLES": "exp2",
+    "Job": "jobs", "sweep": "jobs", "paper_jobs": "reproduce", "ablation_jobs": "ablations",
 }
 
 __all__ = [

@@ -28,7 +28,7 @@ import numpy as np
 
 from immorl_jax import envs, metrics, validation
 from immorl_jax.experiments import methods, store, training
-from immorl_jax.experiments.config import IMMORLConfig
+from immorl_jax.experiments.config import FIELDS, IMMORLConfig, preset
 from immorl_jax.experiments.exp2 import METRICS, score
 
 
@@ -63,8 +63,18 @@ class Job:
         return (self.env, self.config.layout, self.config.static, self.seeds)
 
 
+def _aslist(x) -> list:
+    """``x`` as nested lists; float32 values as their shortest decimal (which reads back as the
+    same float32), so a results file holds no float64 noise digits."""
+    x = np.asarray(x)
+    if x.dtype == np.float32:
+        short = [float(str(v)) for v in x.ravel()]  # str of a numpy float32: its shortest repr
+        return np.array(short, dtype=object).reshape(x.shape).tolist()
+    return x.tolist()
+
+
 def _tolists(tree) -> Dict[str, list]:
-    return {f.name: np.asarray(getattr(tree, f.name)).tolist() for f in dataclasses.fields(tree)}
+    return {f.name: _aslist(getattr(tree, f.name)) for f in dataclasses.fields(tree)}
 
 
 def summarize(job: Job, env, out: methods.MethodRun, seconds: float, group_size: int) -> dict:
@@ -92,12 +102,14 @@ def summarize(job: Job, env, out: methods.MethodRun, seconds: float, group_size:
         "per_preference_median": s["per_preference_median"].tolist(),
         "records": {
             "train": _tolists(out.train),
-            "test": _tolists(out.test),
-            "held": {f: np.asarray(getattr(held, f)).tolist() for f in held_fields},
+            # Every test field but the per-episode returns (10 x 250 a seed, most of a file's
+            # size); their per-preference medians, all the metrics use of them, are above.
+            "test": {k: v for k, v in _tolists(out.test).items() if k != "scalar_return"},
+            "held": {f: _aslist(getattr(held, f)) for f in held_fields},
         },
     }
     if cfg.method in training.TRAINING_METHODS:
-        result["error_curve"] = np.asarray(out.train.error).mean(axis=0).tolist()
+        result["error_curve"] = _aslist(np.asarray(out.train.error).mean(axis=0))
     if cfg.method == "ols":  # OLS stops when its queue empties: how much of the budget it used
         result["solver_calls"] = np.asarray(out.train.active).sum(axis=-1).tolist()
     # As it will read back from its file (tuples as lists): a fresh result equals a loaded one.
@@ -205,3 +217,31 @@ def _bar(total: int, initial: int, enabled: bool):
 
     return tqdm(total=total, initial=initial, disable=not enabled, unit="config", dynamic_ncols=True,
                 bar_format="{desc}: {n_fmt}/{total_fmt} configs |{bar}| {elapsed} elapsed, {remaining} left")
+
+
+def sweep(
+    env: str,
+    field: str,
+    values: Sequence,
+    *,
+    seeds: int = 15,
+    key: int = 0,
+    preset_name: str = "default",
+    out_dir: Optional[str] = None,
+    devices: Union[str, int] = "all",
+    progress: bool = False,
+    **overrides,
+) -> List[dict]:
+    """``seeds`` runs of the ``preset_name`` config with ``field`` set to each of ``values``.
+
+    A traced field (``config.NUMBER_FIELDS``: alpha, epsilon, gamma, the DDPG and predictor
+    rates, tau, the OU noise, ``ols_epsilon``) or the condition gives one compiled program for
+    the whole sweep; any other field compiles one per value. Every value's runs use the same
+    keys (a paired comparison). Returns one result per value (``summarize``'s dicts).
+    """
+    validation.check_known_keys("sweep field", [field], FIELDS)
+    if isinstance(values, str) or not len(values):
+        raise ValueError(f"values must be a non-empty list of {field} values, got {values!r}")
+    base = preset(preset_name, **overrides)
+    js = [Job(env, base.replace(**{field: v}), seeds=seeds, key=key, label=f"{field}={v}") for v in values]
+    return run(js, out_dir, devices=devices, progress=progress)

@@ -5,7 +5,9 @@ truncated or half-written file.
 Layout of a results folder::
 
     DIR/runs/<env>-<method>-<condition>-<hash>.json   config, versions, seeds, per-seed
-                                                      metrics, per-proposal and test records
+                                                      metrics, per-proposal records, the test
+                                                      phase's per-preference medians and mean
+                                                      vector returns
     DIR/runs/<env>-<method>-<condition>-<hash>.csv    one row per seed: its metrics
 
 The hash covers the env, the seed count, the master key and every config field (not the
@@ -70,10 +72,12 @@ def atomic_write(path: str, text: str) -> None:
     os.replace(tmp, path)
 
 
-def write_json(path: str, payload) -> None:
-    """Writes ``payload`` as JSON to ``path`` atomically."""
+def write_json(path: str, payload, *, compact: bool = False) -> None:
+    """Writes ``payload`` as JSON to ``path`` atomically (``compact``: no indentation, for
+    files of long arrays)."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    atomic_write(path, json.dumps(payload, indent=1))
+    text = json.dumps(payload, separators=(",", ":")) if compact else json.dumps(payload, indent=1)
+    atomic_write(path, text)
 
 
 def _csv_text(result: dict) -> str:
@@ -97,7 +101,7 @@ def save(out_dir: str, result: dict) -> str:
     os.makedirs(folder, exist_ok=True)
     base = os.path.join(folder, stem(result["env"], result["method"], result["condition"], result["hash"]))
     atomic_write(base + ".csv", _csv_text(result))
-    write_json(base + ".json", result)
+    write_json(base + ".json", result, compact=True)
     return base + ".json"
 
 
