@@ -60,9 +60,9 @@ class sharded:  # noqa: N801  (used like a function transform)
             slice, so anything it reduces over the batch, such as a loop's "any agent still
             running" condition, is reduced per device).
         devices: ``"all"`` or a device count.
-        max_rows_per_device: with several devices, a batch larger than this many rows per
-            device runs as several calls of that size (the last one padded), one compilation
-            for all of them. None: one call, whatever the size.
+        max_rows_per_device: a batch larger than this many rows per device runs as several
+            calls of that size (the last one padded), one compilation for all of them. None:
+            one call, whatever the size.
 
     The compiled program is cached per (device count, argument shapes), like ``jax.jit``.
     """
@@ -85,7 +85,7 @@ class sharded:  # noqa: N801  (used like a function transform)
     def __call__(self, *args):
         n = batch_size(args)
         d = len(self.devices)
-        if d > 1 and self.max_rows is not None and n > self.max_rows:
+        if self.max_rows is not None and n > self.max_rows:
             return self._chunked(args, n)
         n_pad = (-n) % d
         with _platform.rng_mode():

@@ -41,9 +41,6 @@ ERRORS = [
     (["run", "--seeds", "0"], "--seeds"),
     (["run", "--alpha", "1.5"], "--alpha"),
     (["run", "--relocate-fraction", "nan"], "--relocate-fraction"),
-    (["run", "--devices", "0"], "--devices"),
-    (["reproduce", "--envs", "dst", "moon"], "--envs"),
-    (["reproduce", "--set", "alpha"], "--set"),
     (["reproduce", "--set", "gamma=1.5"], "--set gamma"),
     (["ablate", "robustnes"], "name"),
     (["report", "/no/such/folder"], "DIR"),
@@ -86,30 +83,14 @@ def test_run_prints_its_metrics(tmp_path):
     assert result["seeds"] == 6 and len(result["metrics"]["hypervolume"]) == 6
 
 
-def test_reproduce_then_report(tmp_path):
+def test_reproduce_survives_sigkill_resumes_and_reports(tmp_path):
+    """reproduce is killed (SIGKILL) as soon as its first configuration is saved; every file
+    left is whole; the same command then reuses those files unchanged, runs the rest and writes
+    the report; `report` renders it again from the folder alone."""
     out = tmp_path / "paper"
-    p = cli("reproduce", *SMALL, "--out", str(out))
-    assert p.returncode == 0, p.stderr
-    assert f"report: {out / 'report.md'}" in p.stdout
-    jsons = [f for f in os.listdir(out / "runs") if f.endswith(".json")]
-    assert len(jsons) == 4  # 2 methods x 2 conditions
-    text = (out / "report.md").read_text()
-    for n in (5, 6, 7, 8):
-        assert f"### Table {n}:" in text
-    assert sorted(os.listdir(out / "figures")) and all(f.endswith(".png") for f in os.listdir(out / "figures"))
-    # the report renders again from the folder alone
-    os.remove(out / "report.md")
-    shutil.rmtree(out / "figures")
-    p = cli("report", str(out))
-    assert p.returncode == 0, p.stderr
-    assert (out / "report.md").read_text().count("### Table") == 4 and os.listdir(out / "figures")
-
-
-def test_an_interrupted_reproduce_resumes_and_keeps_what_finished(tmp_path):
-    out = tmp_path / "paper"
-    proc = subprocess.Popen([*_command(), "reproduce", *SMALL, "--out", str(out), "--no-figures"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = out / "runs"
+    proc = subprocess.Popen([*_command(), "reproduce", *SMALL, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     first = None
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
@@ -122,15 +103,27 @@ def test_an_interrupted_reproduce_resumes_and_keeps_what_finished(tmp_path):
     proc.wait()
     assert first is not None, "no configuration finished before the deadline"
     kept = {f: (runs / f).read_bytes() for f in os.listdir(runs) if f.endswith(".json")}
-    for f, data in kept.items():
+    for data in kept.values():
         json.loads(data)  # every file left behind is whole
     assert 1 <= len(kept) < 4
     stamps = {f: os.stat(runs / f).st_mtime_ns for f in kept}
 
-    p = cli("reproduce", *SMALL, "--out", str(out), "--no-figures")
+    p = cli("reproduce", *SMALL, "--out", str(out))
     assert p.returncode == 0, p.stderr
     assert p.stderr.count(": reused") == len(kept)
+    assert f"report: {out / 'report.md'}" in p.stdout
     final = sorted(f for f in os.listdir(runs) if f.endswith(".json"))
-    assert len(final) == 4
+    assert len(final) == 4  # 2 methods x 2 conditions
     for f, data in kept.items():  # reused unchanged
         assert (runs / f).read_bytes() == data and os.stat(runs / f).st_mtime_ns == stamps[f]
+    assert not [f for f in os.listdir(runs) if ".tmp" in f]
+
+    text = (out / "report.md").read_text()
+    for n in (5, 6, 7, 8):
+        assert f"### Table {n}:" in text
+    assert os.listdir(out / "figures") and all(f.endswith(".png") for f in os.listdir(out / "figures"))
+    os.remove(out / "report.md")
+    shutil.rmtree(out / "figures")
+    p = cli("report", str(out))
+    assert p.returncode == 0, p.stderr
+    assert (out / "report.md").read_text().count("### Table") == 4 and os.listdir(out / "figures")

@@ -63,7 +63,7 @@ def test_a_sweep_equals_its_settings_run_alone(sweep):
         assert r["metrics"] == a["metrics"]
         assert r["records"] == a["records"]
     # and the settings did differ: alpha changes the numbers
-    assert results[0]["per_preference_median"] != results[2]["per_preference_median"]
+    assert results[0]["records"]["train"]["scalar_return"] != results[2]["records"]["train"]["scalar_return"]
 
 
 def test_table4_runs_are_the_runs_of_experiment1():
@@ -172,19 +172,17 @@ from immorl_jax.experiments import jobs
 from immorl_jax.experiments import config as C
 assert jax.local_device_count() == 2, jax.local_device_count()
 base = C.preset("default", method="tlo", **json.loads(sys.argv[1]))
-# 9 seeds x 2 settings = 18 rows: more than one call of 8 rows per device, and odd per job
+# 9 seeds x 2 settings = 18 rows: on 2 devices a call of 16 rows, then one of 2 rows padded
+# to 16, and 9 rows per job, not a multiple of the devices
 sweep = [jobs.Job("dst", base.replace(alpha=a), seeds=9, key=3) for a in (0.1, 0.4)]
-odd = [jobs.Job("dst", base, seeds=3, key=5)]  # 3 seeds on 2 devices: one padded row
-out = {}
-for devices in (2, 1):
-    out[devices] = [r["records"] for r in jobs.run(sweep, devices=devices) + jobs.run(odd, devices=devices)]
+out = {d: [r["records"] for r in jobs.run(sweep, devices=d)] for d in (2, 1)}
 print(json.dumps(out[2] == out[1]))
 """
 
 
 def test_sharded_and_unsharded_runs_are_identical():
     """On 2 host devices (forced by XLA_FLAGS, in a fresh process) every per-seed record equals
-    the 1-device run's: with padding (3 seeds) and with chunked calls (18 rows)."""
+    the 1-device run's, with chunked calls and a padded last call."""
     import json
     import subprocess
     import sys

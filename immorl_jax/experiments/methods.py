@@ -123,8 +123,9 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
 
 # On several host devices, XLA:CPU (jax 0.10) hangs for good, every thread idle, on some of
 # these programs past a batch size: SAR's OLS run with 10 or more rows per device, measured on
-# this 2-core machine (8 rows ran). Larger batches run as calls of 8 rows per device instead,
-# one compilation for all of them; rows are independent, so the numbers do not change.
+# this 2-core machine (8 rows ran; one device never hung). Larger batches on several devices
+# run as calls of 8 rows per device instead, one compilation for all of them; rows are
+# independent, so the numbers do not change.
 MAX_ROWS_PER_DEVICE = 8
 
 
@@ -133,7 +134,7 @@ def _program(env: GridEnv, static: _Static, n_devices: int):
     def one(key, params, numbers):
         return run_method(key, env, params, numbers, static)
 
-    return parallel.sharded_vmap(one, n_devices, MAX_ROWS_PER_DEVICE)
+    return parallel.sharded_vmap(one, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
