@@ -95,12 +95,6 @@ def _compile_cache(enabled: bool) -> None:
     jax.config.update("jax_compilation_cache_dir", path)
 
 
-def _say(quiet: bool, *lines: str) -> None:
-    if not quiet:
-        for line in lines:
-            print(line, file=sys.stderr, flush=True)
-
-
 def _print_metrics(result: dict) -> None:
     from immorl_jax.report.tables import METRIC_NAMES, fmt
 
@@ -218,7 +212,8 @@ def _cmd_report(o: opts.ReportOptions):
 def main(argv: Optional[List[str]] = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
-    sub = parser._subparsers._group_actions[0].choices[args.command]  # for its error format
+    # The command's own parser, so an error names it (``immorl-jax run: error: ...``).
+    sub = parser._subparsers._group_actions[0].choices[args.command]
     try:
         if args.command == "run":
             action = _cmd_run(opts.build(opts.RunOptions, args), opts.config_overrides(args))

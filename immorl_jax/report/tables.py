@@ -83,7 +83,6 @@ def table4(runs) -> Tuple[str, Dict[str, bool]]:
 
 def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]:
     """Table 5, 6, 7 or 8: every method's ``metric`` in ``condition``."""
-    number = TABLE_NUMBERS[condition, metric]
     methods = [m for m in METHOD_ORDER if any(k[1] == m and k[2] == condition for k in runs)]
     paper_methods = ("ols", "tlo", "im-morl")
     head = ["env"] + [f"{NAMES[m]} (ours)" for m in methods] + [f"{NAMES[m]} (paper)" for m in paper_methods] + \
