@@ -119,14 +119,8 @@ class IMMORLConfig:
     tlo_preferences: int = 10  # uniform preferences sharing the training budget
 
     def __post_init__(self):
-        validation.check_choice("method", self.method, METHODS)
-        validation.check_choice("layout", self.layout, LAYOUTS)
-        validation.check_choice("q_kind", self.q_kind, Q_KINDS)
-        validation.check_choice("q_init", self.q_init, Q_INITS)
-        validation.check_choice("robustness", self.robustness, ROBUSTNESS_METRICS)
-        validation.check_choice("predictor_loss", self.predictor_loss, LOSSES)
-        validation.check_choice("intrinsic_samples", self.intrinsic_samples, INTRINSIC_SAMPLES)
-        validation.check_choice("condition", self.condition, CONDITIONS)
+        for name, allowed in CHOICES.items():  # the same table gives the CLI its choices
+            validation.check_choice(name, getattr(self, name), allowed)
         for name in ("n_episodes", "episodes_per_proposal", "warmup_proposals", "predictor_fit_steps",
                      "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size",
                      "relocate_every", "test_preferences", "test_episodes_per_preference",
