@@ -25,6 +25,8 @@ import moocore
 import numpy as np
 from scipy import stats
 
+from immorl_jax import validation
+
 
 def prediction_error(error: np.ndarray, warmup: np.ndarray) -> np.ndarray:
     """Per-run mean prediction error (percent) over the post-warm-up proposals (Table 4).
@@ -76,24 +78,13 @@ def sum_of_medians(scalar_returns: np.ndarray) -> np.ndarray:
     return np.median(x, axis=-1).sum(axis=-1)
 
 
-def _check_points(points, n_objectives=None) -> np.ndarray:
-    pts = np.asarray(points, np.float64)
-    if pts.ndim != 2 or pts.shape[0] == 0:
-        raise ValueError(f"points must be an (n, M) array with n >= 1, got shape {pts.shape}")
-    if n_objectives is not None and pts.shape[1] != n_objectives:
-        raise ValueError(f"points must have {n_objectives} columns (one per objective), got {pts.shape[1]}")
-    if not np.all(np.isfinite(pts)):
-        raise ValueError("points must be finite (no NaN or inf)")
-    return pts
-
-
 def hypervolume_raw(points, ref) -> float:
     """Exact hypervolume of ``points`` (n, M), maximising every objective, above ``ref`` (M,).
 
     moocore's implementation (points not strictly better than ``ref`` add nothing).
     """
-    pts = _check_points(points)
-    ref = np.asarray(ref, np.float64)
+    pts = validation.check_points("points", points)
+    ref = validation.as_float_array("ref", ref)
     if ref.shape != (pts.shape[1],) or not np.all(np.isfinite(ref)):
         raise ValueError(f"ref must be {pts.shape[1]} finite numbers, got {ref.tolist()}")
     better = np.all(pts > ref, axis=1)  # moocore wants points that dominate the reference
@@ -104,8 +95,13 @@ def hypervolume_raw(points, ref) -> float:
 
 def scale_to_bounds(points, objective_bounds: Tuple[Sequence[float], Sequence[float]]) -> np.ndarray:
     """Each objective mapped to [0, 1] by ``(lo, hi)`` (``env.objective_bounds``), clipped."""
-    lo, hi = (np.asarray(b, np.float64) for b in objective_bounds)
-    pts = _check_points(points, lo.shape[0])
+    try:
+        lo, hi = (validation.as_float_array("objective_bounds", b) for b in objective_bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"objective_bounds must be (lo, hi), two sequences of M numbers, got {objective_bounds!r}") from None
+    if lo.ndim != 1 or lo.shape != hi.shape or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"objective_bounds must be (lo, hi), two sequences of M finite numbers, got {objective_bounds!r}")
+    pts = validation.check_points("points", points, lo.shape[0])
     if np.any(hi <= lo):
         raise ValueError(f"objective_bounds must have hi > lo for every objective, got {lo.tolist()}, {hi.tolist()}")
     return np.clip((pts - lo) / (hi - lo), 0.0, 1.0)
@@ -120,10 +116,9 @@ def hypervolume(points, objective_bounds) -> float:
 
 def simplex_grid(n_objectives: int, divisions: int) -> np.ndarray:
     """Every weight vector with entries in {0, 1/d, ..., 1} summing to 1: (C(d+M-1, M-1), M)."""
-    if isinstance(n_objectives, bool) or not isinstance(n_objectives, (int, np.integer)) or n_objectives < 2:
+    if validation.check_positive_int("n_objectives", n_objectives) < 2:
         raise ValueError(f"n_objectives must be an integer >= 2, got {n_objectives!r}")
-    if isinstance(divisions, bool) or not isinstance(divisions, (int, np.integer)) or divisions < 1:
-        raise ValueError(f"divisions must be a positive integer, got {divisions!r}")
+    validation.check_positive_int("divisions", divisions)
     rows = [c for c in itertools.product(range(divisions + 1), repeat=n_objectives - 1) if sum(c) <= divisions]
     grid = np.array([list(c) + [divisions - sum(c)] for c in rows], np.float64)
     return grid / divisions
@@ -135,6 +130,6 @@ def expected_utility(points, weights) -> float:
     The morl-baselines definition (it uses raw, unscaled values), over the grid the caller
     passes (e.g. ``simplex_grid(M, 10)``).
     """
-    pts = _check_points(points)
-    w = _check_points(weights, pts.shape[1])
+    pts = validation.check_points("points", points)
+    w = validation.check_preference("weights", validation.check_points("weights", weights, pts.shape[1]), pts.shape[1])
     return float(np.mean(np.max(w @ pts.T, axis=1)))

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from immorl_jax import validation
 from immorl_jax.learners import sql
 
 
@@ -27,6 +28,11 @@ class CoverageSet:
 
 
 def empty(capacity: int, q_shape: Tuple[int, ...], n_objectives: int) -> CoverageSet:
+    """A set of ``capacity`` empty slots for tables of ``q_shape`` and ``n_objectives`` values."""
+    validation.check_positive_int("capacity", capacity)
+    validation.check_positive_int("n_objectives", n_objectives)
+    for d in tuple(q_shape):
+        validation.check_positive_int("q_shape entries", d)
     return CoverageSet(
         q=jnp.zeros((capacity,) + tuple(q_shape), jnp.float32),
         value=jnp.zeros((capacity, n_objectives), jnp.float32),
@@ -37,6 +43,7 @@ def empty(capacity: int, q_shape: Tuple[int, ...], n_objectives: int) -> Coverag
 
 def scalarized(cs: CoverageSet, w: chex.Array) -> chex.Array:
     """(K,) ``w . value`` of every slot, -inf where empty."""
+    validation.check_preference("w", w, cs.value.shape[-1])
     return jnp.where(cs.mask, cs.value @ w, -jnp.inf)
 
 

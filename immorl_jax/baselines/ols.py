@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from immorl_jax import validation
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines.coverage_set import CoverageSet
 from immorl_jax.envs.base import GridEnv
@@ -245,6 +246,8 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry):
     Returns:
         ``(state, carry, records)``.
     """
+    validation.check_positive_int("n_iter", n_iter)
+    validation.check_number("epsilon", epsilon, low=0.0)
     m = cs0.value.shape[1]
     state = OLSState(
         cs=cs0, solved_w=jnp.zeros((n_iter, m), jnp.float32),
@@ -286,6 +289,8 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
         (``info``: objects moved during each call's episodes).
     """
+    sql.check_inputs(key, env, params, hp)
+    validation.check_number("ols_epsilon", epsilon, low=0.0)
     per = static.episodes_per_weight
     q_shape = sql.zero_q(env, static.q_kind).shape
     evaluator = sql.make_rollout(env, static.eval_episodes)

@@ -38,6 +38,7 @@ class TLORecords:
 
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, static):
     """TLO training, one seed, traced. Returns ``(cs, params, records)``."""
+    sql.check_inputs(key, env, params, hp)
     n_pref = static.tlo_preferences
     per = static.n_episodes // n_pref
     evaluator = sql.make_rollout(env, static.eval_episodes)

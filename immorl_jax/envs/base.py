@@ -95,6 +95,7 @@ class GridEnv(abc.ABC):
     objective_bounds: Tuple[Tuple[float, ...], Tuple[float, ...]] = ((), ())
 
     name: ClassVar[str] = "grid"
+    params_type: ClassVar[type] = object  # the subclass's params struct
     objective_names: ClassVar[Tuple[str, ...]] = ()
     n_step_uniforms: ClassVar[int] = 0
     n_reset_uniforms: ClassVar[int] = 0
@@ -151,6 +152,28 @@ class GridEnv(abc.ABC):
         return jnp.dot(w, lo), jnp.dot(w, hi)
 
     # ----------------------------------------------------------------- public API
+    def check_params(self, params, *, batch: bool = False) -> None:
+        """Checks ``params`` are this env's (from ``make``, ``layouts``, or a stack of them with
+        ``batch``): the right struct, and a layout of this grid's size. A ``ValueError``
+        instead of a shape error from deep inside a traced program."""
+        if not isinstance(params, self.params_type):
+            raise ValueError(
+                f"params must be the {self.params_type.__name__} of a {self.name!r} env "
+                f"(immorl_jax.make({self.name!r}) returns them), got {type(params).__name__}"
+            )
+        terrain = jnp.shape(params.terrain)
+        lead = terrain[:-2]
+        if terrain[-2:] != (self.rows, self.cols) or len(lead) != int(batch):
+            want = f"(n, {self.rows}, {self.cols})" if batch else f"({self.rows}, {self.cols})"
+            raise ValueError(
+                f"params.terrain must have shape {want} for this {self.rows} x {self.cols} "
+                f"{self.name!r} env, got {terrain}; were the params made for another env?"
+            )
+        for f in dataclasses.fields(params):  # a NaN reward would spread silently through Q
+            value = getattr(params, f.name)
+            if jnp.issubdtype(jnp.result_type(value), jnp.floating):
+                validation.check_finite(f"params.{f.name}", value)
+
     def reset(self, key: chex.PRNGKey, params):
         """Starts an episode. Returns ``(obs, state)``."""
         u = jax.random.uniform(key, (max(self.n_reset_uniforms, 1),))

@@ -55,6 +55,7 @@ class DeepSeaTreasure(GridEnv):
     """
 
     name: ClassVar[str] = "dst"
+    params_type: ClassVar[type] = DSTParams
     objective_names: ClassVar[Tuple[str, ...]] = ("time", "treasure")
     goal_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))
     stop_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))

@@ -63,6 +63,7 @@ class ResourceGathering(GridEnv):
     """
 
     name: ClassVar[str] = "rg"
+    params_type: ClassVar[type] = RGParams
     objective_names: ClassVar[Tuple[str, ...]] = ("resources", "enemy")
     n_step_uniforms: ClassVar[int] = 1
     goal_slots: ClassVar[Tuple[int, ...]] = (GOLD, GEM)

@@ -85,6 +85,7 @@ class SearchAndRescue(GridEnv):
     """
 
     name: ClassVar[str] = "sar"
+    params_type: ClassVar[type] = SARParams
     objective_names: ClassVar[Tuple[str, ...]] = ("victim", "fire", "time")
     n_reset_uniforms: ClassVar[int] = N_VICTIMS
     goal_slots: ClassVar[Tuple[int, ...]] = VICTIM_SLOTS

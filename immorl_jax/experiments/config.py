@@ -55,6 +55,25 @@ class Numbers:
 # The config fields that are traced numbers (``nonstationary`` is derived from ``condition``).
 NUMBER_FIELDS = tuple(f.name for f in dataclasses.fields(Numbers) if f.name != "nonstationary")
 
+# (low, high, low open, high open) of every number field; None is unbounded. Rates and
+# discounts lie in [0, 1], learning rates and tau in (0, 1] (0 would freeze a learner), the
+# dropout rate in [0, 1) (1 would drop every unit), noise scales and thresholds are >= 0.
+NUMBER_RANGES = {
+    "alpha": (0.0, 1.0, False, False),
+    "epsilon": (0.0, 1.0, False, False),
+    "gamma": (0.0, 1.0, False, False),
+    "predictor_lr": (0.0, 1.0, True, False),
+    "predictor_dropout": (0.0, 1.0, False, True),
+    "tau": (0.0, 1.0, True, False),
+    "explorer_gamma": (0.0, 1.0, False, False),
+    "actor_lr": (0.0, 1.0, True, False),
+    "critic_lr": (0.0, 1.0, True, False),
+    "ou_theta": (0.0, 1.0, False, False),
+    "ou_sigma": (0.0, None, False, False),
+    "ols_epsilon": (0.0, None, False, False),
+    "relocate_fraction": (0.0, 1.0, True, False),
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class IMMORLConfig:
@@ -127,8 +146,7 @@ class IMMORLConfig:
                      "eval_episodes", "episodes_per_weight", "coverage_set_size", "tlo_preferences"):
             validation.check_positive_int(name, getattr(self, name))
         for name in ("ols_warm_start", "bootstrap"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+            validation.check_bool(name, getattr(self, name))
         try:  # a < b < c per set; stored as a tuple of float tuples so the config stays hashable
             object.__setattr__(self, "fuzzy_sets", FuzzySets(self.fuzzy_sets).abc)
         except ValueError as err:
@@ -156,31 +174,14 @@ class IMMORLConfig:
                 f"{self.n_proposals} proposals (n_episodes / episodes_per_proposal), so that "
                 "some proposals come after the warm-up"
             )
-        for name in NUMBER_FIELDS:  # before any range check, so a string or None gets this error
-            value = getattr(self, name)
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-                raise ValueError(f"{name} must be a number, got {value!r}")
-            if not np.isfinite(value):
-                raise ValueError(f"{name} must be finite, got {value!r}")
+        for name, (low, high, low_open, high_open) in NUMBER_RANGES.items():
+            validation.check_number(name, getattr(self, name), low=low, high=high,
+                                    low_open=low_open, high_open=high_open, scalar=True)
         hidden = self.explorer_hidden
         if not isinstance(hidden, tuple) or not hidden or not all(
             isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hidden
         ):
             raise ValueError(f"explorer_hidden must be a non-empty tuple of positive ints, got {hidden!r}")
-        for name in ("alpha", "epsilon", "gamma", "explorer_gamma", "ou_theta"):
-            validation.check_unit_interval(name, getattr(self, name))
-        validation.check_unit_interval("tau", self.tau, open_low=True)
-        for name in ("predictor_lr", "actor_lr", "critic_lr"):
-            validation.check_unit_interval(name, getattr(self, name), open_low=True)
-        if not (0.0 <= float(self.predictor_dropout) < 1.0):
-            raise ValueError(f"predictor_dropout must lie in [0, 1), got {self.predictor_dropout!r}")
-        if self.ou_sigma < 0:
-            raise ValueError(f"ou_sigma must be >= 0, got {self.ou_sigma!r}")
-        if self.ols_epsilon < 0:
-            raise ValueError(f"ols_epsilon must be >= 0 (an improvement threshold), got {self.ols_epsilon!r}")
-        rf = self.relocate_fraction
-        if isinstance(rf, bool) or not isinstance(rf, (int, float, np.integer, np.floating)) or not (0.0 < rf <= 1.0):
-            raise ValueError(f"relocate_fraction must be a number in (0, 1], got {rf!r}")
 
     @property
     def n_proposals(self) -> int:

@@ -28,7 +28,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from immorl_jax import _platform, parallel
+from immorl_jax import _platform, parallel, validation
 from immorl_jax.baselines import coverage_set, ols, tlo
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.envs.layouts import initial_layout
@@ -117,6 +117,8 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
     ``run_seeds``, which is one program for all of them.
     """
     check(env, config)
+    validation.check_key("key", key)
+    env.check_params(params)
     with _platform.rng_mode():  # the same random streams as run_seeds
         return _run_jit(key, env, params, training._as_numbers(config), config.static)
 
@@ -145,4 +147,6 @@ def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"
 
 def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:
     """``run_method`` for every key of ``keys`` (typed, 1-D) in one compiled program."""
-    return training.call_seeds(program(env, config, devices), keys, params, config)
+    fn = program(env, config, devices)
+    env.check_params(params)  # one layout, shared by every seed
+    return training.call_seeds(fn, keys, params, config)

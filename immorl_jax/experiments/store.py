@@ -18,6 +18,7 @@ recorded in the file). A sweep skips a configuration whose JSON exists: an inter
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import glob
@@ -63,13 +64,54 @@ def runs_dir(out_dir: str) -> str:
 
 def atomic_write(path: str, text: str) -> None:
     """``text`` to ``path`` through a temporary file in the same folder and a rename: a reader
-    (or a resumed sweep) sees the old file or the whole new one, never a part."""
+    (or a resumed sweep) sees the old file or the whole new one, never a part.
+
+    The temporary is ``path.<pid>.tmp``; no reader here ever opens one (``find`` and
+    ``load_all`` match final names only). An error or Ctrl-C mid-write removes it; a writer
+    killed outright leaves it, and the next write of ``path`` removes it
+    (``_remove_stale_temps``).
+    """
+    _remove_stale_temps(path)
     tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def _remove_stale_temps(path: str) -> None:
+    """Removes the ``path.<pid>.tmp`` files whose writer process no longer runs.
+
+    A SIGKILL (or power cut) between a write's open and its rename leaves the temporary: one
+    file the size of a result per crash, never read, so only disk is lost. A resumed sweep
+    rewrites exactly the configuration it was killed on, so cleaning at the next write of the
+    same path removes every leftover that matters without scanning the folder. Only dead
+    writers' files go: a live writer (a second sweep on the same folder) may be mid-write.
+    The test sees this host's processes only; a writer on another host sharing the folder (the
+    README gives each host its own) could lose its temporary, and its rename then fails loudly,
+    leaving nothing half-written. A pid reused since the crash keeps the file, which is safe.
+    """
+    if os.name != "posix":  # os.kill(pid, 0) tests a pid on POSIX only (on Windows it signals)
+        return
+    for tmp in glob.glob(glob.escape(path) + ".*.tmp"):
+        pid = tmp[len(path) + 1:-len(".tmp")]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue  # not a temporary of ours; or our own, which the open below truncates
+        try:
+            os.kill(int(pid), 0)
+            continue  # alive (or a zombie not yet reaped): may be mid-write
+        except ProcessLookupError:
+            pass
+        except OSError:  # PermissionError: alive, another user's
+            continue
+        with contextlib.suppress(OSError):  # gone already (another cleaner raced us)
+            os.remove(tmp)
 
 
 def write_json(path: str, payload, *, compact: bool = False) -> None:

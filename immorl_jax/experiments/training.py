@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from immorl_jax import _platform, parallel
+from immorl_jax import _platform, parallel, validation
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.envs.layouts import initial_layout
 from immorl_jax.experiments.config import IMMORLConfig, Numbers, _Static
@@ -261,6 +261,8 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig = IMMORLCo
         per-proposal ``ProposalRecords``.
     """
     _check(env, config)
+    validation.check_key("key", key)
+    env.check_params(params)
     with _platform.rng_mode():  # the same random streams as run_seeds
         return _run_jit(key, env, params, _as_numbers(config), config.static)
 
@@ -302,17 +304,15 @@ def run_seeds(
     Returns:
         ``(state, records)`` with a leading seed axis.
     """
-    return call_seeds(program(env, config, devices), keys, params, config)
+    fn = program(env, config, devices)
+    env.check_params(params)  # one layout, shared by every seed
+    return call_seeds(fn, keys, params, config)
 
 
 def call_seeds(fn, keys, params, config: IMMORLConfig):
     """Calls a batch program ``fn(keys, params, numbers)`` (``program``, ``methods.program``)
     with ``params`` and ``config``'s traced numbers broadcast to one row per key."""
-    if not (jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and jnp.ndim(keys) == 1):
-        raise ValueError(
-            "keys must be a 1-D array of typed PRNG keys, one per seed "
-            "(e.g. jax.random.split(jax.random.key(0), 15))"
-        )
+    validation.check_key("keys", keys, batch=True)
     n = keys.shape[0]
     lead = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
     return fn(keys, jax.tree_util.tree_map(lead, params), jax.tree_util.tree_map(lead, _as_numbers(config)))

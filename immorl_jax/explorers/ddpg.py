@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from immorl_jax import validation
 from immorl_jax.explorers import networks
 from immorl_jax.explorers.replay import Transition
 
@@ -100,8 +101,30 @@ def _adam() -> optax.GradientTransformation:
     return optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
 
 
+def check(spec: DDPG, hp: DDPGHyperparams) -> None:
+    """The explorer's sizes are positive integers and its numbers in range (Table 3): tau and
+    the learning rates in (0, 1], gamma and theta in [0, 1], sigma >= 0. Tracers pass."""
+    if not isinstance(spec, DDPG):
+        raise ValueError(f"spec must be a DDPG, got {type(spec).__name__}")
+    validation.check_positive_int("state_dim", spec.state_dim)
+    validation.check_positive_int("action_dim", spec.action_dim)
+    if not isinstance(spec.hidden, tuple) or not spec.hidden:
+        raise ValueError(f"hidden must be a non-empty tuple of layer widths, got {spec.hidden!r}")
+    for width in spec.hidden:
+        validation.check_positive_int("hidden widths", width)
+    if not isinstance(hp, DDPGHyperparams):
+        raise ValueError(f"hp must be a DDPGHyperparams, got {type(hp).__name__}")
+    for name in ("tau", "actor_lr", "critic_lr"):
+        validation.check_number(name, getattr(hp, name), low=0.0, high=1.0, low_open=True)
+    for name in ("gamma", "ou_theta"):
+        validation.check_number(name, getattr(hp, name), low=0.0, high=1.0)
+    validation.check_number("ou_sigma", hp.ou_sigma, low=0.0)
+
+
 def init(key: chex.PRNGKey, spec: DDPG, hp: DDPGHyperparams) -> DDPGState:
     """Fresh actor and critic, targets equal to them (Lillicrap et al. 2016, Algorithm 1)."""
+    validation.check_key("key", key)
+    check(spec, hp)
     k_actor, k_critic = jax.random.split(key)
     s = jnp.zeros((spec.state_dim,), jnp.float32)
     a = jnp.zeros((spec.action_dim,), jnp.float32)

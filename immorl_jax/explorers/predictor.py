@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from immorl_jax import validation
 from immorl_jax.explorers import networks
 
 LOSSES = ("bce", "mse")
@@ -78,6 +79,8 @@ class Dataset:
 
 
 def empty_dataset(capacity: int) -> Dataset:
+    """A dataset of ``capacity`` unused rows."""
+    validation.check_positive_int("capacity", capacity)
     return Dataset(
         region=jnp.zeros((capacity,), jnp.int32),
         target=jnp.zeros((capacity,), jnp.float32),
@@ -108,6 +111,9 @@ def optimizer() -> optax.GradientTransformation:
 
 def init(key: chex.PRNGKey, n_regions: int, learning_rate: chex.Array) -> PredictorState:
     """A freshly initialised predictor over ``n_regions`` one-hot inputs, Adam at ``learning_rate``."""
+    validation.check_key("key", key)
+    validation.check_positive_int("n_regions", n_regions)
+    validation.check_number("learning_rate", learning_rate, low=0.0, high=1.0, low_open=True)
     params = networks.init_params(RewardPredictor(), key, jnp.zeros((n_regions,), jnp.float32))
     opt_state = optimizer().init(params)
     opt_state.hyperparams["learning_rate"] = jnp.asarray(learning_rate, jnp.float32)
@@ -161,7 +167,14 @@ def loss(params, data: Dataset, n_regions: int, key, dropout_rate, kind: str = "
 
     ``key`` draws the dropout masks (``None``: no dropout).
     """
+    _check_fit(n_regions, dropout_rate, kind)
     return _loss_from_stats(params, region_stats(data, n_regions), key, dropout_rate, kind)
+
+
+def _check_fit(n_regions, dropout_rate, kind) -> None:
+    validation.check_positive_int("n_regions", n_regions)
+    validation.check_number("dropout_rate", dropout_rate, low=0.0, high=1.0, high_open=True)
+    validation.check_choice("kind", kind, LOSSES)
 
 
 def _adam_step(state: PredictorState, stats: RegionStats, key, dropout_rate, kind: str):
@@ -184,6 +197,9 @@ def fit(
     Returns:
         ``(state, losses)`` with ``losses`` the (n_steps,) training losses.
     """
+    validation.check_key("key", key)
+    validation.check_positive_int("n_steps", n_steps)
+    _check_fit(n_regions, dropout_rate, kind)
 
     stats = region_stats(data, n_regions)
 
@@ -209,6 +225,10 @@ def fit_steps(
     the predictor's share of the compile time. Step ``i`` draws its dropout from
     ``fold_in(key, i)``.
     """
+    validation.check_key("key", key)
+    if validation.is_concrete(n_steps):
+        validation.check_number("n_steps", n_steps, low=0)
+    _check_fit(n_regions, dropout_rate, kind)
 
     stats = region_stats(data, n_regions)
 

@@ -12,6 +12,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from immorl_jax import validation
+
 
 @struct.dataclass
 class Transition:
@@ -29,6 +31,9 @@ class ReplayBuffer:
 
 
 def empty(capacity: int, state_dim: int, action_dim: int) -> ReplayBuffer:
+    """A buffer of ``capacity`` rows of (state_dim, action_dim) transitions, none filled."""
+    for name, value in (("capacity", capacity), ("state_dim", state_dim), ("action_dim", action_dim)):
+        validation.check_positive_int(name, value)
     z = lambda *s: jnp.zeros((capacity,) + s, jnp.float32)  # noqa: E731
     return ReplayBuffer(
         data=Transition(z(state_dim), z(action_dim), z(), z(state_dim)),
@@ -48,5 +53,7 @@ def sample(key: chex.PRNGKey, buf: ReplayBuffer, batch_size: int) -> Transition:
 
     An empty buffer returns row 0 (zeros); callers gate updates on ``buf.size > 0``.
     """
+    validation.check_key("key", key)
+    validation.check_positive_int("batch_size", batch_size)
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
     return jax.tree_util.tree_map(lambda d: d[idx], buf.data)

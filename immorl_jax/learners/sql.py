@@ -269,15 +269,31 @@ def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int):
     return jax.vmap(_finish)(c, w)
 
 
-def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None):
+def check_hyperparams(hp: SQLHyperparams) -> None:
+    """alpha, epsilon and gamma in [0, 1] (scalars, or arrays of a sweep); tracers pass."""
+    if not isinstance(hp, SQLHyperparams):
+        raise ValueError(f"hp must be an SQLHyperparams, got {type(hp).__name__}")
+    for name in ("alpha", "epsilon", "gamma"):
+        validation.check_unit_interval(name, getattr(hp, name))
+
+
+def check_inputs(key, env: GridEnv, params, hp: Optional[SQLHyperparams] = None, *, batch: bool = False) -> None:
+    """The checks every entry point that runs S-QL makes on its key, env, params and
+    hyperparameters (concrete values only: a traced caller checked its own)."""
+    if key is not None:
+        validation.check_key("keys" if batch else "key", key, batch=batch)
     if not isinstance(env, GridEnv):
         raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
+    if params is not None and validation.is_concrete(params):
+        env.check_params(params, batch=jnp.ndim(getattr(params, "terrain", 0)) == 3)
+    if hp is not None:
+        check_hyperparams(hp)
+
+
+def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None, params=None):
+    check_inputs(None, env, params, hp)
     validation.check_positive_int("n_episodes", n_episodes)
     validation.check_preference("w", w, env.n_objectives)
-    if hp is not None:
-        validation.check_unit_interval("alpha", hp.alpha)
-        validation.check_unit_interval("epsilon", hp.epsilon)
-        validation.check_unit_interval("gamma", hp.gamma)
     if q is not None and validation.is_concrete(q):
         kind = "vector" if jnp.ndim(q) == 3 else "scalar"
         expected = zero_q(env, kind).shape
@@ -320,6 +336,8 @@ def train(
     hp: SQLHyperparams = SQLHyperparams(),
     q_init: Optional[chex.Array] = None,
     q_kind: str = "scalar",
+    *,
+    normalize: bool = False,
 ):
     """Runs S-QL (Algorithm 1) for ``n_episodes`` episodes under preference ``w``.
 
@@ -332,24 +350,30 @@ def train(
         q_init: initial Q-table (bootstrapping); zeros when ``None``.
         q_kind: ``"scalar"`` (states x 4) or ``"vector"`` (states x 4 x M); ignored when
             ``q_init`` is given (its shape decides).
+        normalize: divide ``w`` by its sum instead of requiring it to sum to 1.
 
     Returns:
         ``(q, stats)``: the learned table and the per-episode ``EpisodeStats``.
     """
+    check_inputs(key, env, None)
     validation.check_choice("q_kind", q_kind, Q_KINDS)
-    _check(env, w, n_episodes, hp, q_init)
+    w = _preference(env, w, normalize)
+    _check(env, w, n_episodes, hp, q_init, params)
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
     w = jnp.asarray(w, jnp.float32)
     return _rollout_jit(key, env, params, w, q, _as_float32(hp), n_episodes)
 
 
-def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Array, n_episodes: int):
+def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Array, n_episodes: int,
+             *, normalize: bool = False):
     """Greedy rollouts of a fixed Q-table: ``n_episodes`` episodes, no exploration, no update.
 
     Returns:
         ``EpisodeStats``; ``stats.vector_return.mean(0)`` is the policy's value (SPEC 6).
     """
-    _check(env, w, n_episodes, None, q)
+    check_inputs(key, env, None)
+    w = _preference(env, w, normalize)
+    _check(env, w, n_episodes, None, q, params)
     w = jnp.asarray(w, jnp.float32)
     return _rollout_jit(key, env, params, w, jnp.asarray(q, jnp.float32), _greedy(), n_episodes)[1]
 
@@ -390,12 +414,9 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
     return keys, params, w, q, hp
 
 
-def _check_keys(keys):
-    if not (jnp.issubdtype(jnp.asarray(keys).dtype, jax.dtypes.prng_key) and jnp.ndim(keys) == 1):
-        raise ValueError(
-            "keys must be a 1-D array of typed PRNG keys, one per agent "
-            "(e.g. jax.random.split(jax.random.key(0), n_agents))"
-        )
+def _preference(env: GridEnv, w, normalize: bool):
+    validation.check_bool("normalize", normalize)
+    return validation.check_preference("w", w, env.n_objectives, normalize=normalize) if normalize else w
 
 
 def train_batch(
@@ -408,6 +429,8 @@ def train_batch(
     q_init: Optional[chex.Array] = None,
     q_kind: str = "scalar",
     devices="all",
+    *,
+    normalize: bool = False,
 ):
     """``train`` for a batch of agents in one compiled program, sharded over ``devices``.
 
@@ -421,23 +444,26 @@ def train_batch(
         q_init: initial table, shared or (n, ...); zeros when ``None``.
         q_kind: ``"scalar"`` or ``"vector"`` (when ``q_init`` is ``None``).
         devices: ``"all"`` local devices or a count; results do not depend on it.
+        normalize: divide each preference by its sum instead of requiring it to sum to 1.
 
     Returns:
         ``(q, stats)`` with a leading agent axis.
     """
-    _check_keys(keys)
+    check_inputs(keys, env, None, batch=True)
     validation.check_choice("q_kind", q_kind, Q_KINDS)
-    _check(env, w, n_episodes, hp)
+    w = _preference(env, w, normalize)
+    _check(env, w, n_episodes, hp, None, params)
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
     args = _batch_inputs(keys, env, params, w, q, hp)
     _check(env, args[2], n_episodes, None, args[3][0])
     return _batched(env, n_episodes, _device_key(devices))(*args)
 
 
-def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all"):
+def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all", *, normalize: bool = False):
     """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared)."""
-    _check_keys(keys)
-    _check(env, w, n_episodes)
+    check_inputs(keys, env, None, batch=True)
+    w = _preference(env, w, normalize)
+    _check(env, w, n_episodes, None, None, params)
     args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), _greedy())
     _check(env, args[2], n_episodes, None, args[3][0])
     return _batched(env, n_episodes, _device_key(devices))(*args)[1]

@@ -32,6 +32,7 @@ import chex
 import jax.numpy as jnp
 from flax import struct
 
+from immorl_jax import validation
 from immorl_jax.learners import sql
 from immorl_jax.learners.sql import greedy_action
 
@@ -90,23 +91,29 @@ class TLOPreference:
 
 def preference(w: chex.Array, objective_bounds) -> TLOPreference:
     """``w`` (M,) with its TLO ranking and thresholds (SPEC 6)."""
+    validation.check_preference("w", w, len(objective_bounds[0]))
     order, thresholds = ranking(w, objective_bounds)
     return TLOPreference(weights=jnp.asarray(w, jnp.float32), order=order, thresholds=thresholds)
 
 
-def _prepare(env, w, n_episodes, hp):
-    sql._check(env, w, n_episodes, hp)
-    return preference(jnp.asarray(w, jnp.float32), env.objective_bounds)
+def _prepare(key, env, params, w, n_episodes, hp, normalize):
+    sql.check_inputs(key, env, None)
+    w = sql._preference(env, w, normalize)
+    sql._check(env, w, n_episodes, hp, None, params)
+    return w, preference(jnp.asarray(w, jnp.float32), env.objective_bounds)
 
 
-def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQLHyperparams(), q_init=None):
+def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQLHyperparams(), q_init=None,
+          *, normalize: bool = False):
     """TLO Q-learning for one agent: a vector Q-table, acting and bootstrapping by TLO's order.
+
+    ``normalize=True`` divides ``w`` by its sum instead of requiring it to sum to 1.
 
     Returns:
         ``(q, stats)``: the (S, 4, M) table and per-episode ``sql.EpisodeStats`` (the
         scalarized return uses ``w``).
     """
-    pref = _prepare(env, w, n_episodes, hp)
+    w, pref = _prepare(key, env, params, w, n_episodes, hp, normalize)
     q = sql.zero_q(env, "vector") if q_init is None else jnp.asarray(q_init, jnp.float32)
     sql._check(env, w, n_episodes, None, q)
     if q.ndim != 3:
@@ -114,8 +121,8 @@ def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQL
     return sql._rollout_jit(key, env, params, pref, q, sql._as_float32(hp), n_episodes)
 
 
-def evaluate(key, env, params, q, w, n_episodes: int):
+def evaluate(key, env, params, q, w, n_episodes: int, *, normalize: bool = False):
     """Greedy TLO rollouts of a fixed vector table (no exploration, no update)."""
-    pref = _prepare(env, w, n_episodes, None)
+    w, pref = _prepare(key, env, params, w, n_episodes, None, normalize)
     sql._check(env, w, n_episodes, None, q)
     return sql._rollout_jit(key, env, params, pref, jnp.asarray(q, jnp.float32), sql._greedy(), n_episodes)[1]

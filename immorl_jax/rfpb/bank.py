@@ -90,9 +90,11 @@ class RFPB:
         """(R, 2) int32 two nearest other regions of each region (Eq. 5)."""
         return np.asarray(self.adjacency, np.int32)
 
-    def region_of(self, w: chex.Array) -> chex.Array:
-        """() int32 region index of preference ``w`` (M,); eager check of concrete input."""
-        validation.check_preference("w", w, self.n_objectives)
+    def region_of(self, w: chex.Array, *, normalize: bool = False) -> chex.Array:
+        """() int32 region index of preference ``w`` (M,); eager check of concrete input
+        (``normalize=True``: ``w`` is divided by its sum instead of required to sum to 1)."""
+        validation.check_bool("normalize", normalize)
+        w = validation.check_preference("w", w, self.n_objectives, normalize=normalize)
         return membership.region_of(w, self.region_table, self.sets)
 
 
