@@ -16,6 +16,9 @@ import jax
 import numpy as np
 
 PREFERENCE_TOLERANCE = 1e-6
+# How alike a misspelt name and an allowed one must be for a suggestion (difflib's ratio: "dsx"
+# and "dst" score 0.67); below it, a guess ("moead" -> "rm-morl") misleads more than it helps.
+SUGGEST_CUTOFF = 0.6
 
 
 def is_concrete(x) -> bool:
@@ -27,7 +30,7 @@ def check_choice(field: str, value, allowed: Sequence[str]) -> str:
     """Checks that ``value`` is one of ``allowed``; suggests the closest name otherwise."""
     if isinstance(value, str) and value in allowed:
         return value
-    close = difflib.get_close_matches(str(value), list(allowed), n=1, cutoff=0.0)
+    close = difflib.get_close_matches(str(value), list(allowed), n=1, cutoff=SUGGEST_CUTOFF)
     hint = f"; did you mean {close[0]!r}?" if close else ""
     raise ValueError(
         f"{field}={value!r} is not known; allowed values: {', '.join(map(repr, allowed))}{hint}"
@@ -134,7 +137,12 @@ def check_key(field: str, key, *, batch: bool = False) -> None:
     elif arr is not None and not batch and arr.dtype == np.uint32 and arr.shape == (2,):
         return  # a legacy raw key
     what = "a 1-D array of typed PRNG keys, one per agent" if batch else "one PRNG key"
-    shown = f"shape {tuple(arr.shape)} {arr.dtype}" if arr is not None else repr(key)
+    if arr is None:
+        shown = repr(key)
+    elif jax.numpy.issubdtype(arr.dtype, jax.dtypes.prng_key):
+        shown = f"typed keys of shape {tuple(arr.shape)}"
+    else:
+        shown = f"a {arr.dtype} array of shape {tuple(arr.shape)}"
     raise ValueError(f"{field} must be {what} (e.g. {how}), got {shown}")
 
 

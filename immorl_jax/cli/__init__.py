@@ -14,12 +14,14 @@ names the option and what is allowed, exit code 2.
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
 import re
 import sys
 from typing import List, Optional
 
 import immorl_jax  # noqa: F401  (sets up the host devices before jax starts)
+from immorl_jax import validation
 
 from immorl_jax.cli import options as opts
 
@@ -31,7 +33,21 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with an error as one line (and a pointer to --help) instead of the usage."""
 
     def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {_with_suggestion(message)} (see {self.prog} --help)\n")
+
+
+_INVALID_CHOICE = re.compile(r"invalid choice: '(?P<value>[^']*)' \(choose from (?P<allowed>.*)\)$")
+
+
+def _with_suggestion(message: str) -> str:
+    """argparse's "invalid choice" error with the closest allowed name added (as
+    ``validation.check_choice`` does for the Python API)."""
+    m = _INVALID_CHOICE.search(message)
+    if not m:
+        return message
+    allowed = re.findall(r"'([^']*)'", m["allowed"])
+    close = difflib.get_close_matches(m["value"], allowed, n=1, cutoff=validation.SUGGEST_CUTOFF)
+    return f"{message}; did you mean {close[0]!r}?" if close else message
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -83,6 +99,8 @@ def _option_hint(message: str, command: str) -> str:
         if command == "run":
             return f"{message} (option --{m.group(0).replace('_', '-')})"
         return f"{message} (from --set {m.group(0)}=...)"
+    if message.startswith("config field=") and command != "run":
+        return f"{message} (from --set)"
     return message
 
 
