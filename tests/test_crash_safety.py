@@ -32,6 +32,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -65,7 +66,9 @@ def payload(i, gen, seeds=1000, size=1_500_000):
             "metrics": {"gen": [gen] * seeds, "value": [((base + s) % 9973) / 7.0 for s in range(seeds)]},
             "records": {"blob": random.Random(base).randbytes(size).hex()}}
 '''
-exec(PAYLOAD)  # defines payload() here too
+_ns: dict = {}
+exec(PAYLOAD, _ns)
+payload = _ns["payload"]  # the very function the child runs
 
 # argv: store.py, out_dir, first step, configurations. Step s saves configuration s % n at
 # generation s // n, then prints s.
@@ -87,7 +90,7 @@ N_CONFIGS = 3
 
 @functools.lru_cache(maxsize=4 * N_CONFIGS)
 def _expected(i, gen):
-    return payload(i, gen)  # noqa: F821  (defined by exec(PAYLOAD))
+    return payload(i, gen)
 
 
 def _base(runs, i):
@@ -143,10 +146,10 @@ def _check_after_kill(out, acked, inflight, pid, pids, seen, moment):
         if i != i_now:  # its last save returned: exactly that one
             assert (c, j) == (old, old), (moment, f"config {i}: csv gen {c}, json gen {j}, last saved {old}")
         else:  # the old file or the whole new one; the CSV goes first
-            assert c in (old, g_now) and j in (old, g_now), (moment, f"config {i}: csv {c}, json {j}, saved {old}, in flight {g_now}")
+            assert c in (old, g_now) and j in (old, g_now), (
+                moment, f"config {i}: csv gen {c}, json gen {j}, last saved {old}, in flight {g_now}")
             assert j != g_now or c == g_now, (moment, f"config {i}: json gen {j} is newer than its csv ({c})")
             seen["csv newer than json"] += c == g_now and j != g_now
-            seen["json written, not acknowledged"] += j == g_now
     finals = {os.path.basename(_base(runs, i)) + ext for i in range(N_CONFIGS) for ext in (".json", ".csv")}
     listed = set(os.listdir(runs)) if os.path.isdir(runs) else set()
     assert listed - finals <= set(_temporaries(runs)), (moment, sorted(listed))
@@ -171,9 +174,9 @@ def _store_kill_loop(tmp_path, kills, seed):
     rng = random.Random(seed)
     step = 0  # where the next writer starts: the step in flight when the last one was killed
     acked, pids = {}, set()
-    seen = {"temporary left": 0, "csv newer than json": 0, "json written, not acknowledged": 0}
+    seen = {"temporary left": 0, "csv newer than json": 0}
     for n in range(kills):
-        delay = rng.uniform(0.0, 0.15)  # a step takes ~0.04 s here: every phase of it is hit
+        delay = rng.uniform(0.0, 0.25)  # a step takes 0.04-0.1 s here: every phase of it is hit
         moment = f"store kill {n + 1}/{kills} (seed {seed}): {delay * 1000:.0f} ms after a writer started at step {step}"
         proc = subprocess.Popen([sys.executable, "-c", STORE_WRITER, STORE_PY, out, str(step), str(N_CONFIGS)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -183,6 +186,7 @@ def _store_kill_loop(tmp_path, kills, seed):
             deadline = time.monotonic() + delay
             while time.monotonic() < deadline:  # a reader during the writes sees whole files only
                 _generations(runs, moment + " (read while it wrote)")
+                time.sleep(0.005)  # and leaves the writer a core
         finally:
             proc.send_signal(signal.SIGKILL)
             lines, err = proc.communicate()  # reaped: its pid is no longer a live process
@@ -201,9 +205,9 @@ def test_a_writer_killed_at_random_moments_leaves_only_whole_results(tmp_path, k
     out, step, seen = _store_kill_loop(tmp_path, kills, seed)
     # the kills did land inside saves, in each of their windows
     assert seen["temporary left"] >= 1 and seen["csv newer than json"] >= 1, seen
-    # one more pass in a process of its own finishes the step in flight and every config
+    # one more pass, by a writer that is not killed, finishes the step in flight and the rest
     for s in range(step, step + N_CONFIGS):
-        store.save(out, payload(s % N_CONFIGS, s // N_CONFIGS))  # noqa: F821
+        store.save(out, payload(s % N_CONFIGS, s // N_CONFIGS))
     runs = store.runs_dir(out)
     assert _temporaries(runs) == [], "temporaries outlived a rewrite of their path"
     gens = _generations(runs, "after the last pass")
@@ -269,13 +273,15 @@ def run_sweep(js, out, on_result=None):
         out_k = jobs.run(js[:k], out, on_result=on_result)
     return out_k
 '''
-exec(SWEEP)  # defines sweep_jobs() and run_sweep() here too
+exec(SWEEP, _ns)
+sweep_jobs, run_sweep = _ns["sweep_jobs"], _ns["run_sweep"]  # the child's own
 
 # argv: out_dir. Waits for a line on stdin before loading the program and before the sweep.
 SWEEP_WRITER = SWEEP + '''
 import os, sys
 import jax
 jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 from immorl_jax.experiments import jobs
 js = sweep_jobs()
 print("imported", flush=True)
@@ -293,8 +299,11 @@ class _Writer:
 
     def __init__(self, out, log):
         self.log = log
-        self.proc = subprocess.Popen([sys.executable, "-c", SWEEP_WRITER, out], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=open(log, "w"), text=True)
+        with open(log, "w") as err:
+            self.proc = subprocess.Popen([sys.executable, "-c", SWEEP_WRITER, out], stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, stderr=err, text=True)
+        self.watchdog = threading.Timer(600, self.proc.kill)  # a hung child fails the test, not CI
+        self.watchdog.start()
 
     def expect(self, word, moment=""):
         line = self.proc.stdout.readline()
@@ -334,20 +343,26 @@ def _check_sweep_files(out, reference, ref_csv, moment):
             assert n.endswith(".csv") and data == ref_csv[digest], (moment, n, "not the whole CSV")
     for digest in finished:  # the CSV is renamed into place before the JSON is written
         r = reference[digest]
-        assert store.stem(r["env"], r["method"], r["condition"], digest) + ".csv" in names, (moment, digest, "JSON without CSV")
+        csv_name = store.stem(r["env"], r["method"], r["condition"], digest) + ".csv"
+        assert csv_name in names, (moment, digest, "JSON without CSV")
     return finished
 
 
 def _sweep_kill_chain(tmp_path, kills, seed):
-    js = sweep_jobs()  # noqa: F821  (defined by exec(SWEEP))
+    js = sweep_jobs()
     n_jobs = len(js)
     out, ref_dir = str(tmp_path / "killed"), str(tmp_path / "never-killed")
     rng = random.Random(seed)
-    pending = [_Writer(out, str(tmp_path / f"child{n}.log")) for n in range(min(2, kills))]  # import meanwhile
-    started = len(pending)
+    spawned = []
+
+    def spawn():
+        spawned.append(_Writer(out, str(tmp_path / f"child{len(spawned)}.log")))
+        return spawned[-1]
+
+    pending = [spawn() for _ in range(min(2, kills))]  # they import jax while this process compiles
     try:
         # The reference: the same sweep, never interrupted (and the program into the compile cache).
-        reference = {r["hash"]: r for r in run_sweep(js, ref_dir)}  # noqa: F821
+        reference = {r["hash"]: r for r in run_sweep(js, ref_dir)}
         ref_csv = {}
         for h in reference:
             with open(store.find(ref_dir, h)[:-5] + ".csv", "rb") as f:
@@ -363,10 +378,9 @@ def _sweep_kill_chain(tmp_path, kills, seed):
             kill_log.append(f"kill {n + 1}: {delay * 1000:.0f} ms after {after_saves} new saves, {len(before)} done before")
             moment = f"sweep kill {n + 1}/{kills} (seed {seed}; {'; '.join(kill_log)})"
             w = pending.pop(0)
-            if started < kills:
-                pending.append(_Writer(out, str(tmp_path / f"child{started}.log")))
+            if len(spawned) < kills:  # the next child loads while this one runs
+                pending.append(spawn())
                 pending[-1].send()
-                started += 1
             w.expect("imported", moment)
             w.expect("ready", moment)
             pids.add(w.proc.pid)
@@ -376,15 +390,18 @@ def _sweep_kill_chain(tmp_path, kills, seed):
             deadline = time.monotonic() + delay
             while time.monotonic() < deadline:  # a reader meanwhile sees whole files only
                 _check_sweep_files(out, reference, ref_csv, moment + " (read while it ran)")
+                time.sleep(0.005)
             w.proc.send_signal(signal.SIGKILL)
             lines, _ = w.proc.communicate()
             acked = {ln.split()[1] for ln in lines.splitlines() if ln.startswith("saved")}
             finished = _check_sweep_files(out, reference, ref_csv, moment)
-            assert acked <= finished, (moment, "a saved configuration is missing")
+            assert before | acked <= finished, (moment, "a saved configuration is missing")
+            assert len(finished - before - acked) <= 1, (moment, "more than the one in flight finished unannounced")
             # A temporary is left by a killed child, only for a configuration not finished (the
             # one it was saving): any other went when its path was written again.
             owners = [_owner(t) for t in _temporaries(store.runs_dir(out))]
-            assert all(p in pids and f.rsplit("-", 1)[1].split(".")[0] not in finished for f, p in owners), (moment, owners)
+            unfinished = [p in pids and f.rsplit("-", 1)[1].split(".")[0] not in finished for f, p in owners]
+            assert all(unfinished), (moment, owners)
             assert len({f for f, _ in owners}) == len(owners), (moment, owners, "two temporaries of one path")
             # The readers see the finished results only.
             assert sorted(r["hash"] for r in store.load_all(out)) == sorted(finished), moment
@@ -400,7 +417,7 @@ def _sweep_kill_chain(tmp_path, kills, seed):
             with open(store.find(out, h), "rb") as f:
                 kept[h] = f.read()
         reused = {}
-        final = run_sweep(js, out, on_result=lambda j, r, was_reused: reused.setdefault(j.hash, was_reused))  # noqa: F821
+        final = run_sweep(js, out, on_result=lambda j, r, was_reused: reused.setdefault(j.hash, was_reused))
         assert {h for h, r in reused.items() if r} == set(kept), kill_log
         for r in final:
             assert r["metrics"] == reference[r["hash"]]["metrics"], (kill_log, r["label"])
@@ -412,11 +429,22 @@ def _sweep_kill_chain(tmp_path, kills, seed):
                 assert f.read() == data, (kill_log, h, "a finished result was rewritten")
         assert _temporaries(store.runs_dir(out)) == [], kill_log
     finally:
-        for w in pending:
-            w.proc.kill()
+        for w in spawned:
+            w.watchdog.cancel()
+            if w.proc.poll() is None:
+                w.proc.kill()
             w.proc.communicate()
 
 
 @pytest.mark.parametrize("kills, seed", [(2, 3), pytest.param(8, 4, marks=pytest.mark.slow)])
 def test_a_sweep_killed_at_random_moments_resumes_to_the_uninterrupted_results(tmp_path, kills, seed):
-    _sweep_kill_chain(tmp_path, kills, seed)
+    import jax
+
+    # Every compiled program into the cache, the many small ones of a run's set-up included:
+    # a child then loads its program in ~3 s rather than ~7 s.
+    old = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    try:
+        _sweep_kill_chain(tmp_path, kills, seed)
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", old)

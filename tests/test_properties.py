@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import moocore
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import example, given, settings, target
 from hypothesis import strategies as st
 
 import immorl_jax
@@ -98,7 +98,13 @@ def _rollout(name: str, layout: str):
 
 
 seeds = st.integers(0, 2**31 - 1)
-action_lists = st.lists(st.integers(0, 3), min_size=N_STEPS, max_size=N_STEPS)
+# Any sequence, or runs of one action (which walk into walls and stay on cells, as a fire).
+action_lists = st.one_of(
+    st.lists(st.integers(0, 3), min_size=N_STEPS, max_size=N_STEPS),
+    st.lists(st.tuples(st.integers(0, 3), st.integers(1, 12)), min_size=1, max_size=40).map(
+        lambda runs: np.resize(np.concatenate([[a] * k for a, k in runs]), N_STEPS).tolist()
+    ),
+)
 
 
 def _check_env(name, layout, seed, actions):
@@ -140,6 +146,9 @@ def _check_env(name, layout, seed, actions):
     assert lo.shape == hi.shape == (m,)
     episode_return = reward.astype(np.float64).sum(axis=0)  # one episode: no reset, ends by 100
     assert np.all(lo <= episode_return) and np.all(episode_return <= hi), (episode_return, lo, hi)
+    for i in range(m):  # steer the search towards returns at the bounds
+        target(float((hi[i] - episode_return[i]) / (hi[i] - lo[i])), label=f"objective {i} low")
+        target(float((episode_return[i] - lo[i]) / (hi[i] - lo[i])), label=f"objective {i} high")
 
     # (c) Ends by max_steps; then a no-op with the flags kept.
     assert np.array_equal(terminated, states.terminated)
@@ -205,9 +214,10 @@ def _near(w, points):
 
 @st.composite
 def simplex_points(draw):
-    """A point of the simplex for M in 2..4: a vertex, a point of an edge, or any point."""
+    """A point of the simplex for M in 2..4: a vertex, a point of an edge, any point, or one
+    with a weight just off a label crossing or a peaks' midpoint (10^-5.5 to 10^-2 away)."""
     m = draw(st.integers(2, 4))
-    kind = draw(st.sampled_from(["vertex", "edge", "any"]))
+    kind = draw(st.sampled_from(["vertex", "edge", "any", "near"]))
     w = np.zeros(m)
     if kind == "vertex":
         w[draw(st.integers(0, m - 1))] = 1.0
@@ -215,21 +225,28 @@ def simplex_points(draw):
         i, j = draw(st.permutations(range(m)))[:2]
         t = draw(st.floats(0.0, 1.0))
         w[i], w[j] = t, 1.0 - t
-    else:
+    elif kind == "any":
         x = np.asarray(draw(st.lists(st.floats(0.0, 1.0), min_size=m, max_size=m)))
         w = x / x.sum() if x.sum() > 1e-3 else np.full(m, 1.0 / m)
+    else:
+        near = draw(st.sampled_from([CROSS_LM, MID_MH, CROSS_MH]))
+        wi = near + draw(st.sampled_from([-1.0, 1.0])) * 10 ** draw(st.floats(-5.5, -2.0))
+        w = _fill(draw, m, draw(st.integers(0, m - 1)), wi)
     return w
+
+
+def _fill(draw, m, i, wi):
+    """A simplex point with weight ``wi`` at ``i``, the rest spread by drawn proportions."""
+    rest = np.asarray(draw(st.lists(st.floats(0.0, 1.0), min_size=m - 1, max_size=m - 1)))
+    rest = rest / rest.sum() if rest.sum() > 1e-3 else np.full(m - 1, 1.0 / (m - 1))
+    return np.insert(rest * (1.0 - wi), i, wi)
 
 
 @st.composite
 def band_points(draw):
     """A simplex point with one weight in (0.6, 0.6079): medium, but nearest high's peak."""
     m = draw(st.integers(2, 4))
-    i = draw(st.integers(0, m - 1))
-    wi = draw(st.floats(MID_MH + EPS, CROSS_MH - EPS))
-    rest = np.asarray(draw(st.lists(st.floats(0.0, 1.0), min_size=m - 1, max_size=m - 1)))
-    rest = rest / rest.sum() if rest.sum() > 1e-3 else np.full(m - 1, 1.0 / (m - 1))
-    return np.insert(rest * (1.0 - wi), i, wi)
+    return _fill(draw, m, draw(st.integers(0, m - 1)), draw(st.floats(MID_MH + EPS, CROSS_MH - EPS)))
 
 
 def _region_and_distances(w):
@@ -254,7 +271,7 @@ def _check_region(w):
         assert d2[idx] <= d2.min() + 1e-9, (w, labels, table[np.argmin(d2)])
 
 
-@FAST
+@settings(FAST, max_examples=300)  # cheap: one jitted call an example
 @given(simplex_points())
 @example(np.array([1.0, 0.0]))
 @example(np.array([0.5, 0.5]))
@@ -266,7 +283,7 @@ def test_region_labels_and_nearest_centroid(w):
 
 
 @pytest.mark.slow
-@MANY
+@settings(MANY, max_examples=2000)
 @given(simplex_points())
 def test_region_labels_and_nearest_centroid_many(w):
     _check_region(w)

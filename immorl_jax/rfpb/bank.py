@@ -94,7 +94,7 @@ class RFPB:
         """() int32 region index of preference ``w`` (M,); eager check of concrete input
         (``normalize=True``: ``w`` is divided by its sum instead of required to sum to 1)."""
         validation.check_bool("normalize", normalize)
-        w = validation.check_preference("w", w, self.n_objectives, normalize=normalize)
+        w = jnp.asarray(validation.check_preference("w", w, self.n_objectives, normalize=normalize), jnp.float32)
         return membership.region_of(w, self.region_table, self.sets)
 
 
