@@ -343,7 +343,8 @@ def point_sets(draw, max_n=7):
     m = draw(st.integers(2, 4))
     n = draw(st.integers(1, max_n))
     pts = draw(st.lists(st.lists(coords, min_size=m, max_size=m), min_size=n, max_size=n))
-    ref = draw(st.lists(st.one_of(st.integers(-5, 0).map(float), st.floats(-100.0, 0.0)), min_size=m, max_size=m))
+    ref_coords = st.one_of(st.integers(-5, 0).map(float), st.floats(-100.0, 0.0))
+    ref = draw(st.lists(ref_coords, min_size=m, max_size=m))
     return np.asarray(pts, np.float64), np.asarray(ref, np.float64)
 
 

@@ -1,0 +1,88 @@
+"""Determinism: the same config and seed give bit-identical results in a fresh process, on 1 or
+2 devices, and in a sweep or alone; every result file records its versions and config hash.
+
+- A fresh Python process (its own XLA client, programs loaded from the compile cache or
+  compiled again) writes IM-MORL's and OLS's results; they must equal, number for number, the
+  results this process computes. The file carries the versions and the hash a ``Job`` gives.
+- ``tests/test_jobs.py`` already shows, for TLO in the default suite, that a sweep equals its
+  settings run alone and that 2 host devices give the 1-device numbers (chunked and padded
+  calls included); the sharding and the sweep stacking are the same code for every method.
+  Behind ``--slow`` the same two checks run for every method.
+
+Expected values: the definition of determinism (equal to another run of the same thing); no
+number comes from the code under test alone.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from immorl_jax.experiments import jobs, store
+from immorl_jax.experiments import config as C
+from test_experiment2 import N_SEEDS, SMALL
+
+KEY = 7  # test_experiment2's, so the session's compile cache serves these programs
+
+CHILD = """
+import json, sys
+import immorl_jax
+from immorl_jax.experiments import jobs
+from immorl_jax.experiments import config as C
+spec = json.loads(sys.argv[1])
+js = [jobs.Job("dst", C.preset("default", method=m, **spec["small"]), seeds=spec["seeds"], key=spec["key"])
+      for m in spec["methods"]]
+jobs.run(js, spec["out"], progress=False)
+"""
+
+
+def _jobs(methods):
+    return [jobs.Job("dst", C.preset("default", method=m, **SMALL), seeds=N_SEEDS, key=KEY) for m in methods]
+
+
+def test_a_fresh_process_gives_bit_identical_results(tmp_path):
+    methods = ["im-morl", "ols"]
+    spec = {"small": SMALL, "seeds": N_SEEDS, "key": KEY, "methods": methods, "out": str(tmp_path)}
+    p = subprocess.run([sys.executable, "-c", CHILD, json.dumps(spec)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    here = jobs.run(_jobs(methods))
+    for job, mine in zip(_jobs(methods), here):
+        path = store.find(str(tmp_path), job.hash)
+        assert path is not None, f"{job.config.method}: no result file"
+        theirs = store.load(path)
+        assert theirs["records"] == mine["records"], job.config.method
+        assert theirs["metrics"] == mine["metrics"], job.config.method
+        assert theirs["hash"] == job.hash == store.config_hash("dst", N_SEEDS, KEY, job.config)
+        assert set(theirs["versions"]) >= {"immorl_jax", "jax", "jaxlib", "numpy", "python", "platform"}
+        assert theirs["config"] == json.loads(json.dumps(mine["config"]))
+
+
+TWO_DEVICES = """
+import json, sys
+import jax
+import immorl_jax
+from immorl_jax.experiments import jobs
+from immorl_jax.experiments import config as C
+assert jax.local_device_count() == 2, jax.local_device_count()
+spec = json.loads(sys.argv[1])
+base = C.preset("default", method=spec["method"], **spec["small"])
+# 9 seeds x 2 settings = 18 rows: uneven over 2 devices, and past the methods' 8 rows per device
+js = [jobs.Job("dst", base.replace(alpha=a), seeds=9, key=3) for a in (0.1, 0.4)]
+two = [r["records"] for r in jobs.run(js, devices=2, progress=False)]
+one = [r["records"] for r in jobs.run(js, devices=1, progress=False)]
+alone = [jobs.run([j], devices=1, progress=False)[0]["records"] for j in js]
+print(json.dumps({"devices": two == one, "sweep": one == alone}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", C.METHODS)
+def test_two_devices_and_a_sweep_change_no_number(method):
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    spec = {"method": method, "small": SMALL}
+    p = subprocess.run([sys.executable, "-c", TWO_DEVICES, json.dumps(spec)], capture_output=True, text=True,
+                       timeout=1200, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert json.loads(p.stdout.strip().splitlines()[-1]) == {"devices": True, "sweep": True}
