@@ -35,14 +35,11 @@ def test_the_console_script_is_installed():
     assert "reproduce" in cli("--help").stdout
 
 
+# One of each kind of error (argparse's, the config's, a command's own), as a user's shell sees
+# them; tests/test_bad_inputs.py checks many more messages through cli.main, in this process.
 ERRORS = [
     (["run", "--env", "dsx"], "--env"),
-    (["run", "--method", "moead"], "--method"),
-    (["run", "--seeds", "0"], "--seeds"),
-    (["run", "--alpha", "1.5"], "--alpha"),
-    (["run", "--relocate-fraction", "nan"], "--relocate-fraction"),
     (["reproduce", "--set", "gamma=1.5"], "--set gamma"),
-    (["ablate", "robustnes"], "name"),
     (["report", "/no/such/folder"], "DIR"),
 ]
 

@@ -257,11 +257,12 @@ TINY = dict(
 )
 
 
-def sweep_jobs():
+def sweep_jobs(n):
+    """n configurations: alpha = 0.03, 0.06, ..."""
     from immorl_jax.experiments import config as C, jobs
     base = C.preset("default", method="tlo", **TINY)
-    return [jobs.Job("dst", base.replace(alpha=a), seeds=3, key=7, label=f"alpha={a}")
-            for a in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)]
+    alphas = [round(0.03 * (k + 1), 2) for k in range(n)]
+    return [jobs.Job("dst", base.replace(alpha=a), seeds=3, key=7, label=f"alpha={a}") for a in alphas]
 
 
 def run_sweep(js, out, on_result=None):
@@ -276,14 +277,15 @@ def run_sweep(js, out, on_result=None):
 exec(SWEEP, _ns)
 sweep_jobs, run_sweep = _ns["sweep_jobs"], _ns["run_sweep"]  # the child's own
 
-# argv: out_dir. Waits for a line on stdin before loading the program and before the sweep.
+# argv: out_dir, configurations. Waits for a line on stdin before loading the program and before
+# the sweep; prints "saved <hash>" as each new result is saved.
 SWEEP_WRITER = SWEEP + '''
 import os, sys
 import jax
 jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 from immorl_jax.experiments import jobs
-js = sweep_jobs()
+js = sweep_jobs(int(sys.argv[2]))
 print("imported", flush=True)
 sys.stdin.readline()
 jobs.run(js[:1])  # the program, from the compile cache; nothing written
@@ -297,10 +299,10 @@ print("done", flush=True)
 class _Writer:
     """A sweep child, started ahead of its turn (jax's import and the program load take seconds)."""
 
-    def __init__(self, out, log):
+    def __init__(self, out, n_jobs, log):
         self.log = log
         with open(log, "w") as err:
-            self.proc = subprocess.Popen([sys.executable, "-c", SWEEP_WRITER, out], stdin=subprocess.PIPE,
+            self.proc = subprocess.Popen([sys.executable, "-c", SWEEP_WRITER, out, str(n_jobs)], stdin=subprocess.PIPE,
                                          stdout=subprocess.PIPE, stderr=err, text=True)
         self.watchdog = threading.Timer(600, self.proc.kill)  # a hung child fails the test, not CI
         self.watchdog.start()
@@ -348,15 +350,14 @@ def _check_sweep_files(out, reference, ref_csv, moment):
     return finished
 
 
-def _sweep_kill_chain(tmp_path, kills, seed):
-    js = sweep_jobs()
-    n_jobs = len(js)
+def _sweep_kill_chain(tmp_path, kills, n_jobs, seed):
+    js = sweep_jobs(n_jobs)
     out, ref_dir = str(tmp_path / "killed"), str(tmp_path / "never-killed")
     rng = random.Random(seed)
     spawned = []
 
     def spawn():
-        spawned.append(_Writer(out, str(tmp_path / f"child{len(spawned)}.log")))
+        spawned.append(_Writer(out, n_jobs, str(tmp_path / f"child{len(spawned)}.log")))
         return spawned[-1]
 
     pending = [spawn() for _ in range(min(2, kills))]  # they import jax while this process compiles
@@ -374,7 +375,8 @@ def _sweep_kill_chain(tmp_path, kills, seed):
             before = _check_sweep_files(out, reference, ref_csv, f"before sweep kill {n + 1}")
             if len(before) == n_jobs:
                 break  # a child finished the sweep before its kill: nothing left to interrupt
-            after_saves, delay = rng.randrange(n_jobs - len(before)), rng.uniform(0.0, 0.1)
+            # a configuration takes ~0.04 s to run and save here: a kill lands within the next two
+            after_saves, delay = rng.randrange(min(3, n_jobs - len(before))), rng.uniform(0.0, 0.05)
             kill_log.append(f"kill {n + 1}: {delay * 1000:.0f} ms after {after_saves} new saves, {len(before)} done before")
             moment = f"sweep kill {n + 1}/{kills} (seed {seed}; {'; '.join(kill_log)})"
             w = pending.pop(0)
@@ -385,15 +387,14 @@ def _sweep_kill_chain(tmp_path, kills, seed):
             w.expect("ready", moment)
             pids.add(w.proc.pid)
             w.send()
-            for _ in range(after_saves):
-                w.expect("saved", moment)
+            acked = {w.expect("saved", moment).split()[1] for _ in range(after_saves)}
             deadline = time.monotonic() + delay
             while time.monotonic() < deadline:  # a reader meanwhile sees whole files only
                 _check_sweep_files(out, reference, ref_csv, moment + " (read while it ran)")
                 time.sleep(0.005)
             w.proc.send_signal(signal.SIGKILL)
             lines, _ = w.proc.communicate()
-            acked = {ln.split()[1] for ln in lines.splitlines() if ln.startswith("saved")}
+            acked |= {ln.split()[1] for ln in lines.splitlines() if ln.startswith("saved")}
             finished = _check_sweep_files(out, reference, ref_csv, moment)
             assert before | acked <= finished, (moment, "a saved configuration is missing")
             assert len(finished - before - acked) <= 1, (moment, "more than the one in flight finished unannounced")
@@ -436,8 +437,8 @@ def _sweep_kill_chain(tmp_path, kills, seed):
             w.proc.communicate()
 
 
-@pytest.mark.parametrize("kills, seed", [(2, 3), pytest.param(8, 4, marks=pytest.mark.slow)])
-def test_a_sweep_killed_at_random_moments_resumes_to_the_uninterrupted_results(tmp_path, kills, seed):
+@pytest.mark.parametrize("kills, n_jobs, seed", [(2, 6, 2), pytest.param(8, 16, 4, marks=pytest.mark.slow)])
+def test_a_sweep_killed_at_random_moments_resumes_to_the_uninterrupted_results(tmp_path, kills, n_jobs, seed):
     import jax
 
     # Every compiled program into the cache, the many small ones of a run's set-up included:
@@ -445,6 +446,6 @@ def test_a_sweep_killed_at_random_moments_resumes_to_the_uninterrupted_results(t
     old = jax.config.jax_persistent_cache_min_compile_time_secs
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     try:
-        _sweep_kill_chain(tmp_path, kills, seed)
+        _sweep_kill_chain(tmp_path, kills, n_jobs, seed)
     finally:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", old)
