@@ -27,6 +27,7 @@ import pytest
 import immorl_jax
 from immorl_jax import metrics
 from immorl_jax.baselines import coverage_set, ols
+from immorl_jax.envs.layouts import random_layout, relocate
 from immorl_jax.experiments import ablations, experiment1, experiment2, jobs, methods, training
 from immorl_jax.experiments import config as C
 from immorl_jax.explorers import ddpg, predictor, replay
@@ -76,6 +77,9 @@ CASES = [
          words=["params", "DSTParams", "'dst'", "RGParams"]),
     Case("env.check_params", "a NaN in the params", lambda: DST.check_params(DST_P.replace(time_penalty=jnp.float32(NAN))),
          words=["params.time_penalty", "finite"]),
+    Case("envs.layouts.relocate", "a fraction of 0", lambda: relocate(DST, KEY, DST_P, 0.0), words=["fraction", "(0, 1]"]),
+    Case("envs.layouts.random_layout", "RG's params for DST", lambda: random_layout(DST, KEY, RG_P),
+         words=["params", "DSTParams", "RGParams"]),
     # --- learners
     Case("learners.train", "preference summing to 1.1", lambda: sql.train(KEY, DST, DST_P, [0.5, 0.6], 10),
          words=["w", "sum to 1", "1e-06", "normalize=True", "1.1"]),
