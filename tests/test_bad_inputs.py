@@ -158,6 +158,8 @@ CASES = [
     Case("preset", "unknown preset", lambda: C.preset("quik"), words=["preset='quik'", "did you mean 'quick'"]),
     # --- runners
     Case("experiment1", "0 seeds", lambda: experiment1("dst", seeds=0), words=["seeds", "positive integer"]),
+    Case("experiment1", "more devices than the host has", lambda: experiment1("dst", seeds=2, devices=64),
+         words=["devices=64", "local device"]),
     Case("experiment2", "unknown condition", lambda: experiment2("dst", "stationry"),
          words=["condition='stationry'", "'non-stationary'", "did you mean 'stationary'"]),
     Case("experiment2", "unknown method", lambda: experiment2("dst", "stationary", methods=["moead"]),
