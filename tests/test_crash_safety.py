@@ -21,7 +21,7 @@ moments and check that promise from outside, as a resumed run sees the folder:
   appears; here the moments are random, repeated, and fall inside the sweep.)
 
 Kill moments come from fixed seeds, so a failure can be rerun; they are in the assertion
-messages. ``--slow``: 400 store kills and 8 sweep kills.
+messages. ``--slow``: 400 store kills, and 8 sweep kills in a sweep of 16 configurations.
 """
 
 import csv

@@ -89,13 +89,13 @@ def _remove_stale_temps(path: str) -> None:
     """Removes the ``path.<pid>.tmp`` files whose writer process no longer runs.
 
     A SIGKILL (or power cut) between a write's open and its rename leaves the temporary: one
-    file the size of a result per crash, never read, so only disk is lost. A resumed sweep
-    rewrites exactly the configuration it was killed on, so cleaning at the next write of the
-    same path removes every leftover that matters without scanning the folder. Only dead
-    writers' files go: a live writer (a second sweep on the same folder) may be mid-write.
-    The test sees this host's processes only; a writer on another host sharing the folder (the
-    README gives each host its own) could lose its temporary, and its rename then fails loudly,
-    leaving nothing half-written. A pid reused since the crash keeps the file, which is safe.
+    file the size of a result per crash, never read, so only disk is lost, but it would pile
+    up over many crashes. A resumed sweep rewrites exactly the configuration it was killed on,
+    so cleaning at the next write of the same path removes its leftovers without scanning the
+    folder. Only dead writers' files go: a live one (a second sweep on the same folder) may be
+    mid-write. The test sees this host's processes only: a writer on another host sharing the
+    folder (the README gives each host its own) could lose its temporary, and its rename then
+    fails loudly, leaving nothing half-written. A pid reused since the crash keeps the file.
     """
     if os.name != "posix":  # os.kill(pid, 0) tests a pid on POSIX only (on Windows it signals)
         return
