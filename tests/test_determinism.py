@@ -2,8 +2,9 @@
 2 devices, and in a sweep or alone; every result file records its versions and config hash.
 
 - A fresh Python process (its own XLA client, programs loaded from the compile cache or
-  compiled again) writes IM-MORL's and OLS's results; they must equal, number for number, the
-  results this process computes. The file carries the versions and the hash a ``Job`` gives.
+  compiled again) writes RM-MORL's results in both conditions; they must equal, number for
+  number, the results this process computes. The file carries the versions and the hash a
+  ``Job`` gives.
 - ``tests/test_jobs.py`` already shows, for TLO in the default suite, that a sweep equals its
   settings run alone and that 2 host devices give the 1-device numbers (chunked and padded
   calls included); the sharding and the sweep stacking are the same code for every method.
@@ -20,41 +21,41 @@ import sys
 
 import pytest
 
-from immorl_jax.experiments import jobs, store
+from immorl_jax.experiments import jobs, reproduce, store
 from immorl_jax.experiments import config as C
-from test_experiment2 import N_SEEDS, SMALL
+from test_experiment2 import SMALL
 
-KEY = 7  # test_experiment2's, so the session's compile cache serves these programs
+# Jobs test_cli's reproduce run makes (quick preset, DST, RM-MORL in both conditions, 3 seeds,
+# key 0), so the session's compile cache serves both processes: training (the predictor, RFPB,
+# S-QL while objects move) and the test phase.
+SPEC = {"quick": True, "seeds": 3, "key": 0, "envs": ["dst"], "methods": ["rm-morl"]}
 
 CHILD = """
-import json, sys
+import json, os, sys
+import jax
+jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])  # the session's (conftest)
 import immorl_jax
-from immorl_jax.experiments import jobs
-from immorl_jax.experiments import config as C
-spec = json.loads(sys.argv[1])
-js = [jobs.Job("dst", C.preset("default", method=m, **spec["small"]), seeds=spec["seeds"], key=spec["key"])
-      for m in spec["methods"]]
-jobs.run(js, spec["out"], progress=False)
+from immorl_jax.experiments import jobs, reproduce
+spec, out = json.loads(sys.argv[1]), sys.argv[2]
+jobs.run(reproduce.paper_jobs(**spec), out, progress=False)
 """
 
 
-def _jobs(methods):
-    return [jobs.Job("dst", C.preset("default", method=m, **SMALL), seeds=N_SEEDS, key=KEY) for m in methods]
-
-
 def test_a_fresh_process_gives_bit_identical_results(tmp_path):
-    methods = ["im-morl", "ols"]
-    spec = {"small": SMALL, "seeds": N_SEEDS, "key": KEY, "methods": methods, "out": str(tmp_path)}
-    p = subprocess.run([sys.executable, "-c", CHILD, json.dumps(spec)], capture_output=True, text=True, timeout=600)
+    p = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SPEC), str(tmp_path)], capture_output=True,
+                       text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
-    here = jobs.run(_jobs(methods))
-    for job, mine in zip(_jobs(methods), here):
+    js = reproduce.paper_jobs(**SPEC)
+    here = jobs.run(js)
+    assert len(js) == 2
+    for job, mine in zip(js, here):
         path = store.find(str(tmp_path), job.hash)
-        assert path is not None, f"{job.config.method}: no result file"
+        assert path is not None, f"{job.label or job.config.method}: no result file"
         theirs = store.load(path)
-        assert theirs["records"] == mine["records"], job.config.method
-        assert theirs["metrics"] == mine["metrics"], job.config.method
-        assert theirs["hash"] == job.hash == store.config_hash("dst", N_SEEDS, KEY, job.config)
+        what = (job.config.method, job.config.condition)
+        assert theirs["records"] == mine["records"], what
+        assert theirs["metrics"] == mine["metrics"], what
+        assert theirs["hash"] == job.hash == store.config_hash("dst", job.seeds, job.key, job.config)
         assert set(theirs["versions"]) >= {"immorl_jax", "jax", "jaxlib", "numpy", "python", "platform"}
         assert theirs["config"] == json.loads(json.dumps(mine["config"]))
 

@@ -9,7 +9,10 @@ import pytest
 from immorl_jax import metrics
 from immorl_jax.experiments import exp1 as e1
 
-SHORT = dict(n_episodes=250, episodes_per_proposal=25, warmup_proposals=3)
+# test_experiment2's small budget (200 episodes, 8 proposals of 25, 2 of them warm-up), so the
+# IM-MORL training program is the one test_jobs compares against Experiment 2's runs: compiled
+# once per session.
+from test_experiment2 import SMALL as SHORT  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -23,12 +26,12 @@ def test_result_has_the_documented_keys(result):
         r = result[m]
         assert len(r["prediction_error"]) == 3 and all(isinstance(x, float) for x in r["prediction_error"])
         assert np.isclose(r["mean"], np.mean(r["prediction_error"]))
-        assert len(r["error_curve"]) == 10  # 250 / 25 proposals (Figure 10's x axis)
-        assert r["records"]["error"].shape == (3, 10)
-        np.testing.assert_allclose(r["prediction_error"], r["records"]["error"][:, 3:].mean(axis=1), rtol=1e-6)
+        assert len(r["error_curve"]) == 8  # 200 / 25 proposals (Figure 10's x axis)
+        assert r["records"]["error"].shape == (3, 8)
+        np.testing.assert_allclose(r["prediction_error"], r["records"]["error"][:, 2:].mean(axis=1), rtol=1e-6)
     assert 0.0 <= result["p_value"] <= 1.0
     assert result["paper"] == {"im-morl": (7.6, 2.9), "rm-morl": (38.7, 5.1)}  # SPEC 8
-    assert result["config"]["n_episodes"] == 250
+    assert result["config"]["n_episodes"] == 200
 
 
 def test_table_prints_ours_beside_the_paper(result):
