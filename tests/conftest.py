@@ -1,7 +1,8 @@
 """Shared pytest set-up: long runs are opt-in with ``--slow``; one XLA compile cache per session.
 
 The cache (a fresh temporary folder, or ``$IMMORL_JAX_CACHE_DIR``) is shared with the CLI and
-notebook runs the tests start, so a program compiled once in the session is loaded, not
+notebook runs the tests start, and with both pytest-xdist workers (they inherit the variable
+set here by the controlling process), so a program compiled once in the session is loaded, not
 compiled again, by the next process that needs it.
 """
 
