@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Tuple
 
 import chex
-import jax
 import jax.numpy as jnp
 from flax import struct
 
