@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import ClassVar, Tuple
+from typing import ClassVar, Optional, Tuple
 
 import chex
 import jax
@@ -276,3 +276,16 @@ class GridEnv(abc.ABC):
     @abc.abstractmethod
     def state_index(self, obs: chex.Array) -> chex.Array:
         """The tabular index (0..n_states-1) of an observation."""
+
+
+def check_inputs(env, key=None, params=None, *, batch: bool = False, params_batch: Optional[bool] = False) -> None:
+    """The checks an entry point makes on its env, key (or, with ``batch``, 1-D keys) and params
+    (with ``params_batch=None`` either one layout or a stack of them): concrete values only, a
+    traced caller checked its own."""
+    if not isinstance(env, GridEnv):
+        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
+    if key is not None:
+        validation.check_key("keys" if batch else "key", key, batch=batch)
+    if params is not None and validation.is_concrete(params):
+        stacked = jnp.ndim(getattr(params, "terrain", 0)) == 3 if params_batch is None else params_batch
+        env.check_params(params, batch=stacked)

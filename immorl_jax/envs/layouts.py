@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from immorl_jax import validation
-from immorl_jax.envs.base import GridEnv
+from immorl_jax.envs.base import GridEnv, check_inputs
 
 MAX_TRIES = 64
 RELOCATE_FRACTION = 0.25
@@ -96,18 +96,9 @@ def _retry(env: GridEnv, key, params, propose):
     return params.replace(obj_pos=jnp.where(ok, obj_pos, params.obj_pos))
 
 
-def _check(env: GridEnv, key, params) -> None:
-    """Concrete inputs from a user; a traced caller (a training loop) checked its own."""
-    if not isinstance(env, GridEnv):
-        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
-    validation.check_key("key", key)
-    if validation.is_concrete(params):
-        env.check_params(params)
-
-
 def random_layout(env: GridEnv, key: chex.PRNGKey, params):
     """Every object moved to a uniformly drawn free cell (values and kinds kept by slot)."""
-    _check(env, key, params)
+    check_inputs(env, key, params)
     n = params.obj_pos.shape[0]
 
     def propose(k, p):
@@ -123,7 +114,7 @@ def relocate(env: GridEnv, key: chex.PRNGKey, params, fraction: float = RELOCATE
     The objects are drawn uniformly without replacement; each lands on a distinct cell that
     held no object before the move (SPEC section 2).
     """
-    _check(env, key, params)
+    check_inputs(env, key, params)
     # static: it sets how many objects move, so it is a Python number, never traced
     validation.check_number("fraction", fraction, low=0.0, high=1.0, low_open=True, scalar=True)
     n = params.obj_pos.shape[0]

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from immorl_jax import _platform, parallel, validation
-from immorl_jax.envs.base import GridEnv
+from immorl_jax.envs.base import GridEnv, check_inputs
 from immorl_jax.envs.layouts import initial_layout
 from immorl_jax.experiments.config import IMMORLConfig, Numbers, _Static
 from immorl_jax.explorers import ddpg, predictor, replay
@@ -222,8 +222,7 @@ def _as_numbers(config: IMMORLConfig) -> Numbers:
 
 def check_env_config(env: GridEnv, config: IMMORLConfig):
     """The checks every run makes before compiling: an env from ``make`` and its config agree."""
-    if not isinstance(env, GridEnv):
-        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
+    check_inputs(env)
     if not isinstance(config, IMMORLConfig):
         raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")
     if env.layout != config.layout:

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from immorl_jax import _platform, parallel, validation
+from immorl_jax.envs import base as envs_base
 from immorl_jax.envs.base import N_ACTIONS, GridEnv
 
 BLOCK = 32
@@ -280,12 +281,7 @@ def check_hyperparams(hp: SQLHyperparams) -> None:
 def check_inputs(key, env: GridEnv, params, hp: Optional[SQLHyperparams] = None, *, batch: bool = False) -> None:
     """The checks every entry point that runs S-QL makes on its key, env, params and
     hyperparameters (concrete values only: a traced caller checked its own)."""
-    if key is not None:
-        validation.check_key("keys" if batch else "key", key, batch=batch)
-    if not isinstance(env, GridEnv):
-        raise ValueError(f"env must be an environment from immorl_jax.make, got {type(env).__name__}")
-    if params is not None and validation.is_concrete(params):
-        env.check_params(params, batch=jnp.ndim(getattr(params, "terrain", 0)) == 3)
+    envs_base.check_inputs(env, key, params, batch=batch, params_batch=None)
     if hp is not None:
         check_hyperparams(hp)
 
