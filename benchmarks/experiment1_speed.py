@@ -6,7 +6,7 @@ RM-MORL), ``--seeds`` runs of ``--episodes`` episodes with the default ``IMMORLC
 measured side by side in one process:
 
 - ``vmapped``: ``training.run_seeds``, every seed in one ``jit(vmap(run))`` program sharded over
-  the local devices (one XLA CPU device per core, set up by ``import immorl_jax``);
+  the local devices (one XLA CPU device per core, set up by ``immorl_jax.use_host_devices()``);
 - ``loop``: the same per-seed function ``training.run`` (one ``jit``, no ``vmap``) called seed
   after seed in a Python loop.
 
@@ -26,7 +26,7 @@ Usage::
 
 from __future__ import annotations
 
-import immorl_jax  # isort: skip  (sets the host devices before jax starts)
+import immorl_jax
 
 import argparse
 import json
@@ -91,6 +91,7 @@ def measure(env_name: str, method: str, args) -> dict:
 
 
 def main(argv=None) -> int:
+    immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--envs", default="sar,dst,rg")
     p.add_argument("--methods", default=",".join(METHODS))

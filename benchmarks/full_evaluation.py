@@ -27,7 +27,7 @@ Run it on a quiet machine (``other_processes_cores`` near 0).
 
 from __future__ import annotations
 
-import immorl_jax  # isort: skip  (sets the host devices before jax starts)
+import immorl_jax
 
 import argparse
 import json
@@ -129,6 +129,7 @@ def plot(rows, path: str, title: str) -> None:
 
 
 def main(argv=None) -> int:
+    immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--part", choices=("paper", "scaling", "all"), default="all")
     p.add_argument("--seeds", type=int, default=15)

@@ -8,7 +8,7 @@ and 1,000 agents (the 10 preferences cycled), on DST, RG and SAR, by:
 
 - ``jax``: ours, ``sql.train_batch`` + ``sql.evaluate_batch``, every agent in one compiled
   program sharded over the local devices (one XLA CPU device per core, set up by
-  ``import immorl_jax``);
+  ``immorl_jax.use_host_devices()``);
 - ``numba`` / ``numba-par``: ``_reference_numpy``'s sequential env and Q-learning compiled with
   ``numba.njit``, one thread / ``prange`` over agents on ``numba.get_num_threads()`` threads
   (agents are independent and each runs whole on one thread, so both give identical results;
@@ -52,8 +52,7 @@ Usage::
 
 from __future__ import annotations
 
-# First, before anything starts jax: immorl_jax sets one XLA CPU device per core at import.
-import immorl_jax  # isort: skip
+import immorl_jax
 
 import argparse
 import json
@@ -476,6 +475,7 @@ def measure_cell(env_name, n_agents, args, compile_times, slow_last) -> Dict[str
 
 
 def main(argv=None) -> int:
+    immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     args = parse_args(argv)
     info = machine_info()
     wall = time.perf_counter()

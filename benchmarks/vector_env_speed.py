@@ -18,7 +18,7 @@ Usage::
 
 from __future__ import annotations
 
-import immorl_jax  # isort: skip  (sets the host devices before jax starts)
+import immorl_jax
 
 import argparse
 import json
@@ -77,6 +77,7 @@ def measure(name: str, n: int, args) -> dict:
 
 
 def main(argv=None) -> int:
+    immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--envs", default="dst,rg")
     p.add_argument("--copies", default="16,256,4096")

@@ -6,19 +6,22 @@ Q-learning (paper Algorithm 1), ``immorl_jax.rfpb`` the region bank (Algorithm 2
 IM-MORL / RM-MORL run, the test protocol, Experiment 1 (``immorl_jax.experiments.experiment1``)
 and Experiment 2 (``immorl_jax.experiments.experiment2``), ``immorl_jax.baselines`` OLS and
 TLO, ``immorl_jax.metrics`` the paper's metrics. Subpackages load on first use.
+
+Devices: importing ``immorl_jax`` changes no JAX or XLA setting. On a CPU, call
+``immorl_jax.use_host_devices()`` first, before any JAX computation (a notebook's first cell),
+to get one XLA CPU device per core (or ``use_host_devices(n)``, or ``$IMMORL_JAX_HOST_DEVICES``),
+over which batched runs shard (``immorl_jax.host``); the command line, the benchmarks and the
+notebooks make this call. Called after JAX has started, it changes nothing and warns.
 """
 
 import importlib
 
-from immorl_jax import _platform
-
-_platform.configure_host_devices()
-
-from immorl_jax.envs import make  # noqa: E402  (after the host-device set-up, on purpose)
+from immorl_jax.envs import make
+from immorl_jax.host import use_host_devices
 
 __version__ = "0.1.0"
-_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "interop", "learners", "metrics", "parallel", "rfpb", "validation")
-__all__ = ["make", "__version__", *_SUBMODULES]
+_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "host", "interop", "learners", "metrics", "parallel", "rfpb", "validation")
+__all__ = ["make", "use_host_devices", "__version__", *_SUBMODULES]
 
 
 def __getattr__(name):

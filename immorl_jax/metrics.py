@@ -94,7 +94,7 @@ def hypervolume_raw(points, ref) -> float:
 
 
 def scale_to_bounds(points, objective_bounds: Tuple[Sequence[float], Sequence[float]]) -> np.ndarray:
-    """Each objective mapped to [0, 1] by ``(lo, hi)`` (``env.objective_bounds``), clipped."""
+    """Each objective mapped to [0, 1] by ``(lo, hi)`` (``env.objective_bounds(params)``), clipped."""
     try:
         lo, hi = (validation.as_float_array("objective_bounds", b) for b in objective_bounds)
     except (TypeError, ValueError):

@@ -5,8 +5,8 @@ leading batch axis, split across devices with ``jax.shard_map`` (``sharded(fn)``
 for a function already written over the batch): each device runs its own copy on its slice, with no communication (a per-agent while loop on one
 device never waits for the agents of another). The batch is padded to a multiple of the device
 count and the padding is dropped from the results, so the per-agent results equal those of a
-plain ``jit(vmap(fn))``. On a CPU, ``immorl_jax`` exposes one device per core (see
-``immorl_jax._platform``), which is where the speed-up comes from.
+plain ``jit(vmap(fn))``. On a CPU, ``immorl_jax.use_host_devices()`` gives one device per core
+(``immorl_jax.host``), which is where the speed-up comes from.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from immorl_jax import _platform
+from immorl_jax import host
 
 AXIS = "agents"
 
@@ -88,7 +88,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         if self.max_rows is not None and n > self.max_rows:
             return self._chunked(args, n)
         n_pad = (-n) % d
-        with _platform.rng_mode():
+        with host.rng_mode():
             out = self.compiled(*_pad(args, n_pad))
         if d == 1:
             return out
@@ -100,7 +100,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         for start in range(0, n, c):
             rows = min(c, n - start)
             chunk = jax.tree_util.tree_map(lambda x, a=start, b=start + rows: x[a:b], args)
-            with _platform.rng_mode():
+            with host.rng_mode():
                 out = self.compiled(*_pad(chunk, c - rows))
             parts.append(jax.tree_util.tree_map(lambda x, r=rows: _host(x)[:r], out))
         return jax.tree_util.tree_map(lambda *xs: _device(_concatenate(xs)), *parts)

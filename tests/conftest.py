@@ -15,6 +15,9 @@ os.environ.setdefault("IMMORL_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="immorl_ja
 
 import jax  # noqa: E402  (after the cache folder is chosen)
 
+import immorl_jax  # noqa: E402
+
+immorl_jax.use_host_devices()  # one XLA CPU device per core, as the CLI does; before any JAX work
 jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])
 
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from immorl_jax import _platform
+from immorl_jax import host
 from immorl_jax.envs.layouts import relocate
 from immorl_jax.experiments import config as C
 from immorl_jax.experiments import exp2, methods, protocol
@@ -62,7 +62,7 @@ def test_one_compilation_per_method_serves_both_conditions(dst_runs):
 
 def test_every_method_meets_the_same_test_preferences(dst_runs):
     env, _, keys, out, _ = dst_runs
-    with _platform.rng_mode():  # the random streams every compiled program uses
+    with host.rng_mode():  # the random streams every compiled program uses
         want = np.stack([np.asarray(protocol.test_preferences(k, SMALL["test_preferences"], 2)) for k in keys])
     np.testing.assert_allclose(want.sum(-1), 1.0, rtol=1e-6)
     assert not np.allclose(want[0], want[1])  # runs differ
@@ -97,7 +97,7 @@ def test_the_moves_counted_from_the_layouts_themselves():
     assert params.obj_pos.shape[0] == 24
     cfg = C.IMMORLConfig()
     move = jax.jit(lambda clk, p, e: nonstationary._maybe_move(env, clk, p, e)[0])
-    with _platform.rng_mode():  # the random streams every compiled program uses
+    with host.rng_mode():  # the random streams every compiled program uses
         for flag, per_move in ((1.0, 6), (0.0, 0)):
             clk = nonstationary.clock(jax.random.key(3), flag, cfg)
             p = params

@@ -1,4 +1,5 @@
-"""``import immorl_jax`` gives one XLA CPU device per core, unless the user decided otherwise."""
+"""``immorl_jax.use_host_devices()`` gives one XLA CPU device per core, unless the user decided
+otherwise; ``import immorl_jax`` alone changes nothing, and a call after JAX started says so."""
 
 import os
 import subprocess
@@ -6,34 +7,93 @@ import sys
 
 import pytest
 
-from immorl_jax import _platform
+from immorl_jax import host
 
-PROBE = "import immorl_jax, jax; print(jax.local_device_count())"
+PROBE = "import immorl_jax, jax; n = immorl_jax.use_host_devices(); print(n, jax.local_device_count())"
 
 
-def _devices(env_extra, code=PROBE):
+def _run(env_extra, code):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "IMMORL_JAX_HOST_DEVICES")}
     env.update(env_extra)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    return int(out.stdout.strip().splitlines()[-1])
+    return out.stdout.strip().splitlines()[-1]
+
+
+def _devices(env_extra, code=PROBE):
+    """The devices JAX gives in a fresh process; ``use_host_devices`` must have said the same."""
+    returned, devices = map(int, _run(env_extra, code).split())
+    assert returned == devices
+    return devices
+
+
+def test_import_alone_leaves_xla_flags_untouched():
+    code = "import os, immorl_jax; print(repr(os.environ.get('XLA_FLAGS')))"
+    assert _run({}, code) == "None"
+    assert _run({"XLA_FLAGS": "--xla_cpu_enable_fast_math=false"}, code) == "'--xla_cpu_enable_fast_math=false'"
 
 
 def test_one_device_per_core_by_default():
-    assert _devices({}) == _platform.default_host_devices()
+    assert _devices({}) == host.default_host_devices()
 
 
-def test_opt_out_and_explicit_count():
+def test_explicit_count_before_jax_starts():
+    code = ("import immorl_jax, jax; n = immorl_jax.use_host_devices(3); "
+            "assert len(jax.local_devices()) == 3; print(n, len(jax.local_devices()))")
+    assert _devices({}, code) == 3
+
+
+def test_opt_out_and_count_from_the_environment():
     assert _devices({"IMMORL_JAX_HOST_DEVICES": "1"}) == 1
     assert _devices({"IMMORL_JAX_HOST_DEVICES": "3"}) == 3
 
 
 def test_user_flag_wins():
     assert _devices({"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}) == 1
+    assert _devices({"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}) == 2
 
 
-def test_no_change_once_jax_has_started():
-    code = "import jax; jax.numpy.zeros(1); import immorl_jax; print(jax.local_device_count())"
+def test_late_call_changes_nothing_and_warns_once():
+    code = """
+import warnings
+import jax
+jax.numpy.zeros(1).block_until_ready()  # the backend starts here, with one device
+import immorl_jax
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    first = immorl_jax.use_host_devices()
+    second = immorl_jax.use_host_devices(4)
+runtime = [w for w in caught if issubclass(w.category, RuntimeWarning)]
+assert len(runtime) == 1, [str(w.message) for w in caught]
+message = str(runtime[0].message)
+n = len(jax.local_devices())
+assert "use_host_devices" in message and f"{n} device" in message, message
+assert "xla_force_host_platform_device_count" in message, message
+assert runtime[0].filename == "<string>", runtime[0].filename  # stacklevel: the caller's line
+assert first == second == n, (first, second, n)
+print(first, n)
+"""
     assert _devices({}, code) == 1
+
+
+def test_repeated_call_before_and_after_start_is_silent():
+    # A notebook's first cell run again: the flag the first run set is in force, nothing to say.
+    code = """
+import warnings
+import immorl_jax, jax
+immorl_jax.use_host_devices(2)
+jax.numpy.zeros(1).block_until_ready()
+with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    n = immorl_jax.use_host_devices(2)
+print(n, len(jax.local_devices()))
+"""
+    assert _devices({}, code) == 2
+
+
+@pytest.mark.parametrize("count", [0, -2, 1.5, True, "4"])
+def test_bad_count_is_refused(count):
+    with pytest.raises(ValueError, match="count"):
+        host.use_host_devices(count)
 
 
 @pytest.mark.parametrize("devices", [0, -1, "some", 99])
@@ -50,7 +110,7 @@ def test_sharded_vmap_equals_vmap_for_any_batch_size(n):
     import jax
     import jax.numpy as jnp
 
-    from immorl_jax import _platform, parallel
+    from immorl_jax import host, parallel
 
     def per_agent(key, x):
         return x * 2.0 + jax.random.uniform(key), jnp.sum(x)
@@ -58,7 +118,7 @@ def test_sharded_vmap_equals_vmap_for_any_batch_size(n):
     keys = jax.random.split(jax.random.key(0), n)
     xs = jnp.arange(n * 3, dtype=jnp.float32).reshape(n, 3)
     got = parallel.sharded_vmap(per_agent)(keys, xs)
-    with _platform.rng_mode():  # our programs draw in this mode, whatever the global setting
+    with host.rng_mode():  # our programs draw in this mode, whatever the global setting
         want = jax.vmap(per_agent)(keys, xs)
     for g, w in zip(got, want):
         assert g.shape == w.shape

@@ -219,15 +219,15 @@ def test_greedy_ties_are_broken_uniformly_and_only_among_the_best(values, tied):
 def test_make_rollout_under_vmap_equals_the_per_agent_loop():
     # make_rollout's custom_vmap rule swaps in the batch-level loop; the results must be those
     # of vmapping the per-agent loop, and of separate train calls.
-    from immorl_jax import _platform
+    from immorl_jax import host
 
     env, params = immorl_jax.make("dst")
     rollout = sql.make_rollout(env, 20)
-    hp = sql._as_float32(sql.SQLHyperparams())
+    hp = sql.as_float32(sql.SQLHyperparams())
     keys = jax.random.split(jax.random.key(3), 5)
     w = jnp.array([[0.3, 0.7], [0.5, 0.5], [0.9, 0.1], [0.2, 0.8], [0.6, 0.4]])
     q0 = sql.zero_q(env)
-    with _platform.rng_mode():
+    with host.rng_mode():
         got = jax.jit(jax.vmap(rollout, in_axes=(0, None, 0, None, None)))(keys, params, w, q0, hp)
         want = jax.jit(jax.vmap(lambda k, w_: sql._rollout(k, env, params, w_, q0, hp, 20)))(keys, w)
     for g, x in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):

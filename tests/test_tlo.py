@@ -99,10 +99,10 @@ def test_tlo_inside_a_vmapped_program_equals_separate_runs(dst):
     prefs = jax.vmap(tlo.preference, in_axes=(0, None))(w, env.objective_bounds)
     keys = jax.random.split(jax.random.key(5), 3)
     q0 = sql.zero_q(env, "vector")
-    hp = sql._as_float32(sql.SQLHyperparams())
-    from immorl_jax import _platform
+    hp = sql.as_float32(sql.SQLHyperparams())
+    from immorl_jax import host
 
-    with _platform.rng_mode():
+    with host.rng_mode():
         q, stats = jax.jit(jax.vmap(rollout, in_axes=(0, None, 0, None, None)))(keys, params, prefs, q0, hp)
     for i in range(3):
         qi, si = tlo.train(keys[i], env, params, w[i], 30)

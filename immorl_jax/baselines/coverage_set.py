@@ -69,5 +69,5 @@ def policy_value(rollout, key, params, q: chex.Array, w) -> chex.Array:
     ``rollout`` is ``sql.make_rollout(env, n_eval)``; ``w`` a weight vector or a
     ``TLOPreference``. Learning and exploration are off (alpha = epsilon = 0).
     """
-    _, stats = rollout(key, params, w, q, sql._greedy())
+    _, stats = rollout(key, params, w, q, sql.greedy_hyperparams())
     return jnp.mean(stats.vector_return, axis=0)

@@ -277,13 +277,15 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry):
     return state, carry, records
 
 
-def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, static, epsilon):
+def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, epsilon, *,
+          n_calls: int, episodes_per_weight: int, eval_episodes: int, capacity: int,
+          q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False):
     """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
 
-    ``static.n_episodes // static.episodes_per_weight`` solver calls, each S-QL for
-    ``episodes_per_weight`` episodes at the popped weight (warm-started from the set's best
-    policy there when ``static.ols_warm_start``), its policy's value the mean return of
-    ``eval_episodes`` greedy rollouts.
+    ``n_calls`` solver calls, each S-QL for ``episodes_per_weight`` episodes of the run's
+    clock at the popped weight, from a fresh ``q_init`` table of ``q_kind`` (or, with
+    ``warm_start``, from the set's best policy there), its policy's value the mean return of
+    ``eval_episodes`` greedy rollouts; a coverage set of ``capacity`` slots.
 
     Returns:
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
@@ -291,18 +293,18 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     """
     sql.check_inputs(key, env, params, hp)
     validation.check_number("ols_epsilon", epsilon, low=0.0)
-    per = static.episodes_per_weight
-    q_shape = sql.zero_q(env, static.q_kind).shape
-    evaluator = sql.make_rollout(env, static.eval_episodes)
+    per = episodes_per_weight
+    q_shape = sql.zero_q(env, q_kind).shape
+    evaluator = sql.make_rollout(env, eval_episodes)
 
     def solve(k, it, w, cs, params):
         k_sql, k_eval = jax.random.split(k)
-        fresh = sql.initial_q(env, static.q_kind, w, static.q_init)
+        fresh = sql.initial_q(env, q_kind, w, q_init, params)
         q0, slot = coverage_set.best(cs, w)
-        q0 = jnp.where(slot >= 0, q0, fresh) if static.ols_warm_start else fresh
+        q0 = jnp.where(slot >= 0, q0, fresh) if warm_start else fresh
         params, q, _, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
         return q, coverage_set.policy_value(evaluator, k_eval, params, q, w), params, moved
 
-    cs0 = coverage_set.empty(static.coverage_set_size, q_shape, env.n_objectives)
-    state, params, records = ols(key, solve, cs0, static.n_episodes // per, epsilon, params)
+    cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
+    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params)
     return state.cs, params, records

@@ -36,19 +36,22 @@ class TLORecords:
     moved: chex.Array  # (P,) int32 objects moved during its episodes
 
 
-def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, static):
-    """TLO training, one seed, traced. Returns ``(cs, params, records)``."""
+def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, *,
+          n_preferences: int, episodes: int, eval_episodes: int, q_init: str = "zeros"):
+    """TLO training, one seed, traced: ``n_preferences`` uniform preferences, ``episodes``
+    episodes of the run's clock each from a fresh ``q_init`` vector table, each policy's value
+    from ``eval_episodes`` greedy TLO rollouts. Returns ``(cs, params, records)``."""
     sql.check_inputs(key, env, params, hp)
-    n_pref = static.tlo_preferences
-    per = static.n_episodes // n_pref
-    evaluator = sql.make_rollout(env, static.eval_episodes)
+    n_pref = n_preferences
+    per = episodes
+    evaluator = sql.make_rollout(env, eval_episodes)
     k_prefs, k_loop = jax.random.split(key)
     weights = jax.vmap(lambda k: uniform_preference(k, env.n_objectives))(jax.random.split(k_prefs, n_pref))
 
     def one(params, i):
         k_sql, k_eval = jax.random.split(jax.random.fold_in(k_loop, i))
-        pref = tlo_learner.preference(weights[i], env.objective_bounds)
-        q0 = sql.initial_q(env, "vector", weights[i], static.q_init)
+        pref = tlo_learner.preference(weights[i], env.objective_bounds(params))
+        q0 = sql.initial_q(env, "vector", weights[i], q_init, params)
         params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
         value = coverage_set.policy_value(evaluator, k_eval, params, q, pref)
         return params, (q, TLORecords(weights[i], value, jnp.mean(stats.scalar_return), moved))

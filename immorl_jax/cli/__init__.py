@@ -4,7 +4,11 @@
 - ``immorl-jax reproduce [--quick] [--out DIR]``: Experiments 1 and 2 on every env, method and
   condition, each configuration saved as it finishes, then ``DIR/report.md`` with figures;
 - ``immorl-jax ablate NAME``: a named ablation (``experiments.ablations``) as a sweep;
-- ``immorl-jax report DIR``: renders a results folder's report again.
+- ``immorl-jax report DIR``: renders a results folder's report again;
+- ``immorl-jax sql``: multi-seed S-QL on one env and preference, a per-seed table and the
+  compile / run times (``cli.sql``).
+
+``python -m immorl_jax`` and ``python -m immorl_jax.cli`` are the same command line.
 
 A rerun of an interrupted ``reproduce`` or ``ablate`` with the same options reuses every
 finished configuration (``experiments.store``). A bad option value is one line on stderr that
@@ -20,10 +24,11 @@ import re
 import sys
 from typing import List, Optional
 
-import immorl_jax  # noqa: F401  (sets up the host devices before jax starts)
+import immorl_jax
 from immorl_jax import validation
 
 from immorl_jax.cli import options as opts
+from immorl_jax.cli import sql as sql_command
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -71,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
     opts.add_options(abl, opts.AblateOptions)
     rpt = sub.add_parser("report", help="render a results folder's report.md again")
     opts.add_options(rpt, opts.ReportOptions)
+    sq = sub.add_parser("sql", help="multi-seed S-QL (Algorithm 1) on one env and preference",
+                        description="Scalarized Q-learning over many seeds in one compiled JAX program: "
+                                    "a per-seed table, compile and run time apart.")
+    sql_command.add_arguments(sq)
     return p
 
 
@@ -228,6 +237,7 @@ def _cmd_report(o: opts.ReportOptions):
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     parser = _parser()
     args = parser.parse_args(argv)
     # The command's own parser, so an error names it (``immorl-jax run: error: ...``).
@@ -239,6 +249,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             action = _cmd_reproduce(opts.build(opts.ReproduceOptions, args))
         elif args.command == "ablate":
             action = _cmd_ablate(opts.build(opts.AblateOptions, args))
+        elif args.command == "sql":
+            action = sql_command.prepare(args)
         else:
             action = _cmd_report(opts.build(opts.ReportOptions, args))
     except ValueError as err:

@@ -15,9 +15,10 @@ import dataclasses
 import typing
 from typing import Optional, Tuple
 
+from immorl_jax import methods
 from immorl_jax.envs import ENV_NAMES
 from immorl_jax.experiments.ablations import ABLATIONS
-from immorl_jax.experiments.config import CHOICES, CONDITIONS, FIELD_HELP, METHODS, PRESETS, IMMORLConfig
+from immorl_jax.experiments.config import CONDITIONS, FIELD_HELP, PRESETS, IMMORLConfig, choices
 
 
 def _opt(default, help: str, **extra):  # noqa: A002  (argparse's name)
@@ -52,7 +53,7 @@ class ReproduceOptions(Common):
     quick: bool = _opt(False, "a tenth of every budget (the 'quick' preset): a smoke run of the whole paper")
     out: Optional[str] = _opt(None, "results folder (default: results/paper-quick or results/paper)")
     envs: Tuple[str, ...] = _opt(("sar", "dst", "rg"), "grid worlds", choices=ENV_NAMES)
-    methods: Tuple[str, ...] = _opt(("ols", "tlo", "im-morl", "rm-morl"), "methods", choices=METHODS)
+    methods: Tuple[str, ...] = _opt(methods.paper_methods(), "methods (default: the paper's)", choices=methods.names())
     conditions: Tuple[str, ...] = _opt(CONDITIONS, "conditions", choices=CONDITIONS)
     set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE, e.g. --set alpha=0.2 layout=random")
     figures: bool = _opt(True, "draw the report's PNG figures (needs matplotlib: the 'report' extra)")
@@ -65,7 +66,7 @@ class AblateOptions(Common):
     name: str = _opt(None, "the ablation: " + "; ".join(f"{k} ({v.doc})" for k, v in ABLATIONS.items()),
                      choices=tuple(ABLATIONS), positional=True)
     env: str = _opt("dst", "grid world", choices=ENV_NAMES)
-    method: str = _opt("im-morl", "the method whose choice is ablated", choices=METHODS)
+    method: str = _opt(methods.DEFAULT, "the method whose choice is ablated", choices=methods.names())
     condition: str = _opt("stationary", "the condition of the runs", choices=CONDITIONS)
     quick: bool = _opt(False, "the 'quick' preset's budgets")
     out: Optional[str] = _opt(None, "results folder (default: results/ablation-NAME[-quick])")
@@ -131,8 +132,9 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(IMMORLConfig):
         hint = hints[f.name]
         kw = {"help": f"{FIELD_HELP[f.name]} (default: {f.default})", "default": None, "dest": f"cfg_{f.name}"}
-        if f.name in CHOICES:
-            kw["choices"] = CHOICES[f.name]
+        allowed = choices()
+        if f.name in allowed:
+            kw["choices"] = allowed[f.name]
         elif hint is bool:
             kw["action"] = argparse.BooleanOptionalAction
         elif hint in (int, float):

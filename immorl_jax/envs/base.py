@@ -83,16 +83,17 @@ class GridEnv(abc.ABC):
         max_steps: an episode is truncated after this many steps (static).
         layout: ``"canonical"`` (the paper's map for every run) or ``"random"`` (each run draws
             object positions from its key); see ``immorl_jax.envs.layouts``.
-        objective_bounds: ((lo_1..lo_M), (hi_1..hi_M)) bounds of each objective's undiscounted
-            episode return, valid for every layout this env can produce; used to scale
-            hypervolume (SPEC section 7).
+
+    The bounds of the objectives' returns are not attributes but functions of ``params``
+    (``objective_bounds(params)``), since the rewards live there: change a reward in params and
+    the hypervolume scaling, the optimistic initial Q, TLO's thresholds and the predictor's
+    targets move with it.
     """
 
     rows: int
     cols: int
     max_steps: int = 100
     layout: str = "canonical"
-    objective_bounds: Tuple[Tuple[float, ...], Tuple[float, ...]] = ((), ())
 
     name: ClassVar[str] = "grid"
     params_type: ClassVar[type] = object  # the subclass's params struct
@@ -119,6 +120,7 @@ class GridEnv(abc.ABC):
 
     @property
     def n_actions(self) -> int:
+        """Actions (the Q-table's second axis); every grid world here has the four moves."""
         return N_ACTIONS
 
     @property
@@ -130,17 +132,26 @@ class GridEnv(abc.ABC):
     def n_states(self) -> int:
         """Number of tabular states (the Q-table's first axis)."""
 
-    @property
-    def return_bounds(self) -> Tuple[float, float]:
+    @abc.abstractmethod
+    def objective_bounds(self, params) -> Tuple[chex.Array, chex.Array]:
+        """``(lo, hi)``, two (M,) float32 arrays: bounds of each objective's undiscounted episode
+        return under ``params`` (its rewards), valid for every layout this env can produce.
+
+        Used to scale hypervolume (SPEC 7), for the optimistic initial Q (SPEC 3), TLO's
+        thresholds (SPEC 6) and the predictor's targets (SPEC 5). Traceable: under ``vmap``
+        over stacked params it gives per-row bounds.
+        """
+
+    def return_bounds(self, params) -> Tuple[chex.Array, chex.Array]:
         """Bounds of a scalarized episode return ``w . R`` valid for every ``w`` on the simplex.
 
         A convex combination of the objectives lies between the smallest lower bound and the
         largest upper bound. See ``scalar_return_bounds`` for the tighter bounds of one ``w``.
         """
-        lo, hi = self.objective_bounds
-        return float(min(lo)), float(max(hi))
+        lo, hi = self.objective_bounds(params)
+        return jnp.min(lo), jnp.max(hi)
 
-    def scalar_return_bounds(self, w: chex.Array) -> Tuple[chex.Array, chex.Array]:
+    def scalar_return_bounds(self, w: chex.Array, params) -> Tuple[chex.Array, chex.Array]:
         """``(w . lo, w . hi)``: the bounds of the scalarized return ``w . R`` for this ``w``.
 
         The reward predictor scales its targets into [0, 1] with these (SPEC 5): the worst and
@@ -148,7 +159,7 @@ class GridEnv(abc.ABC):
         different preferences spread over [0, 1] instead of crowding into the narrow band that
         the preference-free ``return_bounds`` leave them (DST: all within 0.44-0.46).
         """
-        lo, hi = (jnp.asarray(b, jnp.float32) for b in self.objective_bounds)
+        lo, hi = self.objective_bounds(params)
         return jnp.dot(w, lo), jnp.dot(w, hi)
 
     # ----------------------------------------------------------------- public API

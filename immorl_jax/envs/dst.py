@@ -64,6 +64,15 @@ class DeepSeaTreasure(GridEnv):
     def n_states(self) -> int:
         return self.n_cells
 
+    def objective_bounds(self, params):
+        """time: between one step and ``max_steps`` steps of ``time_penalty`` (an episode has at
+        least one step); treasure: from none (0) to the largest value."""
+        tp = jnp.asarray(params.time_penalty, jnp.float32)
+        longest = jnp.float32(self.max_steps) * tp
+        lo = jnp.stack([jnp.minimum(tp, longest), jnp.float32(0.0)])
+        hi = jnp.stack([jnp.maximum(tp, longest), jnp.max(params.values).astype(jnp.float32)])
+        return lo, hi
+
     def _initial_state(self, u, params):
         return DSTState(
             pos=params.start,
@@ -110,8 +119,5 @@ def build(
         start=jnp.asarray([0, 0], dtype=jnp.int32),
         time_penalty=jnp.float32(-1.0),
     )
-    bounds = ((-float(max_steps), 0.0), (-1.0, float(values.max())))
-    env = DeepSeaTreasure(
-        rows=ROWS, cols=columns, max_steps=max_steps, layout=layout, objective_bounds=bounds
-    )
+    env = DeepSeaTreasure(rows=ROWS, cols=columns, max_steps=max_steps, layout=layout)
     return env, params

@@ -72,6 +72,15 @@ class ResourceGathering(GridEnv):
     def n_states(self) -> int:
         return self.n_cells * 4
 
+    def objective_bounds(self, params):
+        """resources: 0 to both (gold and gem); enemy: under the paper's semantics at most one
+        attack a step (``-max_steps``), under MO-Gymnasium's the first attack ends the episode
+        (-1)."""
+        worst_enemy = jnp.where(params.attack_ends_episode, jnp.float32(-1.0), -jnp.float32(self.max_steps))
+        lo = jnp.stack([jnp.float32(0.0), worst_enemy])
+        hi = jnp.asarray([2.0, 0.0], jnp.float32)
+        return lo, hi
+
     def _initial_state(self, u, params):
         return RGState(
             pos=params.start,
@@ -130,11 +139,5 @@ def build(
         attack_prob=jnp.float32(attack_prob),
         attack_ends_episode=jnp.bool_(attack_ends_episode),
     )
-    # Under the paper's semantics an agent can be attacked at most once a step; under
-    # MO-Gymnasium's the first attack ends the episode.
-    worst_enemy = -1.0 if attack_ends_episode else -float(max_steps)
-    bounds = ((0.0, worst_enemy), (2.0, 0.0))
-    env = ResourceGathering(
-        rows=SIZE, cols=SIZE, max_steps=max_steps, layout=layout, objective_bounds=bounds
-    )
+    env = ResourceGathering(rows=SIZE, cols=SIZE, max_steps=max_steps, layout=layout)
     return env, params

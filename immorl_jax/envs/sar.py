@@ -95,6 +95,21 @@ class SearchAndRescue(GridEnv):
     def n_states(self) -> int:
         return self.n_cells * 2**N_VICTIMS
 
+    def objective_bounds(self, params):
+        """victim: every victim rescued at best (``N_VICTIMS * victim_reward``), none at worst;
+        fire: a fire step at every step of the longest episode at worst; time: the longest
+        episode at worst, one step at best. Every victim is rescued or dead by step
+        ``death_max``, so no episode is longer than ``min(max_steps, death_max)``."""
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        horizon = jnp.minimum(jnp.int32(self.max_steps), params.death_max).astype(jnp.float32)
+        victims = jnp.float32(N_VICTIMS) * f32(params.victim_reward)
+        fire, time = f32(params.fire_penalty), f32(params.time_penalty)
+        lo = jnp.stack([jnp.minimum(victims, 0.0), horizon * jnp.minimum(fire, 0.0), horizon * jnp.minimum(time, 0.0)])
+        # An episode has at least one step: a time penalty of -1 gives at best -1.
+        best_time = jnp.where(time < 0, time, horizon * time)
+        hi = jnp.stack([jnp.maximum(victims, 0.0), horizon * jnp.maximum(fire, 0.0), best_time])
+        return lo, hi
+
     def _initial_state(self, u, params):
         span = (params.death_max - params.death_min + 1).astype(jnp.float32)
         death = params.death_min + jnp.floor(u[:N_VICTIMS] * span).astype(jnp.int32)
@@ -154,8 +169,5 @@ def build(
         fire_penalty=jnp.float32(-5.0),
         time_penalty=jnp.float32(-1.0),
     )
-    # Every victim is rescued or dead by step death_max, so no episode is longer than that.
-    horizon = float(min(max_steps, death_max))
-    bounds = ((0.0, -5.0 * horizon, -horizon), (3.0 * N_VICTIMS, 0.0, -1.0))
-    env = SearchAndRescue(rows=9, cols=9, max_steps=max_steps, layout=layout, objective_bounds=bounds)
+    env = SearchAndRescue(rows=9, cols=9, max_steps=max_steps, layout=layout)
     return env, params

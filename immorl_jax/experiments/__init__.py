@@ -9,22 +9,25 @@ does not import its own module twice.
 
 import importlib
 
-from immorl_jax.experiments.config import CONDITIONS, IMMORLConfig, METHODS, PRESETS, preset
-from immorl_jax.experiments.training import ProposalRecords, RunState, run, run_seeds
+from immorl_jax.experiments.config import CONDITIONS, IMMORLConfig, PRESETS, preset
 
 _LAZY = {
     "experiment1": "exp1", "format_table": "exp1", "PAPER_TABLE_4": "exp1",
     "experiment2": "exp2", "format_tables": "exp2", "PAPER_TABLES": "exp2",
+    "ProposalRecords": "training", "RunState": "training", "run": "training", "run_seeds": "training",
     "Job": "jobs", "sweep": "jobs", "paper_jobs": "reproduce", "ablation_jobs": "ablations",
 }
 
 __all__ = [
-    "CONDITIONS", "IMMORLConfig", "METHODS", "PRESETS", "ProposalRecords", "RunState", "preset",
-    "run", "run_seeds", *_LAZY,
+    "CONDITIONS", "IMMORLConfig", "METHODS", "PRESETS", "preset", *_LAZY,
 ]
 
 
 def __getattr__(name):
+    if name == "METHODS":  # the registry's names, so an outside package's method counts too
+        from immorl_jax import methods
+
+        return methods.names()
     if name in _LAZY:
         return getattr(importlib.import_module(f"immorl_jax.experiments.{_LAZY[name]}"), name)
     raise AttributeError(f"module 'immorl_jax.experiments' has no attribute {name!r}")

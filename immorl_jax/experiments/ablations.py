@@ -17,8 +17,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Dict, List, Tuple
 
+from immorl_jax import methods as registry
 from immorl_jax import validation
-from immorl_jax.experiments.config import IMMORLConfig, NUMBER_FIELDS, preset
+from immorl_jax.experiments.config import IMMORLConfig, preset, traced_fields
 from immorl_jax.experiments.jobs import Job
 from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
 from immorl_jax.rfpb.membership import TABLE_1
@@ -42,7 +43,7 @@ class Ablation:
     @property
     def traced(self) -> bool:
         """True when every variant shares one compiled program."""
-        return self.field in NUMBER_FIELDS
+        return self.field in traced_fields()
 
     def config(self, base: IMMORLConfig, value) -> IMMORLConfig:
         if self.variant is not None:
@@ -58,7 +59,9 @@ def _episodes_per_proposal(base: IMMORLConfig, value: int) -> IMMORLConfig:
 
 ABLATIONS: Dict[str, Ablation] = {
     "robustness": Ablation("robustness", ROBUSTNESS_METRICS, "the region bank's robustness metric (Eq. 4)"),
-    "explorer": Ablation("method", ("im-morl", "rm-morl"), "the preference explorer: intrinsic (DDPG) or random"),
+    # IM-MORL and RM-MORL: the methods with a reward predictor, whose explorers differ.
+    "explorer": Ablation("method", tuple(m.name for m in registry.all_methods() if m.predicts_rewards),
+                         "the preference explorer: intrinsic (DDPG) or random"),
     "bootstrap": Ablation("bootstrap", (True, False), "RFPB bootstrapping of S-QL on or off (Algorithm 2)"),
     "episodes-per-proposal": Ablation(
         "episodes_per_proposal", (5, 25, 50, 100),
@@ -90,7 +93,7 @@ def ablation_jobs(
     quick: bool = False,
     seeds: int = 15,
     key: int = 0,
-    method: str = "im-morl",
+    method: str = registry.DEFAULT,
     condition: str = "stationary",
     **overrides,
 ) -> List[Job]:

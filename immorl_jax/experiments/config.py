@@ -1,11 +1,19 @@
-"""The run config and its presets (paper sections 4-5.1; SPEC sections 3-7): IM-MORL / RM-MORL
-training, the OLS and TLO baselines, Experiment 2's test protocol and its two conditions.
+"""The run config and its presets (paper sections 4-5.1; SPEC sections 3-7).
 
-``IMMORLConfig`` is a frozen dataclass of every setting a run has; an ablation is a changed
-field (``config.replace(warmup_proposals=40)``), never a code edit. Its fields split in two:
-the sizes that set shapes and loop lengths (``static``: episodes, proposals, steps, widths,
-names) are compile-time constants, the numbers (``numbers``: learning rates, epsilon, gamma,
-tau, noise) are traced, so a sweep over them ``vmap``s without recompiling.
+``IMMORLConfig`` is the one namespace of settings a run has (the CLI's options, the presets,
+``replace``): an ablation is a changed field (``config.replace(warmup_proposals=40)``), never
+a code edit. What a run's *program* depends on is narrower:
+
+- the shared part, the same for every method: the budget, S-QL, the test protocol and the
+  condition (``RunStatic`` for what sets shapes and loop lengths, ``RunNumbers`` for the
+  traced numbers alpha, epsilon, gamma and the condition flag);
+- the method's own part, its ``Static`` and ``Numbers`` (``immorl_jax.methods``): each method
+  names the fields it reads, so changing an OLS field (``coverage_set_size``) does not make an
+  IM-MORL run trace again, and two configs that differ only in fields their method does not
+  read are the same run (same program, same results-file hash).
+
+Numbers are traced, so a sweep over them ``vmap``s in one compiled program; the condition is
+traced too (``RunNumbers.nonstationary``): both conditions of an (env, method) share a program.
 
 Presets: ``"default"`` (SPEC's choices), ``"quick"`` (a tenth of every budget) and ``"paper"`` (the paper's literal values where they
 differ and fit a 2,500-episode budget: predictor learning rate 0.09, 100 episodes per proposal).
@@ -16,44 +24,60 @@ The paper's 200-sample warm-up cannot fit its own budget (200 proposals x up to 
 from __future__ import annotations
 
 import dataclasses
-from typing import Dict, Tuple
+from typing import Any, Dict, Tuple
 
 import numpy as np
 from flax import struct
 
+from immorl_jax import methods as method_registry
 from immorl_jax import validation
 from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
 from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
 from immorl_jax.explorers.predictor import LOSSES
 from immorl_jax.learners.sql import Q_INITS, Q_KINDS
 
-METHODS = ("im-morl", "rm-morl", "ols", "tlo")
 LAYOUTS = ("canonical", "random")
 CONDITIONS = ("stationary", "non-stationary")
 INTRINSIC_SAMPLES = ("earlier", "all")
 
 
+@dataclasses.dataclass(frozen=True)
+class RunStatic:
+    """The shape-setting part of a run's config: the hashable key of one compilation (a
+    ``jit`` static argument). The shared fields, then the method's own ``Static`` (``own``).
+
+    The layout is part of the env (and so of its hash); the condition is traced
+    (``RunNumbers.nonstationary``).
+    """
+
+    method: str  # a name of immorl_jax.methods.names()
+    n_episodes: int  # training episodes of the run (paper 5.1.1: 2,500)
+    q_kind: str  # S-QL's table: "scalar" or "vector" (SPEC 3)
+    q_init: str  # a fresh table's entries: "zeros" or "optimistic"
+    relocate_every: int  # episodes between moves in the non-stationary condition
+    relocate_fraction: float  # share of the objects that move (rounded up)
+    test_preferences: int  # test preferences per run (paper 5.1.2: 10)
+    test_episodes_per_preference: int  # test episodes held at each (paper: 250)
+    own: Any  # the method's Static (a frozen dataclass)
+
+
 @struct.dataclass
-class Numbers:
-    """The traced part of a config: float32 scalars (or stacked arrays for a vmapped sweep)."""
+class RunNumbers:
+    """The traced part of a run's config: float32 scalars (or stacked arrays for a vmapped
+    sweep). The shared numbers, then the method's own ``Numbers`` (``own``)."""
 
-    alpha: float
-    epsilon: float
-    gamma: float
-    predictor_lr: float
-    predictor_dropout: float
-    tau: float
-    explorer_gamma: float
-    actor_lr: float
-    critic_lr: float
-    ou_theta: float
-    ou_sigma: float
-    ols_epsilon: float
-    nonstationary: float  # 1.0 for condition="non-stationary", else 0.0: one program serves both
+    alpha: Any  # S-QL learning rate
+    epsilon: Any  # S-QL exploration rate
+    gamma: Any  # S-QL discount
+    nonstationary: Any  # 1.0 for condition="non-stationary", else 0.0: one program serves both
+    own: Any  # the method's Numbers (a flax struct)
 
 
-# The config fields that are traced numbers (``nonstationary`` is derived from ``condition``).
-NUMBER_FIELDS = tuple(f.name for f in dataclasses.fields(Numbers) if f.name != "nonstationary")
+# The fields every method shares: those of RunStatic and RunNumbers, the layout (part of the
+# env) and the condition (traced as RunNumbers.nonstationary).
+SHARED_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(RunStatic) if f.name != "own")
+SHARED_NUMBER_FIELDS = ("alpha", "epsilon", "gamma")
+SHARED_FIELDS = SHARED_STATIC_FIELDS + SHARED_NUMBER_FIELDS + ("layout", "condition")
 
 # (low, high, low open, high open) of every number field; None is unbounded. Rates and
 # discounts lie in [0, 1], learning rates and tau in (0, 1] (0 would freeze a learner), the
@@ -73,15 +97,22 @@ NUMBER_RANGES = {
     "ols_epsilon": (0.0, None, False, False),
     "relocate_fraction": (0.0, 1.0, True, False),
 }
+POSITIVE_INT_FIELDS = (
+    "n_episodes", "episodes_per_proposal", "warmup_proposals", "predictor_fit_steps",
+    "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size",
+    "relocate_every", "test_preferences", "test_episodes_per_preference", "eval_episodes",
+    "episodes_per_weight", "coverage_set_size", "tlo_preferences",
+)
 
 
 @dataclasses.dataclass(frozen=True)
 class IMMORLConfig:
-    """Everything one run needs, defaults from SPEC 3-7: the IM-MORL / RM-MORL training run,
-    the OLS and TLO baselines, and Experiment 2's test protocol and condition."""
+    """Everything one run needs, defaults from SPEC 3-7: the shared budget, S-QL, test protocol
+    and condition, and the fields of the built-in methods (each method's ``Static`` and
+    ``Numbers`` in ``immorl_jax.methods`` say which of them it reads)."""
 
-    # "im-morl" (DDPG explorer), "rm-morl" (uniform proposals), or the baselines "ols", "tlo"
-    method: str = "im-morl"
+    # a registered method (immorl_jax.methods.names()); by default the paper's (methods.DEFAULT)
+    method: str = method_registry.DEFAULT
     # Budgets (paper 5.1.1: 2,500 episodes per run)
     n_episodes: int = 2500
     episodes_per_proposal: int = 25  # S-QL episodes per proposed preference (paper: "max 100")
@@ -138,12 +169,10 @@ class IMMORLConfig:
     tlo_preferences: int = 10  # uniform preferences sharing the training budget
 
     def __post_init__(self):
+        method = method_registry.get(self.method)  # an unknown name: the allowed ones, the closest
         for name, allowed in CHOICES.items():  # the same table gives the CLI its choices
             validation.check_choice(name, getattr(self, name), allowed)
-        for name in ("n_episodes", "episodes_per_proposal", "warmup_proposals", "predictor_fit_steps",
-                     "predictor_steps_per_sample", "explorer_updates_per_proposal", "explorer_batch_size",
-                     "relocate_every", "test_preferences", "test_episodes_per_preference",
-                     "eval_episodes", "episodes_per_weight", "coverage_set_size", "tlo_preferences"):
+        for name in POSITIVE_INT_FIELDS:
             validation.check_positive_int(name, getattr(self, name))
         for name in ("ols_warm_start", "bootstrap"):
             validation.check_bool(name, getattr(self, name))
@@ -155,25 +184,6 @@ class IMMORLConfig:
             raise ValueError(
                 f"fuzzy_sets must be 3 rows (low, medium, high) of (a, b, c) numbers, got {self.fuzzy_sets!r}"
             ) from None
-        if self.n_episodes % self.episodes_per_proposal:
-            raise ValueError(
-                f"n_episodes ({self.n_episodes}) must be a multiple of episodes_per_proposal "
-                f"({self.episodes_per_proposal})"
-            )
-        # Only the method that splits its budget this way is checked, so that a short IM-MORL
-        # run is not refused for an OLS setting it does not use.
-        split = {"ols": "episodes_per_weight", "tlo": "tlo_preferences"}.get(self.method)
-        if split and self.n_episodes % getattr(self, split):
-            raise ValueError(
-                f"n_episodes ({self.n_episodes}) must be a multiple of {split} "
-                f"({getattr(self, split)}) for method={self.method!r}, so the training budget splits evenly"
-            )
-        if self.warmup_proposals >= self.n_proposals:
-            raise ValueError(
-                f"warmup_proposals ({self.warmup_proposals}) must be smaller than the run's "
-                f"{self.n_proposals} proposals (n_episodes / episodes_per_proposal), so that "
-                "some proposals come after the warm-up"
-            )
         for name, (low, high, low_open, high_open) in NUMBER_RANGES.items():
             validation.check_number(name, getattr(self, name), low=low, high=high,
                                     low_open=low_open, high_open=high_open, scalar=True)
@@ -182,9 +192,13 @@ class IMMORLConfig:
             isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hidden
         ):
             raise ValueError(f"explorer_hidden must be a non-empty tuple of positive ints, got {hidden!r}")
+        # The method's own checks (budget splits, ...): only the method that reads a field
+        # checks it, so a short IM-MORL run is not refused for an OLS setting it does not use.
+        method.check_config(self)
 
     @property
     def n_proposals(self) -> int:
+        """IM-MORL / RM-MORL: proposals per run (``n_episodes / episodes_per_proposal``)."""
         return self.n_episodes // self.episodes_per_proposal
 
     def replace(self, **changes) -> "IMMORLConfig":
@@ -193,36 +207,29 @@ class IMMORLConfig:
         return dataclasses.replace(self, **changes)
 
     @property
-    def numbers(self) -> Numbers:
-        """The traced fields, as float32-ready Python floats."""
-        return Numbers(
-            **{f: float(getattr(self, f)) for f in NUMBER_FIELDS},
+    def method_object(self) -> method_registry.Method:
+        """The registered method this config runs."""
+        return method_registry.get(self.method)
+
+    @property
+    def numbers(self) -> RunNumbers:
+        """The traced fields (shared, and the method's own), as Python floats."""
+        return RunNumbers(
+            **{f: float(getattr(self, f)) for f in SHARED_NUMBER_FIELDS},
             nonstationary=float(self.condition == "non-stationary"),
+            own=self.method_object.numbers_of(self),
         )
 
     @property
-    def static(self) -> "_Static":
-        """The shape-setting fields only: the hashable key of one compilation."""
-        return _Static(**{name: getattr(self, name) for name in STATIC_FIELDS})
+    def static(self) -> RunStatic:
+        """The shape-setting fields the method's program depends on: the key of one compilation."""
+        return RunStatic(**{f: getattr(self, f) for f in SHARED_STATIC_FIELDS},
+                         own=self.method_object.static_of(self))
 
-
-# Every field that is neither a traced number, nor the condition (traced as
-# ``Numbers.nonstationary``), nor the layout (part of the env, and so of the env's hash) sets
-# shapes or code paths. Derived, so a new field cannot be forgotten.
-STATIC_FIELDS = tuple(
-    f.name for f in dataclasses.fields(IMMORLConfig)
-    if f.name not in NUMBER_FIELDS + ("layout", "condition")
-)
-_Static = dataclasses.make_dataclass(
-    "_Static",
-    [(f.name, f.type) for f in dataclasses.fields(IMMORLConfig) if f.name in STATIC_FIELDS],
-    frozen=True,
-    namespace={
-        "__doc__": "The shape-setting part of an ``IMMORLConfig`` (hashable; a ``jit`` static argument).",
-        "n_proposals": property(lambda self: self.n_episodes // self.episodes_per_proposal),
-    },
-)
-_Static.__module__ = __name__
+    def used_fields(self) -> Tuple[str, ...]:
+        """The fields this config's run depends on: the shared ones and its method's own."""
+        own = self.method_object.fields()
+        return tuple(f for f in FIELDS if f in SHARED_FIELDS or f in own)
 
 
 FIELDS = tuple(f.name for f in dataclasses.fields(IMMORLConfig))
@@ -240,16 +247,17 @@ PRESETS: Dict[str, Dict[str, object]] = {
     },
 }
 
-# The allowed values of every name-valued field (the CLI's choices).
+# The allowed values of every name-valued field but ``method`` (the CLI's choices); the
+# methods are the registry's (``immorl_jax.methods.names()``), so an outside one counts too.
 CHOICES: Dict[str, Tuple[str, ...]] = {
-    "method": METHODS, "layout": LAYOUTS, "q_kind": Q_KINDS, "q_init": Q_INITS,
+    "layout": LAYOUTS, "q_kind": Q_KINDS, "q_init": Q_INITS,
     "robustness": ROBUSTNESS_METRICS, "predictor_loss": LOSSES,
     "intrinsic_samples": INTRINSIC_SAMPLES, "condition": CONDITIONS,
 }
 
 # One line per field: the CLI's help text (``immorl-jax run --help``).
 FIELD_HELP: Dict[str, str] = {
-    "method": "im-morl (DDPG explorer), rm-morl (uniform proposals), or the baselines ols, tlo",
+    "method": "a registered method (immorl_jax.methods.names())",
     "n_episodes": "training episodes per run (paper 5.1.1: 2500)",
     "episodes_per_proposal": "S-QL episodes per proposed preference (paper: at most 100)",
     "warmup_proposals": "uniform proposals before the reward predictor is fitted",
@@ -289,6 +297,18 @@ FIELD_HELP: Dict[str, str] = {
     "ols_warm_start": "OLS: S-QL at a corner starts from the set's best policy instead of a fresh table",
     "tlo_preferences": "TLO: uniform preferences sharing the training budget",
 }
+
+
+def choices() -> Dict[str, Tuple[str, ...]]:
+    """The allowed values of every name-valued field, the methods (the registry's) included."""
+    return {"method": method_registry.names(), **CHOICES}
+
+
+def traced_fields() -> Tuple[str, ...]:
+    """The config fields that are traced numbers for the method that reads them: the shared
+    ones and every registered method's ``Numbers`` (a sweep over one is one program)."""
+    own = {f.name for m in method_registry.all_methods() for f in dataclasses.fields(m.Numbers)}
+    return SHARED_NUMBER_FIELDS + tuple(f for f in FIELDS if f in own)
 
 
 def preset(name: str = "default", **overrides) -> IMMORLConfig:

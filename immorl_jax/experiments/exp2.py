@@ -2,90 +2,42 @@
 for 2,500 episodes and tested for 2,500 more at ten uniform preferences, stationary or
 non-stationary.
 
-For one (env, condition), ``experiment2`` runs every method for ``seeds`` runs, each method's
-runs one compiled program (``methods.run_seeds``; the two conditions share it), and scores the
-test phase (SPEC 7): the sum over the ten test preferences of the median scalarized episode
-return, the hypervolume of the ten mean vector returns scaled by the env's objective bounds
-(moocore), and the expected utility of those points over a uniform weight grid (as
-morl-baselines reports it; the paper has none). Run i of every method shares its key: the same
-layout, the same moves and the same ten test preferences.
+For one (env, condition), ``experiment2`` runs every method asked for, ``seeds`` runs each,
+through ``jobs.run`` (each method's runs one compiled program; the two conditions share it),
+and reports the test phase's scores (``protocol.score``, SPEC 7): the sum over the ten test
+preferences of the median scalarized episode return, the hypervolume of the ten mean vector
+returns scaled by the env's objective bounds (moocore), and the expected utility of those
+points over a uniform weight grid (as morl-baselines reports it; the paper has none). Run i of
+every method shares its key: the same layout, the same moves and the same ten test
+preferences.
 
-From a shell, every env and condition with Tables 5-8 printed beside the paper's (results
-written after each (env, condition), so an interrupted run keeps the finished ones)::
-
-    python -m immorl_jax.experiments.exp2 --seeds 15 --out results/experiment2.json
+From a shell: ``immorl-jax reproduce`` (every env, method and condition, with the report), or
+``immorl-jax reproduce --envs dst --conditions non-stationary`` for a part (see the README).
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
-import dataclasses
 import itertools
-import sys
-import time
 from typing import Dict, Sequence
 
-import immorl_jax  # noqa: F401  (sets up the host devices before jax starts)
-import jax
 import numpy as np
 
-from immorl_jax import envs, metrics, validation
-from immorl_jax.experiments.store import write_json
-from immorl_jax.experiments.config import CONDITIONS, FIELDS, METHODS as ALL_METHODS, preset
-from immorl_jax.experiments.methods import run_seeds
+from immorl_jax import metrics, methods, validation
+from immorl_jax.experiments.config import CONDITIONS, FIELDS, preset
+from immorl_jax.experiments.protocol import METRICS
 
-METHODS = ("ols", "tlo", "im-morl")  # the paper's three; "rm-morl" may be asked for too
-METRICS = ("sum_of_medians", "hypervolume", "expected_utility")
-EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3
-
-# SPEC 8: Tables 5-8, means over 15 runs (the paper prints no std for them).
-PAPER_TABLES: Dict[str, Dict[str, Dict[str, Dict[str, float]]]] = {
-    "stationary": {
-        "sum_of_medians": {  # Table 5
-            "sar": {"ols": 125.3, "tlo": 124.7, "im-morl": 123.9},
-            "dst": {"ols": 539.4, "tlo": 536.7, "im-morl": 535.2},
-            "rg": {"ols": 18.1, "tlo": 17.5, "im-morl": 16.9},
-        },
-        "hypervolume": {  # Table 6
-            "sar": {"ols": 0.73, "tlo": 0.67, "im-morl": 0.65},
-            "dst": {"ols": 0.82, "tlo": 0.85, "im-morl": 0.75},
-            "rg": {"ols": 0.55, "tlo": 0.58, "im-morl": 0.48},
-        },
-    },
-    "non-stationary": {
-        "sum_of_medians": {  # Table 7
-            "sar": {"ols": 60.1, "tlo": 56.7, "im-morl": 95.4},
-            "dst": {"ols": 314.2, "tlo": 295.6, "im-morl": 444.8},
-            "rg": {"ols": 12.2, "tlo": 11.8, "im-morl": 15.3},
-        },
-        "hypervolume": {  # Table 8
-            "sar": {"ols": 0.52, "tlo": 0.57, "im-morl": 0.81},
-            "dst": {"ols": 0.53, "tlo": 0.48, "im-morl": 0.87},
-            "rg": {"ols": 0.31, "tlo": 0.38, "im-morl": 0.65},
-        },
-    },
-}
 TABLE_NUMBERS = {("stationary", "sum_of_medians"): 5, ("stationary", "hypervolume"): 6,
                  ("non-stationary", "sum_of_medians"): 7, ("non-stationary", "hypervolume"): 8}
+# SPEC 8: Tables 5-8, means over 15 runs (the paper prints no std for them), from each
+# method's own module (``Method.paper``): {condition: {metric: {env: {method: mean}}}}.
+PAPER_TABLES: Dict[str, Dict[str, Dict[str, Dict[str, float]]]] = {c: {} for c in CONDITIONS}
+for _m in methods.all_methods():
+    for (_cond, _metric) in TABLE_NUMBERS:
+        for _env, _value in _m.paper.get(_metric, {}).get(_cond, {}).items():
+            PAPER_TABLES[_cond].setdefault(_metric, {}).setdefault(_env, {})[_m.name] = _value
+# The paper's three (the methods it reports Tables 5-8 for); any registered method may be asked for.
+METHODS = tuple(m.name for m in methods.all_methods() if "sum_of_medians" in m.paper)
 OVERRIDABLE = tuple(f for f in FIELDS if f not in ("method", "condition"))
-
-
-def score(test, objective_bounds, n_objectives: int) -> Dict[str, np.ndarray]:
-    """The three metrics per run from ``TestRecords`` (numpy, leading seed axis).
-
-    Returns ``{"sum_of_medians", "hypervolume", "expected_utility"}`` as (seeds,) arrays and
-    ``"per_preference_median"`` as (seeds, T).
-    """
-    returns = np.asarray(test.scalar_return, np.float64)
-    points = np.asarray(test.vector_return, np.float64)
-    grid = metrics.simplex_grid(n_objectives, EU_DIVISIONS)
-    return {
-        "sum_of_medians": metrics.sum_of_medians(returns),
-        "hypervolume": np.array([metrics.hypervolume(p, objective_bounds) for p in points]),
-        "expected_utility": np.array([metrics.expected_utility(p, grid) for p in points]),
-        "per_preference_median": np.median(returns, axis=-1),
-    }
 
 
 def experiment2(
@@ -98,7 +50,7 @@ def experiment2(
     devices="all",
     **overrides,
 ) -> dict:
-    """Runs Experiment 2 on one env in one condition.
+    """Runs Experiment 2 on one env in one condition (through ``jobs.run``).
 
     Args:
         env_name: ``"sar"``, ``"dst"`` or ``"rg"`` (or an alias ``immorl_jax.make`` knows).
@@ -106,7 +58,8 @@ def experiment2(
             episodes, in training and test alike).
         seeds: runs per method (paper: 15).
         key: master PRNG seed; run i of every method uses ``split(key(key), seeds)[i]``.
-        methods: any of ``"ols"``, ``"tlo"``, ``"im-morl"``, ``"rm-morl"`` (default: the paper's three).
+        methods: registered method names (``immorl_jax.methods.names()``; default: the
+            paper's three).
         devices: ``"all"`` local devices or a count (results do not depend on it).
         **overrides: ``IMMORLConfig`` field names (``n_episodes``, ``test_preferences``,
             ``episodes_per_weight``, ``coverage_set_size``, ``ols_epsilon``, ``layout``, ...).
@@ -118,11 +71,15 @@ def experiment2(
         means for this env and condition) and, per method: ``sum_of_medians``,
         ``hypervolume``, ``expected_utility`` (lists of per-run floats), ``mean`` and ``std``
         (``{metric: float}``, std with ddof 1), ``per_preference_median`` ((seeds, T) list;
-        Figures 11 and 13), ``records`` (the raw ``MethodRun`` as numpy arrays) and
-        ``seconds`` (wall time, compilation included); for OLS also ``solver_calls`` (per run,
-        how many of its ``n_episodes / episodes_per_weight`` calls it made before its queue
-        emptied).
+        Figures 11 and 13), ``records`` (``{"train", "test", "held"}``: the result's records
+        as numpy arrays), ``seconds`` (wall time of its compiled call, compilation included)
+        and ``result`` (its ``jobs.run`` result, the one schema); for OLS also
+        ``solver_calls`` (per run, how many of its ``n_episodes / episodes_per_weight`` calls
+        it made before its queue emptied).
     """
+    from immorl_jax import methods as registry
+    from immorl_jax.experiments import jobs
+
     validation.check_choice("condition", condition, CONDITIONS)
     seeds = validation.check_positive_int("seeds", seeds)
     if seeds < 2:
@@ -132,40 +89,35 @@ def experiment2(
     if isinstance(methods, str) or not methods:
         raise ValueError(f"methods must be a non-empty list of method names, got {methods!r}")
     for m in methods:
-        validation.check_choice("method", m, ALL_METHODS)
+        validation.check_choice("method", m, registry.names())
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods must not repeat a name, got {list(methods)}")
     validation.check_known_keys("override", overrides, OVERRIDABLE)
     config = preset("default", condition=condition, **overrides)
-    env, params = envs.make(env_name, layout=config.layout)
-    keys = jax.random.split(jax.random.key(int(key)), seeds)
+    job_list = [jobs.Job(env_name, config.replace(method=m), seeds=seeds, key=int(key)) for m in methods]
+    done = jobs.run(job_list, devices=devices)
 
-    result = {"env": env.name, "condition": condition, "seeds": seeds, "key": int(key),
-              "config": dataclasses.asdict(config)}
-    prefs = None
-    for method in methods:
-        start = time.perf_counter()
-        out = jax.tree_util.tree_map(np.asarray, run_seeds(keys, env, params, config.replace(method=method), devices))
-        seconds = time.perf_counter() - start
-        scores = score(out.test, env.objective_bounds, env.n_objectives)
-        entry = {m: scores[m].tolist() for m in METRICS}
-        entry["mean"] = {m: float(np.mean(scores[m])) for m in METRICS}
-        entry["std"] = {m: float(np.std(scores[m], ddof=1)) for m in METRICS}
-        entry["per_preference_median"] = scores["per_preference_median"].tolist()
-        if method == "ols":  # OLS stops when its queue empties: how much of the budget it used
-            entry["solver_calls"] = out.train.active.sum(axis=-1).tolist()
-        entry["records"] = out
-        entry["seconds"] = seconds
+    result = {"env": done[0]["env"], "condition": condition, "seeds": seeds, "key": int(key),
+              "config": done[0]["config"]}
+    for method, r in zip(methods, done):
+        entry = {m: r["metrics"][m] for m in METRICS}
+        entry["mean"] = {m: r["mean"][m] for m in METRICS}
+        entry["std"] = {m: r["std"][m] for m in METRICS}
+        entry["per_preference_median"] = r["per_preference_median"]
+        if "solver_calls" in r:
+            entry["solver_calls"] = r["solver_calls"]
+        entry["records"] = {part: {f: np.asarray(v) for f, v in fields.items()} for part, fields in r["records"].items()}
+        entry["seconds"] = r["seconds"]["group"]
+        entry["result"] = r
         result[method] = entry
-        prefs = out.test.preference if prefs is None else prefs
-    result["test_preferences"] = prefs.tolist()
+    result["test_preferences"] = done[0]["records"]["test"]["preference"]
     result["p_values"] = {
         metric: {f"{a} vs {b}": metrics.welch_t_test(result[a][metric], result[b][metric])
                  for a, b in itertools.combinations(methods, 2)}
         for metric in METRICS
     }
     paper = PAPER_TABLES[condition]
-    result["paper"] = {metric: paper[metric].get(env.name) for metric in paper}
+    result["paper"] = {metric: paper[metric].get(result["env"]) for metric in paper}
     return result
 
 
@@ -181,76 +133,26 @@ def format_tables(results: Sequence[dict]) -> str:
         rows = [r for r in results if r["condition"] == condition]
         if not rows:
             continue
-        methods = [m for m in METHODS + ("rm-morl",) if m in rows[0]]
+        methods_here = [m for m in methods.names() if m in rows[0]]
+        # The paper's claims compare its proposed method with each baseline.
+        proposed = [m.name for m in methods.with_role("proposed")][:1]
+        pairs = [(p, b.name) for p in proposed for b in methods.with_role("baseline")]
+        label = lambda m: methods.get(m).label  # noqa: E731
         title = f"Table {TABLE_NUMBERS[condition, metric]}: {metric.replace('_', ' ')}, {condition} (ours: mean +- std over runs)"
-        head = f"{'env':<5}" + "".join(f" {m.upper() + ' (ours)':>20}" for m in methods) + \
-            "".join(f" {m.upper() + ' (paper)':>16}" for m in METHODS) + f" {'p IM vs OLS':>12} {'p IM vs TLO':>12}"
+        head = f"{'env':<5}" + "".join(f" {label(m) + ' (ours)':>20}" for m in methods_here) + \
+            "".join(f" {label(m) + ' (paper)':>16}" for m in METHODS) + \
+            "".join(f" {'p ' + label(p) + ' vs ' + label(b):>18}" for p, b in pairs)
         lines = [title, head, "-" * len(head)]
         for r in rows:
             ours = ""
-            for m in methods:
+            for m in methods_here:
                 mean, std = r[m]["mean"][metric], r[m]["std"][metric]
                 d = _decimals(mean)
                 ours += f" {f'{mean:.{d}f} +- {std:.{d}f}':>20}"
             paper = r["paper"].get(metric) or {}
             theirs = "".join(f" {paper.get(m, float('nan')):>16.4g}" for m in METHODS)
             ps = r["p_values"][metric]
-            pv = "".join(f" {ps.get(k, float('nan')):>12.2g}" for k in ("ols vs im-morl", "tlo vs im-morl"))
+            pv = "".join(f" {ps.get(f'{b} vs {p}', ps.get(f'{p} vs {b}', float('nan'))):>18.2g}" for p, b in pairs)
             lines.append(f"{r['env']:<5}{ours}{theirs}{pv}")
         blocks.append("\n".join(lines))
     return "\n\n".join(blocks)
-
-
-def _summary(result: dict) -> dict:
-    """``result`` without the bulky records, JSON-ready."""
-    out = {k: v for k, v in result.items() if k not in ALL_METHODS}
-    for m in ALL_METHODS:
-        if m in result:
-            out[m] = {k: v for k, v in result[m].items() if k != "records"}
-    return out
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m immorl_jax.experiments.exp2",
-        description="Experiment 2 (paper Tables 5-8): OLS, TLO and IM-MORL on ten test preferences.",
-    )
-    p.add_argument("--envs", nargs="+", default=["sar", "dst", "rg"], choices=envs.ENV_NAMES)
-    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS)
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=ALL_METHODS)
-    p.add_argument("--seeds", type=int, default=15, help="runs per method (default: 15)")
-    p.add_argument("--key", type=int, default=0, help="master PRNG seed (default: 0)")
-    p.add_argument("--episodes", type=int, default=None, help="training episodes per run (default: 2500)")
-    p.add_argument("--out", default=None, help="JSON file for the results, rewritten after each (env, condition)")
-    p.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
-                   help="IMMORLConfig overrides, e.g. --set test_preferences=5 ols_epsilon=0.1")
-    args = p.parse_args(argv)
-    overrides = {} if args.episodes is None else {"n_episodes": args.episodes}
-    for item in args.set:
-        field, sep, text = item.partition("=")
-        if not sep:
-            p.error(f"--set: expected FIELD=VALUE, got {item!r}")
-        try:
-            overrides[field] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            overrides[field] = text  # a name such as layout=random
-    done = []
-    try:
-        for name in args.envs:
-            for condition in args.conditions:
-                r = experiment2(name, condition, seeds=args.seeds, key=args.key, methods=args.methods, **overrides)
-                done.append(r)
-                print(f"{name} {condition}: " + ", ".join(
-                    f"{m} {r[m]['mean']['sum_of_medians']:.1f} / {r[m]['mean']['hypervolume']:.2f} "
-                    f"({r[m]['seconds']:.1f} s)" for m in args.methods), flush=True)
-                if args.out:
-                    write_json(args.out, [_summary(x) for x in done])
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(format_tables(done))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,14 +1,18 @@
 """Configurations as jobs: run many of them, as few compiled programs as their shapes allow,
 and keep every finished one on disk.
 
+``run`` is the one way a study runs: ``experiment1``, ``experiment2``, ``reproduce``, the
+ablations and the CLI all build jobs and hand them to it, and every result it returns or saves
+has one schema (``summarize``), the same in memory and on disk.
+
 A ``Job`` is one configuration: an env, a full ``IMMORLConfig`` (method and condition
 included), a seed count and a master key. ``run(jobs)`` groups the jobs whose programs are the
 same (same env, layout, seed count and static config: they differ only in traced numbers such
 as alpha, a learning rate or the condition) and runs each group through **one compiled
-program** (``methods.program``), the group's seeds stacked on its batch axis. So the two
+program** (``program.program``), the group's seeds stacked on its batch axis. So the two
 conditions of an (env, method) share one program, and a sweep over K values of a traced
 hyperparameter is one compilation for K x seeds rows (run in calls of at most
-``methods.MAX_ROWS_PER_DEVICE`` rows per device). Every row is an independent run, so a job's
+``program.MAX_ROWS_PER_DEVICE`` rows per device). Every row is an independent run, so a job's
 numbers do not depend on the company it ran in (tests/test_jobs.py checks this).
 
 With ``out_dir``, each finished job is written by ``store.save`` as soon as its group returns,
@@ -26,10 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from immorl_jax import envs, metrics, validation
-from immorl_jax.experiments import methods, store, training
+from immorl_jax import envs, validation
+from immorl_jax.experiments import program, protocol, store
 from immorl_jax.experiments.config import FIELDS, IMMORLConfig, preset
-from immorl_jax.experiments.exp2 import METRICS, score
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,22 +80,35 @@ def _tolists(tree) -> Dict[str, list]:
     return {f.name: _aslist(getattr(tree, f.name)) for f in dataclasses.fields(tree)}
 
 
-def summarize(job: Job, env, out: methods.MethodRun, seconds: float, group_size: int) -> dict:
-    """A JSON-ready result of one job from its rows of ``MethodRun`` (numpy, leading seed axis)."""
+def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, group_size: int) -> dict:
+    """A JSON-ready result of one job from its rows of ``MethodRun`` (numpy, leading seed axis):
+    the one results schema, in memory and on disk.
+
+    Keys: ``schema``, ``hash``, ``label``, ``env``, ``method``, ``condition``, ``seeds``,
+    ``key``, ``config`` (every field), ``objective_names``, ``objective_bounds`` (from the
+    env's params), ``versions``, ``seconds`` (``group``: the wall time of the compiled call the
+    job ran in, compilation included; ``group_size``: the configurations in it), ``metrics``
+    (per-seed lists: the test phase's ``protocol.METRICS`` and the method's own, e.g.
+    ``prediction_error``), ``mean`` and ``std`` of each (std with ddof 1; None for one seed),
+    ``per_preference_median`` ((seeds, T)), ``records`` (``train``: the method's training
+    records; ``test``: the test records but the per-episode returns; ``held``: the arrays the
+    method keeps of what it holds) and the method's extra fields (``Method.summarize``: e.g.
+    ``error_curve``, ``solver_calls``).
+    """
     cfg = job.config
-    s = score(out.test, env.objective_bounds, env.n_objectives)
-    per_seed = {m: s[m].tolist() for m in METRICS}
-    if cfg.method in training.TRAINING_METHODS:
-        per_seed["prediction_error"] = metrics.prediction_error(out.train.error, out.train.warmup).tolist()
-    held = out.held
-    held_fields = ("beta", "occupied") if cfg.method in training.TRAINING_METHODS else ("value", "weight", "mask")
+    method = cfg.method_object
+    bounds = env.objective_bounds(params)
+    s = protocol.score(out.test, bounds, env.n_objectives)
+    per_seed = {m: s[m].tolist() for m in protocol.METRICS}
+    own_metrics, extras = method.summarize(out.train)
+    per_seed.update({k: _aslist(v) for k, v in own_metrics.items()})
     std = lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else None  # noqa: E731
     result = {
         "schema": store.SCHEMA, "hash": job.hash, "label": job.label,
         "env": env.name, "method": cfg.method, "condition": cfg.condition,
         "seeds": job.seeds, "key": int(job.key), "config": dataclasses.asdict(cfg),
         "objective_names": list(env.objective_names),
-        "objective_bounds": np.asarray(env.objective_bounds).tolist(),
+        "objective_bounds": np.asarray(bounds, np.float64).tolist(),
         "versions": store.versions(),
         # One compiled program ran the whole group: its wall time, compilation included.
         "seconds": {"group": seconds, "group_size": group_size},
@@ -105,20 +121,20 @@ def summarize(job: Job, env, out: methods.MethodRun, seconds: float, group_size:
             # Every test field but the per-episode returns (10 x 250 a seed, most of a file's
             # size); their per-preference medians, all the metrics use of them, are above.
             "test": {k: v for k, v in _tolists(out.test).items() if k != "scalar_return"},
-            "held": {f: _aslist(getattr(held, f)) for f in held_fields},
+            "held": {f: _aslist(v) for f, v in method.held_record(out.held).items()},
         },
     }
-    if cfg.method in training.TRAINING_METHODS:
-        result["error_curve"] = _aslist(np.asarray(out.train.error).mean(axis=0))
-    if cfg.method == "ols":  # OLS stops when its queue empties: how much of the budget it used
-        result["solver_calls"] = np.asarray(out.train.active).sum(axis=-1).tolist()
+    for k, v in extras.items():
+        if k in result:
+            raise ValueError(f"method {method.name!r}: summarize's extra field {k!r} clashes with a results key")
+        result[k] = _aslist(v) if isinstance(v, (np.ndarray, np.generic)) else v
     # As it will read back from its file (tuples as lists): a fresh result equals a loaded one.
     return json.loads(json.dumps(result))
 
 
 def _stack_numbers(group: Sequence[Job]):
     rows = [
-        jax.tree_util.tree_map(lambda x, n=j.seeds: jnp.broadcast_to(x, (n,)), training._as_numbers(j.config))
+        jax.tree_util.tree_map(lambda x, n=j.seeds: jnp.broadcast_to(x, (n,)), program.traced_numbers(j.config))
         for j in group
     ]
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *rows)
@@ -128,7 +144,7 @@ def check(jobs: Sequence[Job]) -> None:
     """The checks a job's run makes before compiling (errors name the field), for every job."""
     for j in jobs:
         env, _ = envs.make(j.env, layout=j.config.layout)
-        methods.check(env, j.config)
+        program.check(env, j.config)
 
 
 def run_group(group: Sequence[Job], devices: Union[str, int] = "all") -> List[dict]:
@@ -138,18 +154,18 @@ def run_group(group: Sequence[Job], devices: Union[str, int] = "all") -> List[di
         raise ValueError("run_group: the jobs must share env, layout, seeds and static config")
     env, params = envs.make(first.env, layout=first.config.layout)
     for j in group:
-        methods.check(env, j.config)
+        program.check(env, j.config)
     keys = jnp.concatenate([jax.random.split(jax.random.key(int(j.key)), j.seeds) for j in group])
     n = keys.shape[0]
     params_b = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
-    fn = methods.program(env, first.config, devices)
+    fn = program.program(env, first.config, devices)
     start = time.perf_counter()
     out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, _stack_numbers(group)))
     seconds = time.perf_counter() - start
     results, row = [], 0
     for j in group:
         rows = jax.tree_util.tree_map(lambda x, a=row, b=row + j.seeds: x[a:b], out)
-        results.append(summarize(j, env, rows, seconds, len(group)))
+        results.append(summarize(j, env, params, rows, seconds, len(group)))
         row += j.seeds
     return results
 
@@ -234,9 +250,10 @@ def sweep(
 ) -> List[dict]:
     """``seeds`` runs of the ``preset_name`` config with ``field`` set to each of ``values``.
 
-    A traced field (``config.NUMBER_FIELDS``: alpha, epsilon, gamma, the DDPG and predictor
-    rates, tau, the OU noise, ``ols_epsilon``) or the condition gives one compiled program for
-    the whole sweep; any other field compiles one per value. Every value's runs use the same
+    A traced field (alpha, epsilon, gamma, or one of the method's ``Numbers``: the DDPG and
+    predictor rates, tau, the OU noise, ``ols_epsilon``) or the condition gives one compiled
+    program for the whole sweep; a field the method does not read gives one program too (and
+    the same run); any other field compiles one per value. Every value's runs use the same
     keys (a paired comparison). Returns one result per value (``summarize``'s dicts).
     """
     validation.check_known_keys("sweep field", [field], FIELDS)

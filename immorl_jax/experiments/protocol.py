@@ -8,17 +8,24 @@
   update what it holds (``finish``: IM-MORL's bank keeps committing; OLS and TLO keep their
   coverage set frozen). S-QL runs through ``learners.nonstationary.segment``, so the
   non-stationary condition's moves go on through the test phase.
+- ``score``: the test phase's metrics per run (SPEC 7): the sum over the test preferences of
+  the median scalarized episode return (Tables 5 and 7), the hypervolume of the mean vector
+  returns scaled by the env's objective bounds (moocore; Tables 6 and 8), and the expected
+  utility of those points over a uniform weight grid (as morl-baselines reports it; the paper
+  has none).
 """
 
 from __future__ import annotations
 
-from typing import Callable, Tuple
+from typing import Callable, Dict, Tuple
 
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
+from immorl_jax import metrics
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import sql
@@ -62,7 +69,8 @@ def test_phase(
 
     Args:
         held: what the method holds (IM-MORL: its region bank; OLS, TLO: the coverage set).
-        start: ``start(held, w) -> (q_init, source)``, the method's starting policy at ``w``.
+        start: ``start(held, w, params) -> (q_init, source)``, the method's starting policy at
+            ``w`` on the layout ``params`` in force.
         finish: ``finish(held, w, q, returns) -> held`` after the preference's episodes.
 
     Returns:
@@ -76,7 +84,7 @@ def test_phase(
     def one(carry, t):
         params, held = carry
         w = prefs[t]
-        q0, source = start(held, w)
+        q0, source = start(held, w, params)
         params, q, stats, moved = segment(
             env, clk, jax.random.fold_in(loop_key, t), params, w, q0, hp,
             static.n_episodes + t * n_test, n_test,
@@ -90,3 +98,26 @@ def test_phase(
 
     (params, held), records = jax.lax.scan(one, (params, held), jnp.arange(static.test_preferences))
     return params, held, records
+
+
+METRICS = ("sum_of_medians", "hypervolume", "expected_utility")
+EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3
+
+
+def score(test: TestRecords, objective_bounds, n_objectives: int) -> Dict[str, np.ndarray]:
+    """The test phase's metrics per run from ``TestRecords`` (numpy, leading seed axis).
+
+    ``objective_bounds`` is ``env.objective_bounds(params)`` for the run's rewards. Returns
+    ``{"sum_of_medians", "hypervolume", "expected_utility"}`` as (seeds,) arrays and
+    ``"per_preference_median"`` as (seeds, T).
+    """
+    returns = np.asarray(test.scalar_return, np.float64)
+    points = np.asarray(test.vector_return, np.float64)
+    bounds = tuple(np.asarray(b, np.float64) for b in objective_bounds)
+    grid = metrics.simplex_grid(n_objectives, EU_DIVISIONS)
+    return {
+        "sum_of_medians": metrics.sum_of_medians(returns),
+        "hypervolume": np.array([metrics.hypervolume(p, bounds) for p in points]),
+        "expected_utility": np.array([metrics.expected_utility(p, grid) for p in points]),
+        "per_preference_median": np.median(returns, axis=-1),
+    }

@@ -13,12 +13,14 @@ from __future__ import annotations
 from typing import List, Sequence
 
 from immorl_jax import envs as envs_mod
+from immorl_jax import methods as registry
 from immorl_jax import validation
-from immorl_jax.experiments.config import CONDITIONS, METHODS, preset
+from immorl_jax.experiments.config import CONDITIONS, preset
 from immorl_jax.experiments.jobs import Job
 
 ENVS = ("sar", "dst", "rg")  # the paper's table order
-PAPER_METHODS = ("ols", "tlo", "im-morl", "rm-morl")
+# The methods the paper reports numbers for (SPEC 8), in table order: OLS, TLO, IM-MORL, RM-MORL.
+PAPER_METHODS = registry.paper_methods()
 
 
 def paper_jobs(
@@ -39,7 +41,7 @@ def paper_jobs(
         envs, methods, conditions: subsets of the paper's grid.
         **overrides: ``IMMORLConfig`` fields applied on top of the preset.
     """
-    for field, names, allowed in (("env", envs, envs_mod.ENV_NAMES), ("method", methods, METHODS),
+    for field, names, allowed in (("env", envs, envs_mod.ENV_NAMES), ("method", methods, registry.names()),
                                   ("condition", conditions, CONDITIONS)):
         if isinstance(names, str) or not names:
             raise ValueError(f"{field}s must be a non-empty list, got {names!r}")

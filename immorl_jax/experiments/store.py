@@ -30,13 +30,17 @@ import platform
 import sys
 from typing import Dict, List, Optional
 
-SCHEMA = 1  # bumped when a result's content changes meaning, so old files are not reused
+SCHEMA = 2  # bumped when a result's content changes meaning, so old files are not reused
+# 2: the hash covers the fields the method reads, not every field
 
 
 def config_hash(env: str, seeds: int, key: int, config) -> str:
-    """A 12-hex-digit hash of what determines a configuration's numbers."""
+    """A 12-hex-digit hash of what determines a configuration's numbers: the env, seeds, key
+    and the config fields its method reads (``IMMORLConfig.used_fields``), so configs that
+    differ only in another method's fields are one run, one file."""
+    fields = dataclasses.asdict(config)
     spec = {"schema": SCHEMA, "env": env, "seeds": int(seeds), "key": int(key),
-            "config": dataclasses.asdict(config)}
+            "config": {f: fields[f] for f in config.used_fields()}}
     text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 

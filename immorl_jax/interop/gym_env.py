@@ -55,7 +55,7 @@ class GridWorldEnv(gymnasium.Env):
         self._stream = draws.seed_data(0 if seed is None else _check_seed(seed))
         self.observation_space = spaces.observation_space(self.env, self.params)
         self.action_space = spaces.action_space()
-        self.reward_space = spaces.reward_space(self.env)
+        self.reward_space = spaces.reward_space(self.env, self.params)
         self.reward_dim = self.env.n_objectives
         self._state = None
 

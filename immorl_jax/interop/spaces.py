@@ -18,10 +18,10 @@ def observation_space(env: GridEnv, params) -> spaces.Box:
     return spaces.Box(low=np.zeros(obs_len, np.int32), high=high, dtype=np.int32)
 
 
-def reward_space(env: GridEnv) -> spaces.Box:
-    """One entry per objective, within ``env.objective_bounds`` (every step's reward lies in the
-    bounds of its objective's episode return)."""
-    lo, hi = (np.asarray(b, np.float32) for b in env.objective_bounds)
+def reward_space(env: GridEnv, params) -> spaces.Box:
+    """One entry per objective, within ``env.objective_bounds(params)`` (every step's reward lies
+    in the bounds of its objective's episode return)."""
+    lo, hi = (np.asarray(b, np.float32) for b in env.objective_bounds(params))
     return spaces.Box(low=lo, high=hi, dtype=np.float32)
 
 

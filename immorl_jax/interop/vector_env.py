@@ -117,7 +117,7 @@ class GridWorldVectorEnv(VectorEnv):
         self.single_action_space = spaces.action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.reward_space = spaces.reward_space(self.env)
+        self.reward_space = spaces.reward_space(self.env, self.params)
         self.objective_names = self.env.objective_names
         self._streams = self._seed_streams(0 if seed is None else _check_seed(seed))
         self._carry = None  # the copies' streams, states and auto-reset flags, packed, on the device

@@ -97,3 +97,24 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
     (params, q, moved), stats = jax.lax.scan(chunk, (params, q, jnp.int32(0)), jnp.arange(n_chunks))
     stats = jax.tree_util.tree_map(lambda x: x.reshape((n_episodes,) + x.shape[2:]), stats)
     return params, q, stats, moved
+
+
+def advance(env: GridEnv, clk: Clock, params, first_episode: int, n_episodes: int):
+    """The layout after run episodes ``first_episode .. first_episode + n_episodes - 1`` pass with
+    no learning: every move due in that stretch is made, in order, as ``segment`` makes it
+    (the same draws, so the same layouts). For a method that trains nothing (``methods.null``)
+    and must still meet the layouts the other methods' training left.
+
+    Returns:
+        ``(params, moved)``: the layout after the stretch and the (K,) int32 objects moved at
+        each of its K move points (K = 0 when none falls in it).
+    """
+    first_k = max(1, -(-first_episode // clk.every))  # the first multiple of every, past 0
+    last_k = (first_episode + n_episodes - 1) // clk.every
+    points = clk.every * jnp.arange(first_k, max(first_k, last_k + 1), dtype=jnp.int32)
+
+    def one(params, episode):
+        params, n = _maybe_move(env, clk, params, episode)
+        return params, n
+
+    return jax.lax.scan(one, params, points)

@@ -34,9 +34,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from immorl_jax import _platform, parallel, validation
+from immorl_jax import host, parallel, validation
 from immorl_jax.envs import base as envs_base
-from immorl_jax.envs.base import N_ACTIONS, GridEnv
+from immorl_jax.envs.base import GridEnv
 
 BLOCK = 32
 Q_KINDS = ("scalar", "vector")
@@ -66,38 +66,45 @@ class EpisodeStats:
 
 def zero_q(env: GridEnv, q_kind: str = "scalar") -> chex.Array:
     """The arbitrary initial Q of Algorithm 1, line 2: zeros of the right shape."""
-    shape = (env.n_states, N_ACTIONS) + ((env.n_objectives,) if q_kind == "vector" else ())
+    shape = (env.n_states, env.n_actions) + ((env.n_objectives,) if q_kind == "vector" else ())
     return jnp.zeros(shape, jnp.float32)
 
 
-def initial_q(env: GridEnv, q_kind: str, w, mode: str = "zeros") -> chex.Array:
+def initial_q(env: GridEnv, q_kind: str, w, mode: str = "zeros", params=None) -> chex.Array:
     """The "arbitrary" initial Q of Algorithm 1 for preference ``w``.
 
-    ``"zeros"`` (SPEC 3's default), or ``"optimistic"``: every entry at the best return the
-    env's objective bounds allow, ``w . hi`` for a scalar table and ``hi`` per objective for a
-    vector one. Optimism makes epsilon-greedy S-QL try every action until its value is
-    learned, where from zeros it settles on the first reward it meets (DST: the nearest
-    treasure at every preference).
+    ``"zeros"``, or ``"optimistic"``: every entry at the best return the env's objective
+    bounds under ``params`` allow (``env.objective_bounds(params)``), ``w . hi`` for a scalar
+    table and ``hi`` per objective for a vector one. Optimism makes epsilon-greedy S-QL try
+    every action until its value is learned, where from zeros it settles on the first reward
+    it meets (DST: the nearest treasure at every preference).
     """
     q = zero_q(env, q_kind)
     if mode == "zeros":
         return q
-    hi = jnp.asarray(env.objective_bounds[1], jnp.float32)
+    if params is None:
+        raise ValueError("initial_q(mode='optimistic') needs params: the bounds come from the rewards in params")
+    hi = jnp.asarray(env.objective_bounds(params)[1], jnp.float32)
     return q + (hi if q_kind == "vector" else jnp.dot(weights_of(w), hi))
 
 
 def action_values(q_s: chex.Array, w: chex.Array) -> chex.Array:
-    """(4,) scalarized action values of one state's Q row (scalar or vector table)."""
+    """(A,) scalarized action values of one state's Q row (scalar or vector table)."""
     return q_s if q_s.ndim == 1 else q_s @ w
 
 
 def greedy_action(values: chex.Array, u: chex.Array) -> chex.Array:
-    """argmax of ``values`` (4,), ties broken uniformly by one uniform ``u`` in [0, 1)."""
+    """argmax of ``values`` (A,), ties broken uniformly by one uniform ``u`` in [0, 1)."""
     best = (values == jnp.max(values)).astype(jnp.int32)
-    # Running count of tied actions, written out for 4 actions: a fusable elementwise chain
-    # where jnp.cumsum lowers to a separate reduce-window op in every step of the loop.
-    seen = jnp.stack([best[0], best[0] + best[1], best[0] + best[1] + best[2], jnp.sum(best)])
-    rank = jnp.floor(u * seen[3]).astype(jnp.int32)  # which of the tied actions
+    # Running count of tied actions, written out over the (static, small) action count: a
+    # fusable elementwise chain where jnp.cumsum lowers to a separate reduce-window op in
+    # every step of the loop.
+    running, partial = best[0], [best[0]]
+    for a in range(1, best.shape[0] - 1):
+        running = running + best[a]
+        partial.append(running)
+    seen = jnp.stack(partial + [jnp.sum(best)]) if best.shape[0] > 1 else best
+    rank = jnp.floor(u * seen[-1]).astype(jnp.int32)  # which of the tied actions
     pick = (best == 1) & (seen - 1 == rank)
     return jnp.argmax(pick).astype(jnp.int32)
 
@@ -129,15 +136,29 @@ def _to_unit(bits: chex.Array, n_bits: int) -> chex.Array:
     return (bits >> (32 - n_bits)).astype(jnp.float32) * (1.0 / (1 << n_bits))
 
 
-def _agent_draws(word: chex.Array):
+ACTION_BITS = 2  # bits of the step's random word that pick the random action
+
+
+def check_actions(env: GridEnv) -> None:
+    """S-QL draws its random action from ``ACTION_BITS`` bits, exactly uniform for 1, 2 or 4
+    actions; another count is refused rather than drawn with a bias."""
+    if env.n_actions not in (1, 2, 4):
+        raise ValueError(
+            f"env.n_actions must be 1, 2 or 4 for S-QL's random-action draw ({ACTION_BITS} random bits), "
+            f"got {env.n_actions} for env {env.name!r}"
+        )
+
+
+def _agent_draws(word: chex.Array, n_actions: int):
     """Splits one random uint32 into (explore uniform, random action, tie-break uniform).
 
     Bits 31..16 give the exploration draw (epsilon resolved to 2**-16), bits 15..14 the random
-    action (exactly uniform over 4), bits 13..0 the tie-break (2**-14). One word per step
-    instead of six floats: the generator's cost is most of a step on a CPU.
+    action (exactly uniform over 4, or over 2 or 1 by masking), bits 13..0 the tie-break
+    (2**-14). One word per step instead of six floats: the generator's cost is most of a step
+    on a CPU.
     """
     explore = _to_unit(word, 16)
-    action = ((word >> 14) & 3).astype(jnp.int32)
+    action = ((word >> 14) & (n_actions - 1)).astype(jnp.int32)
     tie = (word & 0x3FFF).astype(jnp.float32) * (1.0 / (1 << 14))
     return explore, action, tie
 
@@ -184,7 +205,7 @@ def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_epi
 
     def one_step(c: _Carry, words):
         active = c.episode < n_episodes
-        u_explore, a_random, u_tie = _agent_draws(words[0])
+        u_explore, a_random, u_tie = _agent_draws(words[0], env.n_actions)
         u_env = _to_unit(words[1 : 1 + n_step_u], 24)
         u_reset = _to_unit(words[1 + n_step_u :], 24)
 
@@ -286,8 +307,11 @@ def check_inputs(key, env: GridEnv, params, hp: Optional[SQLHyperparams] = None,
         check_hyperparams(hp)
 
 
-def _check(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None, params=None):
+def check_run(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, q=None, params=None) -> None:
+    """The checks of a one-agent S-QL run (``train``, ``evaluate``, ``learners.tlo``): env,
+    params, hyperparameters, episode count, preference, and the initial table's shape."""
     check_inputs(None, env, params, hp)
+    check_actions(env)
     validation.check_positive_int("n_episodes", n_episodes)
     validation.check_preference("w", w, env.n_objectives)
     if q is not None and validation.is_concrete(q):
@@ -306,20 +330,21 @@ def _rollout_compiled(key, env, params, w, q, hp, n_episodes):
     return _rollout(key, env, params, w, q, hp, n_episodes)
 
 
-def _rollout_jit(key, env, params, w, q, hp, n_episodes):
-    with _platform.rng_mode():  # the same random streams as the batched programs
+def rollout(key, env, params, w, q, hp, n_episodes):
+    with host.rng_mode():  # the same random streams as the batched programs
         return _rollout_compiled(key, env, params, w, q, hp, n_episodes)
 
 
-def _as_float32(hp: SQLHyperparams) -> SQLHyperparams:
-    # Python floats would trace as weak types and compile apart from float32 arrays.
+def as_float32(hp: SQLHyperparams) -> SQLHyperparams:
+    """``hp`` as float32 arrays: Python floats would trace as weak types and compile apart
+    from float32 arrays."""
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), hp)
 
 
-def _greedy(hp: SQLHyperparams = SQLHyperparams()) -> SQLHyperparams:
-    # Evaluation is the same program with learning and exploration switched off (traced
-    # zeros), so training and evaluating a configuration share one compilation.
-    hp = _as_float32(hp)
+def greedy_hyperparams(hp: SQLHyperparams = SQLHyperparams()) -> SQLHyperparams:
+    """``hp`` with learning and exploration off (traced zeros): evaluation is the same program
+    as training, so training and evaluating a configuration share one compilation."""
+    hp = as_float32(hp)
     return hp.replace(alpha=jnp.zeros_like(hp.alpha), epsilon=jnp.zeros_like(hp.epsilon))
 
 
@@ -353,11 +378,11 @@ def train(
     """
     check_inputs(key, env, None)
     validation.check_choice("q_kind", q_kind, Q_KINDS)
-    w = _preference(env, w, normalize)
-    _check(env, w, n_episodes, hp, q_init, params)
+    w = prepare_preference(env, w, normalize)
+    check_run(env, w, n_episodes, hp, q_init, params)
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
     w = jnp.asarray(w, jnp.float32)
-    return _rollout_jit(key, env, params, w, q, _as_float32(hp), n_episodes)
+    return rollout(key, env, params, w, q, as_float32(hp), n_episodes)
 
 
 def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Array, n_episodes: int,
@@ -368,10 +393,10 @@ def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Arr
         ``EpisodeStats``; ``stats.vector_return.mean(0)`` is the policy's value (SPEC 6).
     """
     check_inputs(key, env, None)
-    w = _preference(env, w, normalize)
-    _check(env, w, n_episodes, None, q, params)
+    w = prepare_preference(env, w, normalize)
+    check_run(env, w, n_episodes, None, q, params)
     w = jnp.asarray(w, jnp.float32)
-    return _rollout_jit(key, env, params, w, jnp.asarray(q, jnp.float32), _greedy(), n_episodes)[1]
+    return rollout(key, env, params, w, jnp.asarray(q, jnp.float32), greedy_hyperparams(), n_episodes)[1]
 
 
 # ------------------------------------------------------------------------ batches of agents
@@ -402,7 +427,7 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
         params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
     w = _lead("w", jnp.asarray(w, jnp.float32), n, 1)
     # A vector table ends in (actions, objectives); a scalar one in (states, actions).
-    vector = q.ndim >= 3 and q.shape[-2:] == (N_ACTIONS, env.n_objectives)
+    vector = q.ndim >= 3 and q.shape[-2:] == (env.n_actions, env.n_objectives)
     q = _lead("q_init", q, n, 3 if vector else 2)
     hp = SQLHyperparams(
         **{f: _lead(f, jnp.asarray(getattr(hp, f), jnp.float32), n, 0) for f in ("alpha", "epsilon", "gamma")}
@@ -410,7 +435,9 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
     return keys, params, w, q, hp
 
 
-def _preference(env: GridEnv, w, normalize: bool):
+def prepare_preference(env: GridEnv, w, normalize: bool):
+    """``w`` divided by its sum with ``normalize`` (checked first), else ``w`` as given (the
+    caller's ``check_run`` then requires it to sum to 1)."""
     validation.check_bool("normalize", normalize)
     return validation.check_preference("w", w, env.n_objectives, normalize=normalize) if normalize else w
 
@@ -447,21 +474,21 @@ def train_batch(
     """
     check_inputs(keys, env, None, batch=True)
     validation.check_choice("q_kind", q_kind, Q_KINDS)
-    w = _preference(env, w, normalize)
-    _check(env, w, n_episodes, hp, None, params)
+    w = prepare_preference(env, w, normalize)
+    check_run(env, w, n_episodes, hp, None, params)
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
     args = _batch_inputs(keys, env, params, w, q, hp)
-    _check(env, args[2], n_episodes, None, args[3][0])
+    check_run(env, args[2], n_episodes, None, args[3][0])
     return _batched(env, n_episodes, _device_key(devices))(*args)
 
 
 def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all", *, normalize: bool = False):
     """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared)."""
     check_inputs(keys, env, None, batch=True)
-    w = _preference(env, w, normalize)
-    _check(env, w, n_episodes, None, None, params)
-    args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), _greedy())
-    _check(env, args[2], n_episodes, None, args[3][0])
+    w = prepare_preference(env, w, normalize)
+    check_run(env, w, n_episodes, None, None, params)
+    args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), greedy_hyperparams())
+    check_run(env, args[2], n_episodes, None, args[3][0])
     return _batched(env, n_episodes, _device_key(devices))(*args)[1]
 
 
@@ -476,7 +503,7 @@ def make_rollout(env: GridEnv, n_episodes: int):
     """``rollout(key, params, w, q, hp) -> (q, stats)`` for use inside a traced program.
 
     The unchecked, unjitted S-QL loop of one agent (``train``'s body, evaluation with
-    ``_greedy`` hyperparameters), for callers that run S-QL as one stage of a bigger traced
+    ``greedy_hyperparams``), for callers that run S-QL as one stage of a bigger traced
     program (the IM-MORL proposal loop, OLS, the test protocol). Under ``vmap`` it does not
     become a ``vmap``-ed ``while_loop`` (which re-selects the whole carry, Q-tables included,
     between old and new values at every iteration) but the batch-level loop of ``train_batch``,

@@ -14,7 +14,7 @@ worth nothing. Action ``a`` beats ``b`` on the first of these keys that differs:
 The learner is vector Q-learning (S-QL's loop with a states x actions x objectives table,
 ``learners.sql``) that acts, and bootstraps its target, with this choice: ``train`` and
 ``evaluate`` for one agent; inside a bigger traced program, ``sql.make_rollout(env, n)`` called
-with a ``TLOPreference`` (``preference(w, env.objective_bounds)``), which ``vmap``s to S-QL's
+with a ``TLOPreference`` (``preference(w, env.objective_bounds(params))``), which ``vmap``s to S-QL's
 batch-level loop. A ``TLOPreference`` carries the rule into that loop.
 
 Known behaviour (measured on DST, 2,500 episodes): from a zero table every preference settles
@@ -98,9 +98,9 @@ def preference(w: chex.Array, objective_bounds) -> TLOPreference:
 
 def _prepare(key, env, params, w, n_episodes, hp, normalize):
     sql.check_inputs(key, env, None)
-    w = sql._preference(env, w, normalize)
-    sql._check(env, w, n_episodes, hp, None, params)
-    return w, preference(jnp.asarray(w, jnp.float32), env.objective_bounds)
+    w = sql.prepare_preference(env, w, normalize)
+    sql.check_run(env, w, n_episodes, hp, None, params)
+    return w, preference(jnp.asarray(w, jnp.float32), env.objective_bounds(params))
 
 
 def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQLHyperparams(), q_init=None,
@@ -115,14 +115,14 @@ def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQL
     """
     w, pref = _prepare(key, env, params, w, n_episodes, hp, normalize)
     q = sql.zero_q(env, "vector") if q_init is None else jnp.asarray(q_init, jnp.float32)
-    sql._check(env, w, n_episodes, None, q)
+    sql.check_run(env, w, n_episodes, None, q)
     if q.ndim != 3:
         raise ValueError(f"q_init for TLO must be a vector table (states x actions x objectives), got shape {q.shape}")
-    return sql._rollout_jit(key, env, params, pref, q, sql._as_float32(hp), n_episodes)
+    return sql.rollout(key, env, params, pref, q, sql.as_float32(hp), n_episodes)
 
 
 def evaluate(key, env, params, q, w, n_episodes: int, *, normalize: bool = False):
     """Greedy TLO rollouts of a fixed vector table (no exploration, no update)."""
     w, pref = _prepare(key, env, params, w, n_episodes, None, normalize)
-    sql._check(env, w, n_episodes, None, q)
-    return sql._rollout_jit(key, env, params, pref, jnp.asarray(q, jnp.float32), sql._greedy(), n_episodes)[1]
+    sql.check_run(env, w, n_episodes, None, q)
+    return sql.rollout(key, env, params, pref, jnp.asarray(q, jnp.float32), sql.greedy_hyperparams(), n_episodes)[1]

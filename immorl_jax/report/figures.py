@@ -17,9 +17,17 @@ from typing import Sequence
 
 import numpy as np
 
-from immorl_jax.report.tables import ENV_ORDER, METHOD_ORDER, METRIC_NAMES, NAMES
+from immorl_jax import methods as registry
+from immorl_jax.report.tables import ENV_ORDER, METRIC_NAMES, label, method_order
 
-COLOURS = {"ols": "tab:blue", "tlo": "tab:orange", "im-morl": "tab:green", "rm-morl": "tab:red"}
+
+def colour(name: str) -> str:
+    """A method's plot colour (its registered one; grey for one this installation lacks)."""
+    return registry.get(name).colour if name in registry.names() else "tab:gray"
+
+
+def _methods(runs, env, condition):
+    return method_order({m for e, m, c in runs if e == env and c == condition})
 
 
 def available() -> bool:
@@ -64,17 +72,18 @@ def _grid(n: int, width: float = 4.2, height: float = 3.3):
 
 def prediction_error(runs, path: str) -> str:
     """Figure 10: prediction error per proposal (mean over runs), IM-MORL against RM-MORL."""
-    envs = [e for e in _envs(runs, "stationary") if (e, "im-morl", "stationary") in runs]
+    predicting = [m.name for m in registry.all_methods() if m.predicts_rewards]
+    envs = [e for e in _envs(runs, "stationary") if any((e, m, "stationary") in runs for m in predicting)]
     fig, axes = _grid(len(envs))
     for ax, env in zip(axes, envs):
-        for m in ("im-morl", "rm-morl"):
+        for m in predicting:
             r = runs.get((env, m, "stationary"))
             if r is None:
                 continue
             err = np.asarray(r["records"]["train"]["error"], float)  # (seeds, proposals)
             warm = np.asarray(r["records"]["train"]["warmup"], bool)[0]
             x = np.arange(err.shape[1])[~warm]
-            ax.plot(x, np.median(err[:, ~warm], axis=0), label=NAMES[m], color=COLOURS[m])
+            ax.plot(x, np.median(err[:, ~warm], axis=0), label=label(m), color=colour(m))
         ax.set(title=env.upper(), xlabel="proposal (after the warm-up)", ylabel="prediction error, % (median over runs)")
         ax.set_yscale("log")
         ax.legend()
@@ -87,12 +96,12 @@ def per_preference_medians(runs, condition: str, path: str) -> str:
     envs = _envs(runs, condition)
     fig, axes = _grid(len(envs))
     for ax, env in zip(axes, envs):
-        methods = [m for m in METHOD_ORDER if (env, m, condition) in runs]
+        methods = _methods(runs, env, condition)
         width = 0.8 / max(1, len(methods))
         for i, m in enumerate(methods):
             med = np.asarray(runs[env, m, condition]["per_preference_median"], float)  # (seeds, T)
             x = np.arange(med.shape[1])
-            ax.bar(x + (i - (len(methods) - 1) / 2) * width, med.mean(0), width, label=NAMES[m], color=COLOURS[m])
+            ax.bar(x + (i - (len(methods) - 1) / 2) * width, med.mean(0), width, label=label(m), color=colour(m))
         ax.set(title=env.upper(), xlabel="test preference", ylabel="median scalarized return (mean over runs)")
         ax.legend(fontsize="small")
     number = 11 if condition == "stationary" else 13
@@ -105,11 +114,11 @@ def hypervolume_bars(runs, condition: str, path: str) -> str:
     envs = _envs(runs, condition)
     fig, axes = _grid(len(envs), width=3.4)
     for ax, env in zip(axes, envs):
-        methods = [m for m in METHOD_ORDER if (env, m, condition) in runs]
+        methods = _methods(runs, env, condition)
         hv = [np.asarray(runs[env, m, condition]["metrics"]["hypervolume"], float) for m in methods]
-        ax.bar([NAMES[m] for m in methods], [h.mean() for h in hv],
+        ax.bar([label(m) for m in methods], [h.mean() for h in hv],
                yerr=[h.std(ddof=1) if h.size > 1 else 0 for h in hv], capsize=3,
-               color=[COLOURS[m] for m in methods])
+               color=[colour(m) for m in methods])
         ax.set(title=env.upper(), ylabel="hypervolume (scaled to [0, 1])", ylim=(0, 1))
         ax.tick_params(axis="x", labelrotation=30)
     number = 12 if condition == "stationary" else 14
@@ -124,14 +133,14 @@ def coverage_sets(runs, condition: str, path: str) -> str:
     fig, axes = _grid(len(envs), width=4.4, height=3.8)
     for ax, env in zip(axes, envs):
         names = None
-        for m in METHOD_ORDER:
+        for m in _methods(runs, env, condition):
             r = runs.get((env, m, condition))
             if r is None:
                 continue
             names = r["objective_names"]
             pts = np.asarray(r["records"]["test"]["vector_return"], float).reshape(-1, len(names))
             size = 14 if pts.shape[1] < 3 else 6 + 30 * (pts[:, 2] - pts[:, 2].min()) / (np.ptp(pts[:, 2]) + 1e-9)
-            ax.scatter(pts[:, 0], pts[:, 1], s=size, alpha=0.5, label=NAMES[m], color=COLOURS[m])
+            ax.scatter(pts[:, 0], pts[:, 1], s=size, alpha=0.5, label=label(m), color=colour(m))
         if names:
             extra = f" (size: {names[2]})" if len(names) > 2 else ""
             ax.set(title=env.upper() + extra, xlabel=names[0], ylabel=names[1])

@@ -10,31 +10,55 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from immorl_jax import metrics
+from immorl_jax import methods, metrics
 from immorl_jax.experiments.exp1 import PAPER_TABLE_4
 from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
 
 ALPHA = 0.05  # the significance level of every verdict
 ENV_ORDER = ("sar", "dst", "rg")
-METHOD_ORDER = ("ols", "tlo", "im-morl", "rm-morl")
-NAMES = {"ols": "OLS", "tlo": "TLO", "im-morl": "IM-MORL", "rm-morl": "RM-MORL"}
 METRIC_NAMES = {"sum_of_medians": "sum of median rewards", "hypervolume": "hypervolume",
                 "expected_utility": "expected utility", "prediction_error": "prediction error (%)"}
-# What the paper claims in each table (section 5.3), in words and as a test on our runs.
+# What the paper claims in each table (section 5.3), in words and as a test on our runs. The
+# methods are named by role (``methods.base.ROLES``): {proposed} is the paper's method,
+# {control} its random-explorer version, {baselines} the baselines it is compared with.
 CLAIMS = {
-    4: "IM-MORL's reward predictor is more accurate than RM-MORL's (lower prediction error)",
-    5: "in a stationary world IM-MORL is on par with OLS and TLO (the paper's means lie within 3 %)",
-    6: "in a stationary world IM-MORL's hypervolume is close to OLS's and TLO's (a little below)",
-    7: "in a non-stationary world IM-MORL collects more reward than OLS and TLO",
-    8: "in a non-stationary world IM-MORL's coverage set has a larger hypervolume than OLS's and TLO's",
+    4: "{proposed}'s reward predictor is more accurate than {control}'s (lower prediction error)",
+    5: "in a stationary world {proposed} is on par with {baselines} (the paper's means lie within 3 %)",
+    6: "in a stationary world {proposed}'s hypervolume is close to {baselines_s} (a little below)",
+    7: "in a non-stationary world {proposed} collects more reward than {baselines}",
+    8: "in a non-stationary world {proposed}'s coverage set has a larger hypervolume than {baselines_s}",
 }
-
 TESTS = {
-    4: f"IM-MORL's mean below RM-MORL's with p < {ALPHA} (Welch)",
-    5: f"IM-MORL not significantly below either baseline (ahead, or p >= {ALPHA}, Welch)",
-    7: f"IM-MORL's mean above both baselines' with p < {ALPHA} against each (Welch)",
+    4: "{proposed}'s mean below {control}'s with p < {alpha} (Welch)",
+    5: "{proposed} not significantly below either baseline (ahead, or p >= {alpha}, Welch)",
+    7: "{proposed}'s mean above both baselines' with p < {alpha} against each (Welch)",
 }
 TESTS[6], TESTS[8] = TESTS[5], TESTS[7]
+
+
+def label(name: str) -> str:
+    """How tables and figures print a method (its registered label; the name itself for a
+    method a results folder holds but this installation has not registered)."""
+    return methods.get(name).label if name in methods.names() else name
+
+
+def method_order(present) -> List[str]:
+    """``present`` method names in the registry's table order (unregistered ones last)."""
+    known = [m for m in methods.names() if m in present]
+    return known + sorted(set(present) - set(known))
+
+
+def _role(role: str) -> List[str]:
+    return [m.name for m in methods.with_role(role)]
+
+
+def _words() -> Dict[str, str]:
+    proposed, control, baselines = _role("proposed")[:1], _role("control")[:1], _role("baseline")
+    names = [label(b) for b in baselines]
+    both = " and ".join(names)
+    return {"proposed": label(proposed[0]) if proposed else "the proposed method",
+            "control": label(control[0]) if control else "its control",
+            "baselines": both, "baselines_s": " and ".join(f"{n}'s" for n in names), "alpha": ALPHA}
 
 
 def fmt(mean: float, std: Optional[float]) -> str:
@@ -53,54 +77,61 @@ def _envs(runs) -> List[str]:
 
 
 def _verdict(table: int, holds: Dict[str, bool]) -> str:
+    claim, test = CLAIMS[table].format(**_words()), TESTS[table].format(**_words())
     if not holds:
-        return f"*Claim ({CLAIMS[table]}): not testable, the runs it needs are missing.*"
+        return f"*Claim ({claim}): not testable, the runs it needs are missing.*"
     yes = [e.upper() for e, h in holds.items() if h]
     no = [e.upper() for e, h in holds.items() if not h]
     status = "holds" if not no else "does not hold" if not yes else "holds in part"
     where = "; ".join(([f"it holds on {', '.join(yes)}"] if yes else []) + ([f"it fails on {', '.join(no)}"] if no else []))
-    return (f"**The paper's claim {status}** in our runs: {CLAIMS[table]}. Test: {TESTS[table]}; "
-            f"{where}.")
+    return f"**The paper's claim {status}** in our runs: {claim}. Test: {test}; {where}."
 
 
 def table4(runs) -> Tuple[str, Dict[str, bool]]:
-    """Table 4 from the stationary IM-MORL and RM-MORL runs (Experiment 1)."""
-    lines = ["| env | IM-MORL (ours) | RM-MORL (ours) | p (Welch) | IM-MORL (paper) | RM-MORL (paper) |",
-             "|---|---|---|---|---|---|"]
+    """Table 4 from the stationary runs of the proposed method and its control (Experiment 1)."""
     holds = {}
+    pair = [m for m in _role("proposed")[:1] + _role("control")[:1] if methods.get(m).predicts_rewards]
+    if len(pair) < 2:
+        return "", holds
+    a, b = pair
+    la, lb = label(a), label(b)
+    lines = [f"| env | {la} (ours) | {lb} (ours) | p (Welch) | {la} (paper) | {lb} (paper) |",
+             "|---|---|---|---|---|---|"]
     for env in _envs(runs):
-        im, rm = runs.get((env, "im-morl", "stationary")), runs.get((env, "rm-morl", "stationary"))
+        im, rm = runs.get((env, a, "stationary")), runs.get((env, b, "stationary"))
         if im is None or rm is None:
             continue
         p = _p(im, rm, "prediction_error")
         paper = PAPER_TABLE_4.get(env, {})
         cell = lambda r: fmt(r["mean"]["prediction_error"], r["std"]["prediction_error"])  # noqa: E731
         pap = lambda m: fmt(*paper[m]) if m in paper else "–"  # noqa: E731
-        lines.append(f"| {env.upper()} | {cell(im)} | {cell(rm)} | {p:.2g} | {pap('im-morl')} | {pap('rm-morl')} |")
+        lines.append(f"| {env.upper()} | {cell(im)} | {cell(rm)} | {p:.2g} | {pap(a)} | {pap(b)} |")
         holds[env] = im["mean"]["prediction_error"] < rm["mean"]["prediction_error"] and p < ALPHA
     return "\n".join(lines), holds
 
 
 def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]:
     """Table 5, 6, 7 or 8: every method's ``metric`` in ``condition``."""
-    methods = [m for m in METHOD_ORDER if any(k[1] == m and k[2] == condition for k in runs)]
-    paper_methods = ("ols", "tlo", "im-morl")
-    head = ["env"] + [f"{NAMES[m]} (ours)" for m in methods] + [f"{NAMES[m]} (paper)" for m in paper_methods] + \
-        ["p IM vs OLS", "p IM vs TLO"]
+    present = method_order({k[1] for k in runs if k[2] == condition})
+    paper_methods = [m for m in methods.names() if metric in methods.get(m).paper]
+    proposed = _role("proposed")[:1]
+    baselines = _role("baseline")
+    head = ["env"] + [f"{label(m)} (ours)" for m in present] + [f"{label(m)} (paper)" for m in paper_methods] + \
+        [f"p {label(p)} vs {label(b)}" for p in proposed for b in baselines]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     holds = {}
     for env in _envs(runs):
-        rs = {m: runs.get((env, m, condition)) for m in methods}
+        rs = {m: runs.get((env, m, condition)) for m in present}
         if not any(rs.values()):
             continue
         ours = [fmt(r["mean"][metric], r["std"][metric]) if r else "–" for r in rs.values()]
-        paper = (PAPER_TABLES[condition][metric]).get(env, {})
+        paper = (PAPER_TABLES[condition].get(metric) or {}).get(env, {})
         theirs = [fmt(paper[m], None) if m in paper else "–" for m in paper_methods]
-        im = rs.get("im-morl")
-        ps = {b: _p(im, rs[b], metric) if im and rs.get(b) else float("nan") for b in ("ols", "tlo")}
-        lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [f"{ps[b]:.2g}" for b in ("ols", "tlo")]) + " |")
-        if im and rs.get("ols") and rs.get("tlo"):
-            ahead = {b: im["mean"][metric] > rs[b]["mean"][metric] for b in ("ols", "tlo")}
+        im = rs.get(proposed[0]) if proposed else None
+        ps = {b: _p(im, rs[b], metric) if im and rs.get(b) else float("nan") for b in baselines}
+        lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [f"{ps[b]:.2g}" for b in baselines]) + " |")
+        if im and baselines and all(rs.get(b) for b in baselines):
+            ahead = {b: im["mean"][metric] > rs[b]["mean"][metric] for b in baselines}
             if condition == "stationary":  # on par: not significantly behind either baseline
                 holds[env] = all(ahead[b] or ps[b] >= ALPHA for b in ps)
             else:  # ahead of both, significantly

@@ -1,0 +1,151 @@
+"""One run of any method as a compiled program: training, then the shared test phase (paper
+section 5.1.2; SPEC sections 6 and 7).
+
+``run_method(key, env, params, numbers, static)`` is one seed, traced: the registered method
+``static.method`` (``immorl_jax.methods``) trains for ``n_episodes`` episodes
+(``Method.train``), then ``experiments.protocol.test_phase`` holds each test preference, the
+method picking its starting policy (``Method.start``) and revising what it holds
+(``Method.finish``).
+
+Every method of run i draws its initial layout, its moves and its test preferences from the
+same streams of the run's key (``envs.layouts.initial_layout`` from the key's first split;
+``learners.nonstationary``; ``protocol``), so methods are compared on the same worlds and the
+same questions.
+
+``program`` is ``run_method`` for a batch of seeds in one compiled program, sharded over the
+local devices; the condition is traced (``RunNumbers.nonstationary``), so one compilation per
+(env, static config) serves both conditions. ``run`` is one seed, ``run_seeds`` a batch; a
+study of many configurations runs through ``experiments.jobs.run``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple, Union
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from immorl_jax import host, methods, parallel, validation
+from immorl_jax.envs.base import GridEnv
+from immorl_jax.experiments import protocol
+from immorl_jax.experiments.config import IMMORLConfig, RunNumbers, RunStatic
+from immorl_jax.learners import nonstationary, sql
+
+
+class MethodRun(NamedTuple):
+    """What one run of a method leaves (a leading seed axis from ``run_seeds``)."""
+
+    train: object  # the method's training records (ProposalRecords, OLSRecords, ...)
+    test: protocol.TestRecords
+    held: object  # what the method holds at the end (its bank, its coverage set, ...)
+
+
+def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
+    """One seed of ``static.method``: train for ``n_episodes``, then the test phase."""
+    method = methods.get(static.method)
+    hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+    clk = nonstationary.clock(key, numbers.nonstationary, static)
+    trained = method.train(key, env, clk, params, static, numbers)
+
+    def start(held, w, params_now):
+        return method.start(env, static, params_now, held, w)
+
+    def finish(held, w, q, returns):
+        return method.finish(env, static, held, w, q, returns)
+
+    _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static)
+    return MethodRun(train=trained.records, test=test_rec, held=held)
+
+
+def check_env_config(env: GridEnv, config: IMMORLConfig) -> None:
+    """The checks every run makes before compiling: an env from ``make`` and its config agree."""
+    from immorl_jax.envs.base import check_inputs
+
+    check_inputs(env)
+    if not isinstance(config, IMMORLConfig):
+        raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")
+    if env.layout != config.layout:
+        raise ValueError(
+            f"config.layout={config.layout!r} but the env was made with layout={env.layout!r}; "
+            "build the env with immorl_jax.make(name, layout=config.layout)"
+        )
+
+
+def check(env: GridEnv, config: IMMORLConfig) -> None:
+    """The checks ``run_seeds`` makes before compiling (errors name the field)."""
+    check_env_config(env, config)
+    sql.check_actions(env)
+    config.method_object.check(env, config)
+
+
+def traced_numbers(config: IMMORLConfig) -> RunNumbers:
+    """``config.numbers`` as float32 arrays (Python floats would trace as weak types and
+    compile apart from float32 arrays)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), config.numbers)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "static"))
+def _run_jit(key, env, params, numbers, static):
+    return run_method(key, env, params, numbers, static)
+
+
+def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> MethodRun:
+    """One seed of ``config.method`` (training then test), compiled once per (env, static config).
+
+    The same numbers as that seed's row of ``run_seeds``; for a batch of seeds use
+    ``run_seeds``, which is one program for all of them.
+    """
+    check(env, config)
+    validation.check_key("key", key)
+    env.check_params(params)
+    with host.rng_mode():  # the same random streams as run_seeds
+        return _run_jit(key, env, params, traced_numbers(config), config.static)
+
+
+# On several host devices, XLA:CPU (jax 0.10) hangs for good, every thread idle, on some of
+# these programs past a batch size: SAR's OLS run with 10 or more rows per device, measured on
+# this 2-core machine (8 rows ran; one device never hung). Larger batches on several devices
+# run as calls of 8 rows per device instead, one compilation for all of them; rows are
+# independent, so the numbers do not change.
+MAX_ROWS_PER_DEVICE = 8
+
+
+@functools.lru_cache(maxsize=None)
+def _program(env: GridEnv, static: RunStatic, n_devices: int):
+    def one(key, params, numbers):
+        return run_method(key, env, params, numbers, static)
+
+    return parallel.sharded_vmap(one, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
+
+
+def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
+    """The compiled batch program ``f(keys, params, numbers) -> MethodRun`` (leading seed axis).
+
+    Every argument has a leading seed axis; ``numbers`` is a ``RunNumbers`` of (n,) arrays, so
+    one compilation also serves a sweep over any traced number.
+    """
+    check(env, config)
+    return _program(env, config.static, len(parallel.resolve_devices(devices)))
+
+
+def clear_cache() -> None:
+    """Forgets the compiled programs (a test that counts traces starts from none)."""
+    _program.cache_clear()
+
+
+def call_seeds(fn, keys, params, config: IMMORLConfig):
+    """Calls a batch program ``fn(keys, params, numbers)`` with ``params`` and ``config``'s traced
+    numbers broadcast to one row per key."""
+    validation.check_key("keys", keys, batch=True)
+    n = keys.shape[0]
+    lead = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
+    return fn(keys, jax.tree_util.tree_map(lead, params), jax.tree_util.tree_map(lead, traced_numbers(config)))
+
+
+def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:
+    """``run_method`` for every key of ``keys`` (typed, 1-D) in one compiled program."""
+    fn = program(env, config, devices)
+    env.check_params(params)  # one layout, shared by every seed
+    return call_seeds(fn, keys, params, config)

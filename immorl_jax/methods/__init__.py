@@ -1,0 +1,133 @@
+"""The methods of Experiment 2, one module each, registered by name (SPEC 1, 6, 7).
+
+    from immorl_jax import methods
+    methods.names()          # ('ols', 'tlo', 'im-morl', 'rm-morl', 'null'), in table order
+    methods.get("ols")       # the OLS method object (methods.ols.OLS)
+    methods.register(m)      # add a method: an instance of a methods.base.Method subclass
+
+Every layer above the learners (the config's checks, the CLI's choices, ``jobs.run``,
+Experiments 1 and 2, the report's tables and figures) iterates this registry, so a new method
+is one module plus one ``register`` call. Outside packages add theirs through the entry-point
+group ``immorl_jax.methods`` (the ecosystem's plugin convention), e.g. in their
+``pyproject.toml``::
+
+    [project.entry-points."immorl_jax.methods"]
+    my-method = "my_package.my_module:MY_METHOD"
+
+where ``MY_METHOD`` is a ``Method`` instance (or a subclass, instantiated on loading). They are
+loaded the first time the registry is read. See ``docs/architecture.md`` for a worked example.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import warnings
+from typing import Dict, Tuple
+
+from immorl_jax import validation
+from immorl_jax.methods.base import ROLES, Method, Trained
+
+ENTRY_POINT_GROUP = "immorl_jax.methods"
+DEFAULT = "im-morl"  # the method a run uses when none is named: the paper's own
+
+_REGISTRY: Dict[str, Method] = {}
+_loaded = False
+
+
+def register(method: Method, *, replace: bool = False) -> Method:
+    """Adds ``method`` (a ``Method`` instance) to the registry under ``method.name``.
+
+    Raises:
+        ValueError: not a ``Method``, a name already taken (unless ``replace``), a missing
+            label, an unknown role, or a config field the method reads that ``IMMORLConfig``
+            does not have.
+    """
+    _ensure_loaded()
+    if isinstance(method, type) and issubclass(method, Method):
+        method = method()
+    if not isinstance(method, Method):
+        raise ValueError(f"method must be an instance of immorl_jax.methods.base.Method, got {type(method).__name__}")
+    if not isinstance(method.name, str) or not method.name or method.name != method.name.strip():
+        raise ValueError(f"method.name must be a non-empty name without spaces around it, got {method.name!r}")
+    if method.name in _REGISTRY and not replace and _REGISTRY[method.name] is not method:
+        raise ValueError(f"method name {method.name!r} is already registered; pass replace=True to replace it")
+    if not method.label:
+        raise ValueError(f"method {method.name!r} needs a label (how tables print it)")
+    validation.check_choice(f"method {method.name!r} role", method.role, ROLES)
+    from immorl_jax.experiments.config import FIELDS, SHARED_FIELDS  # the config imports this module
+
+    unknown = [f for f in method.fields() if f not in FIELDS]
+    if unknown:
+        raise ValueError(
+            f"method {method.name!r} reads config fields {unknown} that IMMORLConfig does not have; "
+            f"its Static and Numbers may name only IMMORLConfig fields"
+        )
+    shared = [f for f in method.fields() if f in SHARED_FIELDS]
+    if shared:
+        raise ValueError(f"method {method.name!r} lists shared config fields {shared} as its own; "
+                         "they reach it through run / numbers already")
+    _REGISTRY[method.name] = method
+    return method
+
+
+def unregister(name: str) -> None:
+    """Removes a method (a test's throwaway method, say)."""
+    _ensure_loaded()
+    validation.check_choice("method", name, tuple(_REGISTRY))
+    del _REGISTRY[name]
+
+
+def _ensure_loaded() -> None:
+    """Registers the built-in methods, then the entry points' (once, on the first use)."""
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    from immorl_jax.methods import immorl, null, ols, tlo
+
+    for builtin in (ols.OLS(), tlo.TLO(), immorl.IMMORL(), immorl.RMMORL(), null.Null()):
+        register(builtin)
+    try:
+        found = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
+    except TypeError:  # Python < 3.10's entry_points() takes no group
+        found = importlib.metadata.entry_points().get(ENTRY_POINT_GROUP, ())
+    for ep in found:
+        try:
+            register(ep.load())
+        except Exception as err:  # a broken plugin must not break the library: say so and go on
+            warnings.warn(f"immorl_jax: the method plugin {ep.name!r} ({ep.value}) was not loaded: {err}",
+                          RuntimeWarning, stacklevel=2)
+
+
+def get(name: str) -> Method:
+    """The registered method called ``name`` (an unknown name gets the allowed ones, and the
+    closest, in a ``ValueError``)."""
+    _ensure_loaded()
+    validation.check_choice("method", name, names())
+    return _REGISTRY[name]
+
+
+def names() -> Tuple[str, ...]:
+    """Every registered method's name, in table and figure order."""
+    _ensure_loaded()
+    return tuple(sorted(_REGISTRY, key=lambda n: (_REGISTRY[n].order, n)))
+
+
+def all_methods() -> Tuple[Method, ...]:
+    """Every registered method, in table and figure order."""
+    return tuple(_REGISTRY[n] for n in names())
+
+
+def with_role(role: str) -> Tuple[Method, ...]:
+    """The registered methods of one role (``methods.base.ROLES``), in order."""
+    validation.check_choice("role", role, ROLES)
+    return tuple(m for m in all_methods() if m.role == role)
+
+
+def paper_methods() -> Tuple[str, ...]:
+    """The methods the paper reports numbers for (SPEC 8), in order: the reproduction's grid."""
+    return tuple(m.name for m in all_methods() if m.paper)
+
+
+__all__ = ["DEFAULT", "ENTRY_POINT_GROUP", "Method", "Trained", "all_methods", "get", "names",
+           "paper_methods", "register", "unregister", "with_role"]

@@ -1,0 +1,135 @@
+"""What a method is: the one interface every method of Experiment 2 fills in (paper section
+5.1.2; SPEC sections 1, 6 and 7).
+
+A method is a subclass of ``Method`` in one module, registered by name
+(``immorl_jax.methods.register``). It owns everything about itself:
+
+- **its config**: ``Static``, a frozen dataclass of the shape-setting fields it reads, and
+  ``Numbers``, a ``flax.struct`` of the traced numbers it reads; both name fields of
+  ``experiments.IMMORLConfig``. A run's program depends on the shared part of the config
+  (``experiments.config.RunStatic``: budget, S-QL, test protocol) and on these two only, so a
+  field another method reads does not retrace this one;
+- **how it trains** (``train``) and **what it holds** at the end (a region bank, a coverage
+  set, nothing);
+- **how it starts a test preference** (``start``) and **what it keeps doing there**
+  (``finish``: IM-MORL's bank goes on committing, OLS's set stays frozen);
+- what of its run goes into the results (``summarize``: extra per-seed metrics and fields;
+  ``held_record``: the arrays of what it holds worth saving);
+- its **label**, **plot colour** and **order** in tables and figures, its **role** in the
+  paper's claims, and **the paper's numbers** for it (SPEC 8), if any.
+
+Everything traced (``train``, ``start``, ``finish``) is written for one seed; the runner
+(``experiments.program``) ``vmap``s it over seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar, Dict, Mapping, Tuple
+
+import chex
+from flax import struct
+
+# A method's part in the paper's claims (the report's verdicts are phrased over roles, so a
+# new method takes part by declaring one):
+PROPOSED = "proposed"  # the method the paper proposes (IM-MORL)
+BASELINE = "baseline"  # a baseline the paper compares it with (OLS, TLO)
+CONTROL = "control"  # the proposed method with one part replaced (RM-MORL: random proposals)
+REFERENCE = "reference"  # not a learner of the paper: a reference row (null: no training)
+OTHER = "other"  # anything else (an outside package's method)
+ROLES = (PROPOSED, BASELINE, CONTROL, REFERENCE, OTHER)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoStatic:
+    """The ``Static`` of a method that reads no shape-setting field of its own."""
+
+
+@struct.dataclass
+class NoNumbers:
+    """The ``Numbers`` of a method that reads no traced number of its own."""
+
+
+@struct.dataclass
+class Trained:
+    """What ``Method.train`` leaves, for one seed."""
+
+    records: Any  # the method's per-step training records (a pytree of arrays)
+    held: Any  # what the method holds at the end: its bank, coverage set, ... (a pytree)
+    params: Any  # the env params (layout) in force when training ends
+
+
+class Method:
+    """The interface of a method. Subclass it, fill in the class attributes, implement
+    ``train`` and ``start`` (and ``finish``, ``summarize``, ``check`` where the method needs
+    them), then ``immorl_jax.methods.register(MyMethod())``.
+
+    The traced methods receive ``run`` (``experiments.config.RunStatic``: the shared static
+    config, this method's ``Static`` as ``run.own``) and ``numbers``
+    (``experiments.config.RunNumbers``: alpha, epsilon, gamma, the condition flag; this
+    method's ``Numbers`` as ``numbers.own``), and ``clk`` (``learners.nonstationary.Clock``),
+    which they hand to ``learners.nonstationary.segment`` for every stretch of S-QL so the
+    non-stationary condition's moves happen on the run's one clock.
+    """
+
+    name: ClassVar[str] = ""  # the registry key, e.g. "im-morl"
+    label: ClassVar[str] = ""  # as tables and figures print it, e.g. "IM-MORL"
+    doc: ClassVar[str] = ""  # one line for --help and docs
+    order: ClassVar[int] = 100  # position in tables and figures (lower first)
+    colour: ClassVar[str] = "tab:gray"  # matplotlib colour of its bars and lines
+    role: ClassVar[str] = OTHER  # one of ROLES
+    predicts_rewards: ClassVar[bool] = False  # records a reward predictor's error (Table 4)
+    Static: ClassVar[type] = NoStatic
+    Numbers: ClassVar[type] = NoNumbers
+    # SPEC 8's numbers for this method: {"prediction_error": {env: (mean, std)}, and for
+    # Tables 5-8 {"sum_of_medians" | "hypervolume": {condition: {env: mean}}}}.
+    paper: ClassVar[Mapping[str, Mapping]] = {}
+
+    # ---------------------------------------------------------------- config
+    def static_of(self, config) -> Any:
+        """This method's ``Static`` from a full ``IMMORLConfig``."""
+        return self.Static(**{f.name: getattr(config, f.name) for f in dataclasses.fields(self.Static)})
+
+    def numbers_of(self, config) -> Any:
+        """This method's ``Numbers`` (Python floats) from a full ``IMMORLConfig``."""
+        return self.Numbers(**{f.name: float(getattr(config, f.name)) for f in dataclasses.fields(self.Numbers)})
+
+    def fields(self) -> Tuple[str, ...]:
+        """The config fields this method reads beyond the shared ones."""
+        return tuple(f.name for cls in (self.Static, self.Numbers) for f in dataclasses.fields(cls))
+
+    def check_config(self, config) -> None:
+        """Checks of the config alone, made when an ``IMMORLConfig`` naming this method is
+        built (raise ``ValueError`` naming the field and what is allowed)."""
+
+    def check(self, env, config) -> None:
+        """Checks that need the env too (e.g. its objective count), made before compiling."""
+
+    # ---------------------------------------------------------------- traced, one seed
+    def train(self, key: chex.PRNGKey, env, clk, params, run, numbers) -> Trained:
+        """Trains for ``run.n_episodes`` episodes of the run's clock (episodes 0 .. n - 1)."""
+        raise NotImplementedError(f"method {self.name!r} does not implement train")
+
+    def start(self, env, run, params, held, w) -> Tuple[chex.Array, chex.Array]:
+        """``(q_init, source)``: the table S-QL starts from at test preference ``w`` and where it
+        came from (a bank region, a coverage-set slot; -1 for a fresh table)."""
+        raise NotImplementedError(f"method {self.name!r} does not implement start")
+
+    def finish(self, env, run, held, w, q, returns) -> Any:
+        """What the method holds after a test preference's episodes (``q``: S-QL's table,
+        ``returns``: its scalarized episode returns). By default it keeps what it held."""
+        return held
+
+    # ---------------------------------------------------------------- results (numpy)
+    def summarize(self, train_records) -> Tuple[Dict[str, list], Dict[str, Any]]:
+        """``(per_seed_metrics, extra_fields)`` for the results file, from the training
+        records (numpy, leading seed axis). Per-seed metrics are lists of one float per
+        seed (the runner adds their mean and std); extra fields are JSON-ready."""
+        return {}, {}
+
+    def held_record(self, held) -> Dict[str, Any]:
+        """The arrays of what the method holds that the results file keeps."""
+        return {}
+
+    def __repr__(self) -> str:
+        return f"<method {self.name!r}: {self.label}>"

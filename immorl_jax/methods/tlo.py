@@ -1,0 +1,68 @@
+"""TLO as a method of Experiment 2 (Gabor et al. 1998; paper sections 3.1.2 and 5.1.2; SPEC
+sections 6 and 7): the coverage set of TLO policies ``baselines.tlo.train`` learns at uniform
+preferences, and at each test preference the set's policy with the highest ``w . value``,
+frozen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+from immorl_jax.baselines import tlo as tlo_algorithm
+from immorl_jax.envs.layouts import initial_layout
+from immorl_jax.learners import sql
+from immorl_jax.methods.base import BASELINE, Method, NoNumbers, Trained
+from immorl_jax.methods.ols import coverage_set_start
+
+
+@dataclasses.dataclass(frozen=True)
+class Static:
+    """TLO's shape-setting fields (``IMMORLConfig`` names; SPEC 6)."""
+
+    tlo_preferences: int  # uniform preferences sharing the training budget
+    eval_episodes: int  # greedy TLO rollouts measuring a policy's vector value
+
+
+class TLO(Method):
+    """Thresholded lexicographic ordering: vector Q-learning at uniform preferences."""
+
+    name = "tlo"
+    label = "TLO"
+    doc = "TLO (Gabor et al. 1998): vector Q-learning with thresholded lexicographic order"
+    order = 1
+    colour = "tab:orange"
+    role = BASELINE
+    Static = Static
+    Numbers = NoNumbers
+    paper = {
+        "sum_of_medians": {"stationary": {"sar": 124.7, "dst": 536.7, "rg": 17.5},
+                           "non-stationary": {"sar": 56.7, "dst": 295.6, "rg": 11.8}},
+        "hypervolume": {"stationary": {"sar": 0.67, "dst": 0.85, "rg": 0.58},
+                        "non-stationary": {"sar": 0.57, "dst": 0.48, "rg": 0.38}},
+    }
+
+    def check_config(self, config) -> None:
+        if config.n_episodes % config.tlo_preferences:
+            raise ValueError(
+                f"n_episodes ({config.n_episodes}) must be a multiple of tlo_preferences "
+                f"({config.tlo_preferences}) for method={self.name!r}, so the training budget splits evenly"
+            )
+
+    def train(self, key, env, clk, params, run, numbers) -> Trained:
+        k_layout, _, _, k_method = jax.random.split(key, 4)  # the layout stream every method uses
+        layout = initial_layout(env, k_layout, params)
+        hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+        cs, after, records = tlo_algorithm.train(
+            k_method, env, clk, layout, hp, n_preferences=run.own.tlo_preferences,
+            episodes=run.n_episodes // run.own.tlo_preferences, eval_episodes=run.own.eval_episodes,
+            q_init=run.q_init,
+        )
+        return Trained(records=records, held=cs, params=after)
+
+    def start(self, env, run, params, held, w):
+        return coverage_set_start(env, run, params, held, w, "vector")  # TLO's tables are vector ones
+
+    def held_record(self, held):
+        return {"value": held.value, "weight": held.weight, "mask": held.mask}
