@@ -28,7 +28,7 @@ import immorl_jax
 from immorl_jax import metrics
 from immorl_jax.baselines import coverage_set, ols
 from immorl_jax.envs.layouts import random_layout, relocate
-from immorl_jax.experiments import ablations, experiment1, experiment2, jobs, methods, training
+from immorl_jax.experiments import ablations, experiment1, experiment2, jobs, program, training
 from immorl_jax.experiments import config as C
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.explorers.preferences import uniform_preference
@@ -167,20 +167,20 @@ CASES = [
     Case("experiment2", "1 seed (no t-test)", lambda: experiment2("dst", "stationary", seeds=1), words=["seeds", ">= 2"]),
     Case("training.run", "a baseline method", lambda: training.run(KEY, DST, DST_P, C.IMMORLConfig(method="ols")),
          words=["method='ols'", "im-morl", "rm-morl"]),
-    Case("methods.run_seeds", "config layout unlike the env's",
-         lambda: methods.run_seeds(jax.random.split(KEY, 2), DST, DST_P, C.IMMORLConfig(layout="random")),
+    Case("program.run_seeds", "config layout unlike the env's",
+         lambda: program.run_seeds(jax.random.split(KEY, 2), DST, DST_P, C.IMMORLConfig(layout="random")),
          words=["config.layout='random'", "layout='canonical'"]),
-    Case("methods.run_seeds", "one key for a batch", lambda: methods.run_seeds(KEY, DST, DST_P, C.IMMORLConfig()),
+    Case("program.run_seeds", "one key for a batch", lambda: program.run_seeds(KEY, DST, DST_P, C.IMMORLConfig()),
          words=["keys", "1-D array"]),
     Case("ablation_jobs", "unknown ablation", lambda: ablations.ablation_jobs("robustnes"),
          words=["ablation='robustnes'", "did you mean 'robustness'"]),
     Case("jobs.sweep", "misspelt field", lambda: jobs.sweep("dst", "alpah", [0.1]), words=["sweep field='alpah'", "'alpha'"]),
     Case("jobs.Job", "0 seeds", lambda: jobs.Job("dst", C.preset("quick"), seeds=0), words=["seeds", "positive integer"]),
     # --- metrics
-    Case("metrics.hypervolume", "a NaN point", lambda: metrics.hypervolume([[1.0, NAN]], DST.objective_bounds),
+    Case("metrics.hypervolume", "a NaN point", lambda: metrics.hypervolume([[1.0, NAN]], DST.objective_bounds(DST_P)),
          words=["points", "finite"]),
     Case("metrics.hypervolume", "3 objectives for a 2-objective env",
-         lambda: metrics.hypervolume([[1.0, 2.0, 3.0]], DST.objective_bounds), words=["points", "2 columns"]),
+         lambda: metrics.hypervolume([[1.0, 2.0, 3.0]], DST.objective_bounds(DST_P)), words=["points", "2 columns"]),
     Case("metrics.hypervolume", "bounds with hi = lo", lambda: metrics.hypervolume([[1.0, 2.0]], ((0, 0), (0, 1))),
          words=["objective_bounds", "hi > lo"]),
     Case("metrics.expected_utility", "weights off the simplex",

@@ -7,7 +7,7 @@ Expected values are the SPEC's defaults and hand arithmetic (e.g. 2500 / 25 = 10
 import dataclasses
 import re
 
-import immorl_jax  # noqa: F401  (first: configures the host devices)
+import immorl_jax  # noqa: F401
 
 import jax
 import jax.numpy as jnp
@@ -145,10 +145,28 @@ def test_static_is_hashable_and_ignores_traced_numbers():
     c = a.replace(warmup_proposals=21)  # a static (loop-length) field
     assert a.static != c.static
     assert a.static != a.replace(explorer_hidden=(32,)).static
-    assert a.static.n_proposals == 100
-    # numbers carry the traced part.
+    assert a.static.own.warmup_proposals == 20 and a.static.n_episodes == 2500
+    # numbers carry the traced part: the shared ones, and the method's own (IM-MORL's tau).
     assert a.numbers != b.numbers
-    assert b.numbers.alpha == 0.5 and isinstance(b.numbers.tau, float)
+    assert b.numbers.alpha == 0.5 and isinstance(b.numbers.own.tau, float)
+
+
+def test_a_method_program_depends_on_its_own_fields_only():
+    # coverage_set_size and tlo_preferences are OLS's and TLO's: they do not change IM-MORL's
+    # program nor its results file; they change OLS's (resp. TLO's).
+    im = IMMORLConfig()
+    other = im.replace(coverage_set_size=5, tlo_preferences=5, episodes_per_weight=500, ols_epsilon=0.5)
+    assert im.static == other.static and im.numbers == other.numbers
+    assert "coverage_set_size" not in im.used_fields() and "tau" in im.used_fields()
+    from immorl_jax.experiments.store import config_hash
+
+    assert config_hash("dst", 3, 0, im) == config_hash("dst", 3, 0, other)
+    ols = im.replace(method="ols")
+    assert ols.static != ols.replace(coverage_set_size=5).static
+    assert config_hash("dst", 3, 0, ols) != config_hash("dst", 3, 0, ols.replace(coverage_set_size=5))
+    # ... and IM-MORL's fields do not reach OLS's program.
+    assert ols.static == ols.replace(warmup_proposals=5, explorer_hidden=(8,)).static
+    assert ols.numbers == ols.replace(tau=0.5).numbers
 
 
 def test_static_as_jit_static_argument_compiles_once_per_shape():
@@ -156,7 +174,7 @@ def test_static_as_jit_static_argument_compiles_once_per_shape():
 
     def f(x, static):
         traces.append(static)
-        return x * static.warmup_proposals
+        return x * static.own.warmup_proposals
 
     g = jax.jit(f, static_argnums=(1,))
     a = IMMORLConfig()

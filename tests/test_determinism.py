@@ -20,6 +20,7 @@ import os
 import subprocess
 import sys
 
+import immorl_jax
 import pytest
 
 from immorl_jax.experiments import jobs, reproduce, store
@@ -99,7 +100,7 @@ ROUNDING_ONLY = ("train.prediction", "train.error", "train.intrinsic_reward", "t
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", C.METHODS)
+@pytest.mark.parametrize("method", immorl_jax.methods.names())
 def test_two_devices_and_a_sweep_change_no_number(method):
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     spec = {"method": method, "small": SMALL}

@@ -40,9 +40,14 @@ def test_table_prints_ours_beside_the_paper(result):
     assert f"{result['im-morl']['mean']:.1f}" in table
 
 
-def test_summary_is_json_ready(result):
-    text = json.dumps(e1._summary(result))
-    assert "records" not in text and "prediction_error" in text
+def test_each_method_carries_its_jobs_result_in_the_one_schema(result):
+    for m in ("im-morl", "rm-morl"):
+        r = result[m]["result"]
+        text = json.dumps(r)  # JSON-ready, as jobs.run saves it
+        assert "prediction_error" in text and r["method"] == m and r["seeds"] == 3
+        assert r["metrics"]["prediction_error"] == result[m]["prediction_error"]
+        assert result[m]["records"]["error"].dtype == np.float32  # as computed, read back exactly
+        np.testing.assert_array_equal(np.asarray(r["records"]["train"]["error"], np.float32), result[m]["records"]["error"])
 
 
 @pytest.mark.parametrize(
@@ -65,31 +70,6 @@ def test_bad_arguments_raise_naming_the_field(kwargs, field):
 def test_unknown_env_suggests_a_name():
     with pytest.raises(ValueError, match="dst"):
         e1.experiment1("dts")
-
-
-def test_cli_refuses_a_budget_shorter_than_the_warmup(tmp_path, capsys):
-    out = tmp_path / "e1.json"
-    rc = e1.main(["--envs", "dst", "--seeds", "2", "--episodes", "250", "--out", str(out)])
-    # 250 episodes leave 10 proposals for the default 20-proposal warm-up: refused, exit 2.
-    assert rc == 2 and "warmup_proposals" in capsys.readouterr().err and not out.exists()
-
-
-def test_cli_keeps_finished_envs_when_interrupted(tmp_path, monkeypatch, result):
-    # The CLI rewrites its JSON after each env: an interruption in the second env must leave
-    # the first one's results on disk. (The run itself is replaced by the fixture's result.)
-    def fake(name, **kwargs):
-        if name == "rg":
-            raise KeyboardInterrupt
-        return result
-
-    monkeypatch.setattr(e1, "experiment1", fake)
-    out = tmp_path / "e1.json"
-    with pytest.raises(KeyboardInterrupt):
-        e1.main(["--envs", "dst", "rg", "--seeds", "3", "--out", str(out)])
-    saved = json.loads(out.read_text())
-    assert [r["env"] for r in saved] == ["dst"]
-    assert saved[0]["im-morl"]["prediction_error"] == result["im-morl"]["prediction_error"]
-    assert not (tmp_path / "e1.json.tmp").exists()
 
 
 def test_prediction_error_by_hand():

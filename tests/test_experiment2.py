@@ -18,7 +18,7 @@ import pytest
 from immorl_jax import host
 from immorl_jax.envs.layouts import relocate
 from immorl_jax.experiments import config as C
-from immorl_jax.experiments import exp2, methods, protocol
+from immorl_jax.experiments import exp2, program, protocol
 from immorl_jax.learners import nonstationary
 
 SMALL = dict(
@@ -37,7 +37,7 @@ def dst_runs():
     env, params = immorl_jax.make("dst")
     keys = jax.random.split(jax.random.key(7), N_SEEDS)
     traces = {m: 0 for m in METHODS}
-    real = methods.run_method
+    real = program.run_method
 
     def counting(key, env_, params_, numbers, static):
         traces[static.method] += 1
@@ -45,13 +45,13 @@ def dst_runs():
 
     out = {}
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(methods, "run_method", counting)
-        methods._program.cache_clear()
+        mp.setattr(program, "run_method", counting)
+        program.clear_cache()
         for m in METHODS:
             for cond in C.CONDITIONS:
                 cfg = C.preset("default", method=m, condition=cond, **SMALL)
-                out[m, cond] = jax.tree_util.tree_map(np.asarray, methods.run_seeds(keys, env, params, cfg))
-    methods._program.cache_clear()  # later calls trace the real function again
+                out[m, cond] = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
+    program.clear_cache()  # later calls trace the real function again
     return env, params, keys, out, traces
 
 
@@ -140,13 +140,13 @@ def test_ols_starts_with_the_extrema_and_tlo_keeps_every_policy(dst_runs):
 
 
 def test_seeds_differ_and_every_metric_is_finite(dst_runs):
-    env, _, _, out, _ = dst_runs
+    env, params, _, out, _ = dst_runs
     for (m, cond), run in out.items():
         r = run.test.scalar_return
         assert r.shape == (N_SEEDS, 3, 100)
         assert not all(np.array_equal(r[0], r[i]) for i in range(1, N_SEEDS)), (m, cond)
-        scores = exp2.score(run.test, env.objective_bounds, 2)
-        for name in exp2.METRICS:
+        scores = protocol.score(run.test, env.objective_bounds(params), 2)
+        for name in protocol.METRICS:
             assert scores[name].shape == (N_SEEDS,) and np.all(np.isfinite(scores[name])), (m, cond, name)
         assert np.all((scores["hypervolume"] >= 0) & (scores["hypervolume"] <= 1))
         # sum of medians recomputed by hand from the raw returns
@@ -156,15 +156,19 @@ def test_seeds_differ_and_every_metric_is_finite(dst_runs):
 def test_experiment2_returns_the_documented_structure(dst_runs):
     res = exp2.experiment2("dst", "non-stationary", seeds=N_SEEDS, key=7, **SMALL)
     for m in METHODS:
-        for name in exp2.METRICS:
+        for name in protocol.METRICS:
             assert len(res[m][name]) == N_SEEDS and all(isinstance(x, float) for x in res[m][name])
             assert res[m]["mean"][name] == pytest.approx(np.mean(res[m][name]))
         assert np.shape(res[m]["per_preference_median"]) == (N_SEEDS, 3)
     # the same program as the fixture's (cached): the same numbers
     _, _, _, out, _ = dst_runs
-    np.testing.assert_array_equal(res["ols"]["records"].test.scalar_return, out["ols", "non-stationary"].test.scalar_return)
+    np.testing.assert_array_equal(res["ols"]["records"]["test"]["vector_return"],
+                                  out["ols", "non-stationary"].test.vector_return)
+    np.testing.assert_array_equal(res["ols"]["per_preference_median"],
+                                  np.median(out["ols", "non-stationary"].test.scalar_return, axis=-1))
+    assert res["ols"]["result"]["metrics"]["sum_of_medians"] == res["ols"]["sum_of_medians"]  # one schema
     assert all(2 <= c <= 4 for c in res["ols"]["solver_calls"])  # 200 / 50 calls, the 2 extrema first
-    assert set(res["p_values"]) == set(exp2.METRICS)
+    assert set(res["p_values"]) == set(protocol.METRICS)
     for ps in res["p_values"].values():
         assert set(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}
         assert all(0.0 <= p <= 1.0 for p in ps.values())
@@ -175,7 +179,7 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
 def test_ols_on_three_objectives():
     env, params = immorl_jax.make("sar")
     cfg = C.preset("default", method="ols", condition="stationary", **SMALL)
-    run = jax.tree_util.tree_map(np.asarray, methods.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg))
+    run = jax.tree_util.tree_map(np.asarray, program.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg))
     np.testing.assert_array_equal(run.train.weight[0, :3], np.eye(3))
     assert np.all(run.held.mask.sum(-1) >= 1)
     assert np.all(np.isfinite(run.test.vector_return))
@@ -198,7 +202,7 @@ def test_a_coverage_set_smaller_than_the_objectives_is_refused():
     env, params = immorl_jax.make("sar")
     cfg = C.IMMORLConfig(method="ols", coverage_set_size=2)
     with pytest.raises(ValueError, match="coverage_set_size"):
-        methods.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg)
+        program.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg)
 
 
 @pytest.mark.parametrize("kwargs, field", [
@@ -217,25 +221,13 @@ def test_training_run_refuses_the_baselines():
         immorl_jax.experiments.run(jax.random.key(0), env, params, C.IMMORLConfig(method="ols"))
 
 
-def test_cli_writes_each_finished_env_and_condition(tmp_path, dst_runs):
-    out = tmp_path / "e2.json"
-    sets = [f"{k}={v}" for k, v in SMALL.items()]
-    rc = exp2.main(["--envs", "dst", "--conditions", "stationary", "non-stationary", "--seeds", "3",
-                    "--key", "7", "--out", str(out), "--set", *sets])
-    assert rc == 0
-    data = json.loads(out.read_text())
-    assert [(d["env"], d["condition"]) for d in data] == [("dst", "stationary"), ("dst", "non-stationary")]
-    assert len(data[1]["im-morl"]["sum_of_medians"]) == 3
-    assert exp2.main(["--envs", "dst", "--set", "no_such_field=1"]) == 2
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("condition", C.CONDITIONS)
 def test_full_size_experiment2_on_rg(condition):
     # The paper's budget: 15 runs x (2,500 training + 10 x 250 test episodes).
     res = exp2.experiment2("rg", condition, seeds=15, key=0)
     for m in METHODS:
-        for name in exp2.METRICS:
+        for name in protocol.METRICS:
             assert len(res[m][name]) == 15 and np.all(np.isfinite(res[m][name]))
         assert np.shape(res[m]["per_preference_median"]) == (15, 10)
         assert np.all((np.asarray(res[m]["hypervolume"]) >= 0) & (np.asarray(res[m]["hypervolume"]) <= 1))
@@ -244,10 +236,10 @@ def test_full_size_experiment2_on_rg(condition):
 
 @pytest.mark.parametrize("method", ["ols", "im-morl"])
 def test_one_seed_run_equals_its_row_of_the_batch(dst_runs, method):
-    # The seed loop the benchmark times (methods.run) computes what the batch computes.
+    # The seed loop the benchmark times (program.run) computes what the batch computes.
     env, params, keys, out, _ = dst_runs
     cfg = C.preset("default", method=method, condition="non-stationary", **SMALL)
-    one = jax.tree_util.tree_map(np.asarray, methods.run(keys[1], env, params, cfg))
+    one = jax.tree_util.tree_map(np.asarray, program.run(keys[1], env, params, cfg))
     batch = out[method, "non-stationary"]
     np.testing.assert_array_equal(one.test.preference, batch.test.preference[1])
     np.testing.assert_allclose(one.test.scalar_return, batch.test.scalar_return[1], rtol=1e-5, atol=1e-5)

@@ -8,7 +8,7 @@ distribution written in the comment beside it, never from running the code.
 
 import functools
 
-import immorl_jax  # noqa: F401  (first: configures the host devices)
+import immorl_jax  # noqa: F401
 
 import flax.linen as nn
 import jax

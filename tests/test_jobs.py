@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import immorl_jax
-from immorl_jax.experiments import ablations, jobs, methods, reproduce, store, training
+from immorl_jax.experiments import ablations, jobs, program, reproduce, store, training
 from immorl_jax.experiments import config as C
 
 # The budgets of test_experiment2.SMALL, so the in-session compile cache serves both.
@@ -33,7 +33,7 @@ ALPHAS = (0.1, 0.3, 0.5)
 def sweep():
     """A TLO sweep over alpha on DST (3 seeds each), counting how often the program is traced."""
     traces = []
-    real = methods.run_method
+    real = program.run_method
 
     def counting(*args):
         traces.append(args[-1].method)
@@ -42,12 +42,12 @@ def sweep():
     base = C.preset("default", method="tlo", **TINY)
     js = [jobs.Job("dst", base.replace(alpha=a), seeds=3, key=7, label=f"alpha={a}") for a in ALPHAS]
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(methods, "run_method", counting)
-        methods._program.cache_clear()
+        mp.setattr(program, "run_method", counting)
+        program.clear_cache()
         results = jobs.run(js)
         n_traces = len(traces)
         alone = [jobs.run([j])[0] for j in js]
-    methods._program.cache_clear()
+    program.clear_cache()
     return js, results, alone, n_traces
 
 
@@ -73,7 +73,7 @@ def test_table4_runs_are_the_runs_of_experiment1():
     keys = jax.random.split(jax.random.key(7), 3)
     cfg = C.preset("default", method="im-morl", **TINY)
     _, exp1 = training.run_seeds(keys, env, params, cfg)
-    exp2 = methods.run_seeds(keys, env, params, cfg).train
+    exp2 = program.run_seeds(keys, env, params, cfg).train
     for f in dataclasses.fields(exp1):
         np.testing.assert_array_equal(np.asarray(getattr(exp1, f.name)), np.asarray(getattr(exp2, f.name)), err_msg=f.name)
 

@@ -23,7 +23,7 @@ import pytest
 import immorl_jax
 from immorl_jax.experiments import config as C
 from immorl_jax import metrics
-from immorl_jax.experiments import exp2, methods, training
+from immorl_jax.experiments import program, protocol
 from test_experiment2 import N_SEEDS, SMALL
 
 MASTER = 20261213
@@ -63,7 +63,7 @@ def test_a_pipeline_runs_under_debug_nans(method):
     with jax.debug_nans(True):
         for condition in C.CONDITIONS:
             cfg = C.preset("default", method=method, condition=condition, **SMALL)
-            out = jax.tree_util.tree_map(np.asarray, methods.run_seeds(keys, env, params, cfg))
+            out = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
             assert _floats_finite(out) == [], (method, condition)
 
 
@@ -71,14 +71,14 @@ def _check_many_seeds(env_name: str, method: str, n: int = 1000) -> None:
     env, params = immorl_jax.make(env_name)
     cfg = C.preset("quick", method=method)
     keys = jax.random.split(jax.random.key(MASTER), n)
-    out = jax.tree_util.tree_map(np.asarray, methods.run_seeds(keys, env, params, cfg))
+    out = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
     assert _floats_finite(out) == [], (env_name, method)
-    scores = exp2.score(out.test, env.objective_bounds, env.n_objectives)  # raises on a NaN point
+    scores = protocol.score(out.test, env.objective_bounds(params), env.n_objectives)  # raises on a NaN point
     for name in ("sum_of_medians", "hypervolume", "expected_utility"):
         bad = np.flatnonzero(~np.isfinite(scores[name]))
         assert bad.size == 0, f"{env_name} {method} {name}: seeds {bad[:10].tolist()} not finite"
     assert np.all((scores["hypervolume"] >= 0) & (scores["hypervolume"] <= 1))
-    if method in training.TRAINING_METHODS:
+    if immorl_jax.methods.get(method).predicts_rewards:
         err = metrics.prediction_error(out.train.error, out.train.warmup)
         assert np.all(np.isfinite(err)), f"{env_name} {method}: prediction error not finite"
 
@@ -88,14 +88,14 @@ def test_a_thousand_random_seeds_of_a_quick_im_morl_run_are_finite():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", C.METHODS)
+@pytest.mark.parametrize("method", immorl_jax.methods.names())
 @pytest.mark.parametrize("env_name", ["dst", "rg", "sar"])
 def test_a_thousand_random_seeds_of_every_quick_run_are_finite(env_name, method):
     _check_many_seeds(env_name, method)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", C.METHODS)
+@pytest.mark.parametrize("method", immorl_jax.methods.names())
 @pytest.mark.parametrize("env_name", ["rg", "sar"])
 def test_every_pipeline_runs_under_debug_nans_on_every_env(env_name, method):
     env, params = immorl_jax.make(env_name)
@@ -103,5 +103,5 @@ def test_every_pipeline_runs_under_debug_nans_on_every_env(env_name, method):
     with jax.debug_nans(True):
         for condition in C.CONDITIONS:
             cfg = C.preset("quick", method=method, condition=condition)
-            out = jax.tree_util.tree_map(np.asarray, methods.run_seeds(keys, env, params, cfg))
+            out = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
             assert _floats_finite(out) == [], (env_name, method, condition)

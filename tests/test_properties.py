@@ -5,7 +5,7 @@
   grid, never stands on a blocked cell (DST rock as SPEC 2 describes it, typed in
   ``spec_maps``; SAR obstacles) and moves at most one cell a step (RG's attack sends it home);
   (b) every reward is a finite vector with one entry per objective and each episode's return
-  lies inside ``env.objective_bounds``, which ``base.GridEnv`` documents as valid for every
+  lies inside ``env.objective_bounds(params)``, which ``base.GridEnv`` documents as valid for every
   layout; every step costs the time penalty (-1) in DST and SAR; (c) the episode ends by step
   ``max_steps`` and, once ended, stepping is a no-op (state and observation unchanged, reward
   zero, flags kept). Each (env, layout) is one jitted ``lax.scan`` built once per session.
@@ -142,7 +142,7 @@ def _check_env(name, layout, seed, actions):
     # (b) Finite rewards of the right shape; the episode's return inside the bounds.
     assert reward.shape == (N_STEPS, m) and reward.dtype == np.float32
     assert np.all(np.isfinite(reward))
-    lo, hi = (np.asarray(b, np.float64) for b in env.objective_bounds)
+    lo, hi = (np.asarray(b, np.float64) for b in env.objective_bounds(params))
     assert lo.shape == hi.shape == (m,)
     episode_return = reward.astype(np.float64).sum(axis=0)  # one episode: no reset, ends by 100
     assert np.all(lo <= episode_return) and np.all(episode_return <= hi), (episode_return, lo, hi)
@@ -443,7 +443,8 @@ def test_hypervolume_ignores_order_and_never_shrinks_many(data):
 
 
 # Bounds: the three envs' documented ones (as make() builds them) and drawn ones.
-ENV_BOUNDS = [immorl_jax.make(name)[0].objective_bounds for name in ("dst", "rg", "sar")]
+ENV_BOUNDS = [(lambda e, p: tuple(np.asarray(b, np.float64) for b in e.objective_bounds(p)))(*immorl_jax.make(name))
+              for name in ("dst", "rg", "sar")]
 
 
 @st.composite

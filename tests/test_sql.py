@@ -238,12 +238,12 @@ def test_make_rollout_under_vmap_equals_the_per_agent_loop():
 
 
 def test_initial_q_zeros_and_optimistic_by_hand():
-    env, _ = immorl_jax.make("dst")  # objective bounds: time [-100, -1], treasure [0, 124]
+    env, params = immorl_jax.make("dst")  # objective bounds: time [-100, -1], treasure [0, 124]
     w = jnp.array([0.5, 0.5])
     assert float(jnp.abs(sql.initial_q(env, "scalar", w)).max()) == 0.0
-    opt = sql.initial_q(env, "scalar", w, "optimistic")
+    opt = sql.initial_q(env, "scalar", w, "optimistic", params)
     assert opt.shape == (env.n_states, 4)
     np.testing.assert_allclose(opt, 0.5 * -1 + 0.5 * 124)  # w . hi
-    vec = sql.initial_q(env, "vector", w, "optimistic")
+    vec = sql.initial_q(env, "vector", w, "optimistic", params)
     assert vec.shape == (env.n_states, 4, 2)
     np.testing.assert_allclose(vec[3, 2], [-1.0, 124.0])  # hi per objective

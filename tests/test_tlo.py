@@ -96,7 +96,7 @@ def test_tlo_inside_a_vmapped_program_equals_separate_runs(dst):
     env, params = dst
     rollout = sql.make_rollout(env, 30)
     w = jnp.array([[0.5, 0.5], [0.8, 0.2], [0.2, 0.8]])
-    prefs = jax.vmap(tlo.preference, in_axes=(0, None))(w, env.objective_bounds)
+    prefs = jax.vmap(tlo.preference, in_axes=(0, None))(w, env.objective_bounds(params))
     keys = jax.random.split(jax.random.key(5), 3)
     q0 = sql.zero_q(env, "vector")
     hp = sql.as_float32(sql.SQLHyperparams())

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from immorl_jax import experiments, metrics
-from immorl_jax.experiments import training
+from immorl_jax.experiments import program, training
 from immorl_jax.rfpb import bank as rfpb_bank
 
 N_SEEDS = 15  # the paper's run count: vmapped seeds must all differ
@@ -179,7 +179,7 @@ def test_a_sweep_over_a_traced_number_reuses_the_program(dst, im_run):
     cfg, keys, _, rec = im_run
     fn = training.program(env, cfg)
     lead = lambda x: jnp.broadcast_to(x, (N_SEEDS,) + jnp.shape(x))  # noqa: E731
-    numbers = jax.tree_util.tree_map(lead, training._as_numbers(cfg))
+    numbers = jax.tree_util.tree_map(lead, program.traced_numbers(cfg))
     numbers = numbers.replace(epsilon=numbers.epsilon.at[0].set(0.3))
     _, swept = fn(keys, jax.tree_util.tree_map(lead, params), numbers)
     assert fn.compiled._cache_size() == 1

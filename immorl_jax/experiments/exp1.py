@@ -71,12 +71,13 @@ def experiment1(env_name: str, *, seeds: int = 15, key: int = 0, devices="all", 
 
     result = {"env": done[0]["env"], "seeds": seeds, "key": int(key), "config": done[0]["config"]}
     for method, r in zip(names, done):
+        records = jobs.records_arrays(r)
         result[method] = {
             "prediction_error": r["metrics"]["prediction_error"],
             "mean": r["mean"]["prediction_error"],
             "std": r["std"]["prediction_error"],
             "error_curve": r["error_curve"],
-            "records": {f: np.asarray(v) for f, v in r["records"]["train"].items()},
+            "records": records["train"],
             "seconds": r["seconds"]["group"],
             "result": r,
         }

@@ -106,7 +106,7 @@ def experiment2(
         entry["per_preference_median"] = r["per_preference_median"]
         if "solver_calls" in r:
             entry["solver_calls"] = r["solver_calls"]
-        entry["records"] = {part: {f: np.asarray(v) for f, v in fields.items()} for part, fields in r["records"].items()}
+        entry["records"] = jobs.records_arrays(r)
         entry["seconds"] = r["seconds"]["group"]
         entry["result"] = r
         result[method] = entry

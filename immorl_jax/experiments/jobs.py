@@ -76,6 +76,17 @@ def _aslist(x) -> list:
     return x.tolist()
 
 
+def records_arrays(result: dict) -> Dict[str, Dict[str, np.ndarray]]:
+    """A result's ``records`` as numpy arrays, floats as the float32 they were computed in
+    (their stored shortest decimals read back exactly): ``{"train" | "test" | "held": {field:
+    array}}``."""
+    def array(v):
+        a = np.asarray(v)
+        return a.astype(np.float32) if a.dtype.kind == "f" else a
+
+    return {part: {f: array(v) for f, v in fields.items()} for part, fields in result["records"].items()}
+
+
 def _tolists(tree) -> Dict[str, list]:
     return {f.name: _aslist(getattr(tree, f.name)) for f in dataclasses.fields(tree)}
 
