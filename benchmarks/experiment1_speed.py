@@ -40,7 +40,9 @@ import numpy as np
 
 from immorl_jax import envs
 from immorl_jax.experiments import IMMORLConfig, training
-from immorl_jax.experiments.training import TRAINING_METHODS as METHODS
+from immorl_jax.experiments.exp1 import predicting_methods
+
+METHODS = predicting_methods()  # IM-MORL and RM-MORL
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402

@@ -5,10 +5,10 @@ The workload is Experiment 2 (paper 5.1.2, SPEC 7): for each env, condition and 
 TLO, IM-MORL), ``--seeds`` runs of 2,500 training and 2,500 test episodes with the default
 ``IMMORLConfig``. Two ways to run it, measured side by side in one process:
 
-- ``vmapped``: ``methods.run_seeds``, every seed in one ``jit(vmap(run_method))`` program
+- ``vmapped``: ``program.run_seeds``, every seed in one ``jit(vmap(run_method))`` program
   sharded over the local devices; the two conditions of one (env, method) share it (the
   condition is traced), so the grid compiles 9 programs;
-- ``loop``: the same per-seed function ``methods.run`` (one ``jit``, no ``vmap``) called seed
+- ``loop``: the same per-seed function ``program.run`` (one ``jit``, no ``vmap``) called seed
   after seed in a Python loop.
 
 Per (env, method): a cold stationary call (compilation included; compile time measured apart
@@ -42,7 +42,8 @@ from pathlib import Path
 import jax
 
 from immorl_jax import envs
-from immorl_jax.experiments import methods, preset
+from immorl_jax import methods as registry
+from immorl_jax.experiments import preset, program
 from immorl_jax.experiments.exp2 import METHODS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -66,8 +67,8 @@ def measure(env_name: str, method: str, args) -> dict:
         return jax.random.split(jax.random.key(1000 + i), n)
 
     with CompileTimer() as ct:
-        cold = _timed(lambda: methods.run_seeds(keys(0), env, params, cfgs["stationary"]))
-    warm = {c: _timed(lambda c=c: methods.run_seeds(keys(1), env, params, cfgs[c])) for c in CONDITIONS}
+        cold = _timed(lambda: program.run_seeds(keys(0), env, params, cfgs["stationary"]))
+    warm = {c: _timed(lambda c=c: program.run_seeds(keys(1), env, params, cfgs[c])) for c in CONDITIONS}
     rec = {
         "env": env_name, "method": method, "seeds": args.seeds, "devices": len(jax.local_devices()),
         "compile_s": ct.seconds, "cold_s": cold,
@@ -80,10 +81,10 @@ def measure(env_name: str, method: str, args) -> dict:
         k = args.loop_seeds
 
         def loop(c):
-            return [methods.run(kk, env, params, cfgs[c]) for kk in keys(2, k)]
+            return [program.run(kk, env, params, cfgs[c]) for kk in keys(2, k)]
 
         with CompileTimer() as ct_loop:
-            _timed(lambda: methods.run(keys(0, 1)[0], env, params, cfgs["stationary"]))
+            _timed(lambda: program.run(keys(0, 1)[0], env, params, cfgs["stationary"]))
         loops = {c: _timed(lambda c=c: loop(c)) * args.seeds / k for c in CONDITIONS}
         rec.update(loop_compile_s=ct_loop.seconds, loop_s=sum(loops.values()), loop_seeds=k,
                    **{f"loop_{c}_s": loops[c] for c in CONDITIONS})
@@ -108,8 +109,8 @@ def main(argv=None) -> int:
     for name in args.envs.split(","):
         envs.make(name)  # an unknown name fails before any work
     for m in args.methods.split(","):
-        if m not in methods.training.TRAINING_METHODS + ("ols", "tlo"):
-            p.error(f"--methods: {m!r} is not one of ols, tlo, im-morl, rm-morl")
+        if m not in registry.names():
+            p.error(f"--methods: {m!r} is not one of {', '.join(registry.names())}")
 
     info = machine_info()
     print(f"# {info['cpu']}, {info['cores']} cores, {info['devices']} XLA devices, jax {info['jax']}")

@@ -5,7 +5,7 @@
 from the stationary IM-MORL / RM-MORL runs, see ``experiments.reproduce``), run as a user runs
 ``immorl-jax reproduce``: ``jobs.run`` from cold in a fresh process, no compile cache. Reported:
 ``total_s`` (wall), ``compile_s`` (inside JAX's trace / lower / compile events) and ``run_s``
-(the rest). Beside it, the same per-seed function (``methods.run``: one ``jit``, no ``vmap``)
+(the rest). Beside it, the same per-seed function (``program.run``: one ``jit``, no ``vmap``)
 called seed after seed in a Python loop: ``loop_s`` (warm; ``--loop-seeds k`` times k seeds per
 configuration and scales by seeds / k, flagged ``loop_extrapolated``) and ``loop_compile_s``.
 
@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from immorl_jax import envs
-from immorl_jax.experiments import jobs, methods, preset, reproduce, training
+from immorl_jax.experiments import jobs, preset, program, reproduce, training
 from immorl_jax.learners import sql
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -69,11 +69,11 @@ def paper(args) -> dict:
         for group in jobs.groups(job_list):
             env, params = envs.make(group[0].env)
             with CompileTimer() as c:
-                _timed(lambda: methods.run(jax.random.key(0), env, params, group[0].config))
+                _timed(lambda: program.run(jax.random.key(0), env, params, group[0].config))
             loop_compile += c.seconds
             for j in group:
                 keys = jax.random.split(jax.random.key(j.key), j.seeds)[:k]
-                loop_s += _timed(lambda: [methods.run(kk, env, params, j.config) for kk in keys]) * j.seeds / k
+                loop_s += _timed(lambda: [program.run(kk, env, params, j.config) for kk in keys]) * j.seeds / k
         out.update(loop_s=loop_s, loop_compile_s=loop_compile, loop_seeds=k, speedup=loop_s / out["run_s"],
                    loop_extrapolated=k < args.seeds)
     out["other_processes_cores"] = load.cores()

@@ -123,11 +123,11 @@ def _compile_cache(enabled: bool) -> None:
 
 
 def _print_metrics(result: dict) -> None:
-    from immorl_jax.report.tables import METRIC_NAMES, fmt
+    from immorl_jax.report.tables import fmt, metric_names
 
     print(f"{result['env']} {result['method']} {result['condition']}: {result['seeds']} seeds, "
           f"{result['config']['n_episodes']} training episodes each (key {result['key']})")
-    for m, name in METRIC_NAMES.items():
+    for m, name in metric_names().items():
         if m in result["mean"]:
             per_seed = ", ".join(f"{v:.3g}" for v in result["metrics"][m])
             print(f"  {name:<24} {fmt(result['mean'][m], result['std'][m]):>18}   per seed: {per_seed}")

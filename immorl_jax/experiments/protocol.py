@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Dict, Tuple
 
 import chex
@@ -100,24 +101,40 @@ def test_phase(
     return params, held, records
 
 
-METRICS = ("sum_of_medians", "hypervolume", "expected_utility")
 EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3
+
+
+@dataclasses.dataclass(frozen=True)
+class TestMetric:
+    """A metric of the test phase: ``fn(returns, points, objective_bounds, n_objectives)`` for
+    one run (``returns`` (T, E) scalarized episode returns, ``points`` (T, M) mean vector
+    returns, both float64) gives a float; ``label`` is how tables print it."""
+
+    label: str
+    fn: Callable[[np.ndarray, np.ndarray, Tuple[np.ndarray, np.ndarray], int], float]
+
+
+# The test phase's metrics, in table order: a new one is a function (in ``metrics``) and an
+# entry here. Every result then carries it per seed, with its mean and std.
+TEST_METRICS: Dict[str, TestMetric] = {
+    "sum_of_medians": TestMetric("sum of median rewards", lambda r, p, b, m: float(metrics.sum_of_medians(r))),
+    "hypervolume": TestMetric("hypervolume", lambda r, p, b, m: metrics.hypervolume(p, b)),
+    "expected_utility": TestMetric(
+        "expected utility", lambda r, p, b, m: metrics.expected_utility(p, metrics.simplex_grid(m, EU_DIVISIONS))),
+}
+METRICS = tuple(TEST_METRICS)
 
 
 def score(test: TestRecords, objective_bounds, n_objectives: int) -> Dict[str, np.ndarray]:
     """The test phase's metrics per run from ``TestRecords`` (numpy, leading seed axis).
 
-    ``objective_bounds`` is ``env.objective_bounds(params)`` for the run's rewards. Returns
-    ``{"sum_of_medians", "hypervolume", "expected_utility"}`` as (seeds,) arrays and
-    ``"per_preference_median"`` as (seeds, T).
+    ``objective_bounds`` is ``env.objective_bounds(params)`` for the run's rewards. Returns each
+    of ``TEST_METRICS`` as a (seeds,) array and ``"per_preference_median"`` as (seeds, T).
     """
     returns = np.asarray(test.scalar_return, np.float64)
     points = np.asarray(test.vector_return, np.float64)
     bounds = tuple(np.asarray(b, np.float64) for b in objective_bounds)
-    grid = metrics.simplex_grid(n_objectives, EU_DIVISIONS)
-    return {
-        "sum_of_medians": metrics.sum_of_medians(returns),
-        "hypervolume": np.array([metrics.hypervolume(p, bounds) for p in points]),
-        "expected_utility": np.array([metrics.expected_utility(p, grid) for p in points]),
-        "per_preference_median": np.median(returns, axis=-1),
-    }
+    out = {name: np.array([m.fn(r, p, bounds, n_objectives) for r, p in zip(returns, points)])
+           for name, m in TEST_METRICS.items()}
+    out["per_preference_median"] = np.median(returns, axis=-1)
+    return out

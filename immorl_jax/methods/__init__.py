@@ -87,16 +87,31 @@ def _ensure_loaded() -> None:
 
     for builtin in (ols.OLS(), tlo.TLO(), immorl.IMMORL(), immorl.RMMORL(), null.Null()):
         register(builtin)
+    load_entry_points()
+
+
+def load_entry_points() -> Tuple[str, ...]:
+    """Registers the methods of the ``immorl_jax.methods`` entry-point group (done on the first
+    read of the registry; call it again after installing a plugin in a running session).
+
+    A plugin that fails to load, or whose name is taken, is skipped with a ``RuntimeWarning``
+    naming it: a broken outside package must not break the library. Returns the names added.
+    """
+    _ensure_loaded()
     try:
         found = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
     except TypeError:  # Python < 3.10's entry_points() takes no group
         found = importlib.metadata.entry_points().get(ENTRY_POINT_GROUP, ())
+    added = []
     for ep in found:
         try:
-            register(ep.load())
-        except Exception as err:  # a broken plugin must not break the library: say so and go on
+            method = register(ep.load())
+        except Exception as err:  # noqa: BLE001  (any error of a plugin: report it, go on)
             warnings.warn(f"immorl_jax: the method plugin {ep.name!r} ({ep.value}) was not loaded: {err}",
                           RuntimeWarning, stacklevel=2)
+            continue
+        added.append(method.name)
+    return tuple(added)
 
 
 def get(name: str) -> Method:
@@ -129,5 +144,5 @@ def paper_methods() -> Tuple[str, ...]:
     return tuple(m.name for m in all_methods() if m.paper)
 
 
-__all__ = ["DEFAULT", "ENTRY_POINT_GROUP", "Method", "Trained", "all_methods", "get", "names",
+__all__ = ["DEFAULT", "ENTRY_POINT_GROUP", "Method", "Trained", "all_methods", "get", "load_entry_points", "names",
            "paper_methods", "register", "unregister", "with_role"]

@@ -13,7 +13,8 @@ A method is a subclass of ``Method`` in one module, registered by name
   set, nothing);
 - **how it starts a test preference** (``start``) and **what it keeps doing there**
   (``finish``: IM-MORL's bank goes on committing, OLS's set stays frozen);
-- what of its run goes into the results (``summarize``: extra per-seed metrics and fields;
+- what of its run goes into the results (``summarize``: extra per-seed metrics, printed as
+  ``metric_labels`` names them, and extra fields;
   ``held_record``: the arrays of what it holds worth saving);
 - its **label**, **plot colour** and **order** in tables and figures, its **role** in the
   paper's claims, and **the paper's numbers** for it (SPEC 8), if any.
@@ -79,6 +80,7 @@ class Method:
     colour: ClassVar[str] = "tab:gray"  # matplotlib colour of its bars and lines
     role: ClassVar[str] = OTHER  # one of ROLES
     predicts_rewards: ClassVar[bool] = False  # records a reward predictor's error (Table 4)
+    metric_labels: ClassVar[Mapping[str, str]] = {}  # printed names of its own per-seed metrics
     Static: ClassVar[type] = NoStatic
     Numbers: ClassVar[type] = NoNumbers
     # SPEC 8's numbers for this method: {"prediction_error": {env: (mean, std)}, and for

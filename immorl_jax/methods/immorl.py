@@ -268,6 +268,7 @@ class IMMORL(Method):
     colour = "tab:green"
     role = PROPOSED
     predicts_rewards = True
+    metric_labels = {"prediction_error": "prediction error (%)"}
     Static = Static
     Numbers = Numbers
     intrinsic: ClassVar[bool] = True

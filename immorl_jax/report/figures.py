@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from immorl_jax import methods as registry
-from immorl_jax.report.tables import ENV_ORDER, METRIC_NAMES, label, method_order
+from immorl_jax.report.tables import ENV_ORDER, label, method_order, metric_names
 
 
 def colour(name: str) -> str:
@@ -151,13 +151,14 @@ def coverage_sets(runs, condition: str, path: str) -> str:
 
 def ablation_bars(results: Sequence[dict], title: str, path: str) -> str:
     """An ablation's variants: each metric's mean ± std over runs, one panel per metric."""
-    names = [m for m in METRIC_NAMES if all(m in r["metrics"] for r in results)]
+    labels = metric_names()
+    names = [m for m in labels if all(m in r["metrics"] for r in results)]
     fig, axes = _grid(len(names), width=3.6)
     labels = [r["label"].split("=", 1)[-1] for r in results]
     for ax, m in zip(axes, names):
         vals = [np.asarray(r["metrics"][m], float) for r in results]
         ax.bar(labels, [v.mean() for v in vals], yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals], capsize=3)
-        ax.set(title=METRIC_NAMES[m])
+        ax.set(title=labels[m])
         ax.tick_params(axis="x", labelrotation=30)
     fig.suptitle(title)
     return _save(fig, path)

@@ -13,11 +13,20 @@ import numpy as np
 from immorl_jax import methods, metrics
 from immorl_jax.experiments.exp1 import PAPER_TABLE_4
 from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
+from immorl_jax.experiments.protocol import TEST_METRICS
 
 ALPHA = 0.05  # the significance level of every verdict
 ENV_ORDER = ("sar", "dst", "rg")
-METRIC_NAMES = {"sum_of_medians": "sum of median rewards", "hypervolume": "hypervolume",
-                "expected_utility": "expected utility", "prediction_error": "prediction error (%)"}
+
+
+def metric_names() -> Dict[str, str]:
+    """Every metric's printed name, in table order: the test phase's (``protocol.TEST_METRICS``),
+    then the registered methods' own (``Method.metric_labels``)."""
+    names = {name: m.label for name, m in TEST_METRICS.items()}
+    for method in methods.all_methods():
+        names.update({k: v for k, v in method.metric_labels.items() if k not in names})
+    return names
+
 # What the paper claims in each table (section 5.3), in words and as a test on our runs. The
 # methods are named by role (``methods.base.ROLES``): {proposed} is the paper's method,
 # {control} its random-explorer version, {baselines} the baselines it is compared with.
@@ -149,15 +158,16 @@ def paper_tables(runs) -> List[Tuple[int, str, str, str]]:
         if not any(k[2] == condition for k in runs):
             continue
         t, holds = table_exp2(runs, condition, metric)
-        title = f"Table {number}: {METRIC_NAMES[metric]}, {condition} (mean ± std over runs; Experiment 2)"
+        title = f"Table {number}: {metric_names()[metric]}, {condition} (mean ± std over runs; Experiment 2)"
         out.append((number, title, t, _verdict(number, holds)))
     return out
 
 
 def ablation_table(results: Sequence[dict], baseline: int = 0) -> str:
     """One row per variant: each metric's mean ± std and its Welch p against variant ``baseline``."""
-    names = [m for m in METRIC_NAMES if all(m in r["metrics"] for r in results)]
-    head = ["variant"] + [METRIC_NAMES[m] for m in names] + [f"p: {METRIC_NAMES[m]}" for m in names]
+    labels = metric_names()
+    names = [m for m in labels if all(m in r["metrics"] for r in results)]
+    head = ["variant"] + [labels[m] for m in names] + [f"p: {labels[m]}" for m in names]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         cells = [fmt(r["mean"][m], r["std"][m]) for m in names]

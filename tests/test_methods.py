@@ -1,0 +1,274 @@
+"""The method registry (``immorl_jax.methods``): one module and one ``register`` call make a
+method, and every layer above it (config, jobs, the report) picks it up.
+
+- the registry's names, order, lookups and refusals;
+- outside packages' methods through the ``immorl_jax.methods`` entry-point group;
+- a throwaway method defined in this file runs through ``jobs.run`` and appears in the
+  report's tables and figures;
+- the null method trains nothing, starts every test preference from a fresh table, and meets
+  the same layouts as the other methods of its run;
+- a method's program depends on its own fields only (a trace counter);
+- the env's bounds follow a reward changed in params, through every consumer.
+
+Expected values are worked by hand in each test.
+"""
+
+import dataclasses
+import importlib.metadata
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import immorl_jax
+from immorl_jax import methods
+from immorl_jax.experiments import config as C
+from immorl_jax.experiments import jobs, program, store
+from immorl_jax.learners import nonstationary, sql
+from immorl_jax.learners import tlo as tlo_learner
+from immorl_jax.methods.base import OTHER, Method, NoNumbers, Trained
+
+from test_experiment2 import SMALL
+
+# ----------------------------------------------------------------------------- a throwaway method
+
+
+@dataclasses.dataclass(frozen=True)
+class OneWeightStatic:
+    eval_episodes: int  # read only to show a method may take an IMMORLConfig field
+
+
+class OneWeight(Method):
+    """Learns one policy with S-QL at the uniform preference for the whole budget; every test
+    preference starts from it (a method no paper proposes, defined here to test the seams)."""
+
+    name = "one-weight"
+    label = "One-Weight"
+    doc = "S-QL at the uniform preference, reused everywhere"
+    order = 50
+    colour = "tab:purple"
+    role = OTHER
+    Static = OneWeightStatic
+    Numbers = NoNumbers
+
+    def train(self, key, env, clk, params, run, numbers):
+        hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+        w = jnp.full((env.n_objectives,), 1.0 / env.n_objectives, jnp.float32)
+        q0 = sql.initial_q(env, run.q_kind, w, run.q_init, params)
+        params, q, stats, _ = nonstationary.segment(env, clk, key, params, w, q0, hp, 0, run.n_episodes)
+        return Trained(records=stats, held=q, params=params)
+
+    def start(self, env, run, params, held, w):
+        return held, jnp.int32(0)
+
+    def summarize(self, train_records):
+        return {"training_return": np.asarray(train_records.scalar_return).mean(axis=-1)}, {}
+
+
+@pytest.fixture
+def one_weight():
+    methods.register(OneWeight())
+    yield methods.get("one-weight")
+    methods.unregister("one-weight")
+
+
+# ----------------------------------------------------------------------------- the registry
+
+
+def test_the_builtin_methods_in_table_order():
+    assert methods.names()[:5] == ("ols", "tlo", "im-morl", "rm-morl", "null")
+    assert methods.paper_methods() == ("ols", "tlo", "im-morl", "rm-morl")  # SPEC 8 has numbers for these
+    assert [m.name for m in methods.with_role("baseline")] == ["ols", "tlo"]
+    assert methods.get("im-morl").label == "IM-MORL" and methods.get("im-morl").predicts_rewards
+    assert C.IMMORLConfig().method == methods.DEFAULT == "im-morl"
+
+
+def test_an_unknown_name_is_refused_with_the_closest():
+    with pytest.raises(ValueError, match=r"method='ol' is not known.*'ols'"):
+        methods.get("ol")
+    with pytest.raises(ValueError, match="null"):  # the allowed list names every method
+        C.preset("default", method="moead")
+
+
+def test_bad_registrations_are_refused():
+    with pytest.raises(ValueError, match="already registered"):
+        methods.register(type("Again", (OneWeight,), {"name": "ols"})())
+    with pytest.raises(ValueError, match="instance of immorl_jax.methods.base.Method"):
+        methods.register(object())
+
+    @dataclasses.dataclass(frozen=True)
+    class Bogus:
+        no_such_field: int = 1
+
+    with pytest.raises(ValueError, match="no_such_field"):
+        methods.register(type("B", (OneWeight,), {"name": "bogus", "Static": Bogus})())
+
+    @dataclasses.dataclass(frozen=True)
+    class Shared:
+        alpha: float = 0.1
+
+    with pytest.raises(ValueError, match="shared config fields"):
+        methods.register(type("S", (OneWeight,), {"name": "shared", "Static": Shared})())
+    assert "bogus" not in methods.names() and "shared" not in methods.names()
+
+
+THROWAWAY = OneWeight()  # what the fake entry point below loads
+
+
+def test_outside_packages_register_through_the_entry_point_group(monkeypatch):
+    ep = importlib.metadata.EntryPoint(name="one-weight", value="test_methods:THROWAWAY",
+                                       group=methods.ENTRY_POINT_GROUP)
+    broken = importlib.metadata.EntryPoint(name="broken", value="no_such_module_here:X",
+                                           group=methods.ENTRY_POINT_GROUP)
+    asked = []
+
+    def entry_points(**kw):
+        asked.append(kw.get("group"))
+        return [ep, broken]
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", entry_points)
+    try:
+        with pytest.warns(RuntimeWarning, match="'broken'.*not loaded"):
+            methods.load_entry_points()
+        assert asked == [methods.ENTRY_POINT_GROUP]
+        assert methods.get("one-weight") is THROWAWAY
+        assert methods.names()[-1] == "one-weight"  # order 50: after the built-ins
+    finally:
+        methods.unregister("one-weight")
+
+
+# ----------------------------------------------------------------------------- a new method end to end
+
+
+def test_a_throwaway_method_runs_through_jobs_and_reaches_the_report(one_weight, tmp_path):
+    from immorl_jax import report
+    from immorl_jax.report import figures
+
+    base = C.preset("default", **SMALL)
+    job_list = [jobs.Job("dst", base.replace(method=m, condition=c), seeds=3, key=7)
+                for m in ("one-weight", "tlo") for c in C.CONDITIONS]
+    out = str(tmp_path)
+    store.record_study(out, "paper", job_list, {})
+    results = jobs.run(job_list, out, devices=1)
+    mine = results[0]
+    assert mine["method"] == "one-weight" and len(mine["metrics"]["training_return"]) == 3
+    assert mine["records"]["test"]["source"] == [[0, 0, 0]] * 3  # every test preference from its one policy
+    # Its training records are S-QL's: 200 episodes of the uniform preference.
+    assert np.shape(mine["records"]["train"]["scalar_return"]) == (3, 200)
+    np.testing.assert_allclose(mine["metrics"]["training_return"],
+                               np.mean(mine["records"]["train"]["scalar_return"], axis=1), rtol=1e-6)
+    assert set(os.listdir(store.runs_dir(out))) >= {f"dst-one-weight-stationary-{job_list[0].hash}.json"}
+
+    drawn = {}
+    real_save = figures._save
+
+    def keep(fig, path):
+        drawn[os.path.basename(path)] = [t.get_text() for ax in fig.axes for t in ax.get_xticklabels()] + [
+            t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+        return real_save(fig, path)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(figures, "_save", keep)
+        text = open(report.render(out)).read()
+    for table in ("Table 5", "Table 6", "Table 7", "Table 8"):
+        block = text.split(table, 1)[1].split("###", 1)[0]
+        assert "One-Weight (ours)" in block and "TLO (ours)" in block, table
+    assert "One-Weight" in drawn["fig12_hypervolume_stationary.png"]  # a bar of its own
+    assert "One-Weight" in drawn["fig11_per_preference_medians_stationary.png"]  # in the legend
+
+
+# ----------------------------------------------------------------------------- null
+
+
+def test_null_trains_nothing_and_meets_the_same_layouts():
+    env, params = immorl_jax.make("dst")
+    keys = jax.random.split(jax.random.key(7), 3)
+    cfg = C.preset("default", condition="non-stationary", **SMALL)
+    null = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg.replace(method="null"), devices=1))
+    tlo = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg.replace(method="tlo"), devices=1))
+    assert np.all(null.test.source == -1)  # a fresh table at every test preference
+    # Training is 200 episodes: one move point (before episode 100), 3 of DST's 10 treasures.
+    assert null.train.moved.shape == (3, 1) and np.all(null.train.moved == 3)
+    # The test phase meets the layouts TLO met (same moves, same preferences): the moves
+    # before its 3 preferences (episodes 200, 300, 400) move the same count, and the greedy
+    # layouts are one stream of the run's key, so its preferences equal TLO's.
+    np.testing.assert_array_equal(null.test.moved, tlo.test.moved)
+    np.testing.assert_array_equal(null.test.preference, tlo.test.preference)
+
+
+def test_advance_makes_the_moves_segment_makes():
+    env, params = immorl_jax.make("dst")
+    clk = nonstationary.clock(jax.random.key(3), 1.0, C.preset("default").static)
+    w = jnp.array([0.5, 0.5])
+    hp = sql.SQLHyperparams()
+    with immorl_jax.host.rng_mode():
+        by_segment = jax.jit(lambda p: nonstationary.segment(env, clk, jax.random.key(0), p, w, sql.zero_q(env), hp, 0, 300)[0])(params)
+        by_advance, moved = jax.jit(lambda p: nonstationary.advance(env, clk, p, 0, 300))(params)
+    np.testing.assert_array_equal(by_advance.obj_pos, by_segment.obj_pos)
+    assert moved.tolist() == [3, 3]  # before episodes 100 and 200; 300 is past the stretch
+    assert not np.array_equal(by_advance.obj_pos, params.obj_pos)
+
+
+# ----------------------------------------------------------------------------- programs
+
+
+def test_another_methods_field_does_not_retrace_a_method():
+    env, params = immorl_jax.make("dst")
+    keys = jax.random.split(jax.random.key(7), 3)
+    traced = []
+    real = program.run_method
+
+    def counting(key, env_, params_, numbers, static):
+        traced.append(static.method)
+        return real(key, env_, params_, numbers, static)
+
+    cfg = C.preset("default", method="null", **SMALL)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(program, "run_method", counting)
+        program.clear_cache()
+        a = program.run_seeds(keys, env, params, cfg, devices=1)
+        # OLS's and IM-MORL's fields: the null program is not traced again, the numbers are equal
+        b = program.run_seeds(keys, env, params, cfg.replace(coverage_set_size=5, warmup_proposals=3, tau=0.5), devices=1)
+        assert traced == ["null"]
+        cfg_ols = cfg.replace(method="ols")
+        program.run_seeds(keys, env, params, cfg_ols, devices=1)
+        program.run_seeds(keys, env, params, cfg_ols.replace(coverage_set_size=5), devices=1)  # its own field
+        assert traced == ["null", "ols", "ols"]
+    program.clear_cache()
+    jax.tree_util.tree_map(np.testing.assert_array_equal, a, b)
+
+
+# ----------------------------------------------------------------------------- bounds from params
+
+
+def test_a_changed_reward_moves_every_consumer_of_the_bounds():
+    env, params = immorl_jax.make("sar")
+    changed = params.replace(victim_reward=jnp.float32(10.0), fire_penalty=jnp.float32(-2.0))
+    # By hand: 4 victims x 10 = 40 at best; a fire step at each of min(100, 60) = 60 steps at worst.
+    lo, hi = (np.asarray(b) for b in env.objective_bounds(changed))
+    np.testing.assert_array_equal(lo, [0.0, -120.0, -60.0])
+    np.testing.assert_array_equal(hi, [40.0, 0.0, -1.0])
+    w = jnp.array([0.5, 0.25, 0.25])
+    # The optimistic initial Q: w . hi = 0.5 * 40 + 0 + 0.25 * -1.
+    np.testing.assert_allclose(sql.initial_q(env, "scalar", w, "optimistic", changed)[0, 0], 19.75)
+    # TLO's thresholds lo + w (hi - lo), objectives by weight: victim (0.5), fire, time.
+    pref = tlo_learner.preference(w, env.objective_bounds(changed))
+    np.testing.assert_allclose(pref.thresholds[:2], [0.5 * 40, -120 + 0.25 * 120])
+    # The predictor's targets and the hypervolume's scaling, through a whole IM-MORL run.
+    cfg = C.preset("default", method="im-morl", **SMALL)
+    keys = jax.random.split(jax.random.key(0), 3)
+    run = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, changed, cfg, devices=1))
+    t = run.train
+    w_lo, w_hi = t.preference @ lo, t.preference @ hi
+    np.testing.assert_allclose(t.target, np.clip((t.scalar_return - w_lo) / (w_hi - w_lo), 0, 1), rtol=1e-5, atol=1e-6)
+    job = jobs.Job("sar", cfg, seeds=3, key=0)
+    result = jobs.summarize(job, env, changed, run, 0.0, 1)
+    assert result["objective_bounds"] == [lo.tolist(), hi.tolist()]
+    from immorl_jax import metrics
+
+    want = [metrics.hypervolume(p, (lo, hi)) for p in np.asarray(run.test.vector_return, np.float64)]
+    assert result["metrics"]["hypervolume"] == want
+    canonical = [metrics.hypervolume(p, env.objective_bounds(params)) for p in np.asarray(run.test.vector_return, np.float64)]
+    assert want != canonical  # the scaling did move
