@@ -17,7 +17,8 @@ import numpy as np
 
 PREFERENCE_TOLERANCE = 1e-6
 # How alike a misspelt name and an allowed one must be for a suggestion (difflib's ratio: "dsx"
-# and "dst" score 0.67); below it, a guess ("moead" -> "rm-morl") misleads more than it helps.
+# and "dst" score 0.67); below it, a guess (an unknown method name matched to a known one by a
+# shared suffix) misleads more than it helps.
 SUGGEST_CUTOFF = 0.6
 
 

@@ -2,6 +2,4 @@
 corner weights, the optimistic bound, the loop over S-QL) and TLO (``tlo``: TLO policies at
 uniform preferences), both building a fixed-capacity ``coverage_set.CoverageSet``."""
 
-from immorl_jax.baselines import coverage_set, ols, tlo
-
-__all__ = ["coverage_set", "ols", "tlo"]
+from immorl_jax.baselines import coverage_set, ols, tlo  # noqa: F401  (the package's modules)

@@ -52,7 +52,7 @@ class GridWorldEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.objective_names = self.env.objective_names
         self._reset_fn, self._step_fn = _compiled(self.env)
-        self._stream = draws.seed_data(0 if seed is None else _check_seed(seed))
+        self._stream = draws.seed_data(0 if seed is None else check_seed(seed))
         self.observation_space = spaces.observation_space(self.env, self.params)
         self.action_space = spaces.action_space()
         self.reward_space = spaces.reward_space(self.env, self.params)
@@ -61,7 +61,7 @@ class GridWorldEnv(gymnasium.Env):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._stream = draws.seed_data(_check_seed(seed))
+            self._stream = draws.seed_data(check_seed(seed))
         super().reset(seed=seed)  # seeds self.np_random (used by nothing here, kept for wrappers)
         self._stream, obs, self._state = self._reset_fn(self._stream, self.params)
         return np.asarray(obs, np.int32), {}
@@ -82,7 +82,8 @@ class GridWorldEnv(gymnasium.Env):
         return fn(self.env, self.params, self._state.pos)
 
 
-def _check_seed(seed) -> int:
+def check_seed(seed) -> int:
+    """A Gymnasium ``reset(seed=...)`` seed as an int in [0, 2**31) (both adapters' rule)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
         raise ValueError(f"seed must be an integer in [0, 2**31), got {seed!r}")
     return int(seed)

@@ -19,7 +19,7 @@ from gymnasium.vector.utils import batch_space
 
 from immorl_jax import envs, validation
 from immorl_jax.interop import draws, spaces
-from immorl_jax.interop.gym_env import _check_seed
+from immorl_jax.interop.gym_env import check_seed
 
 
 class _Packer:
@@ -119,7 +119,7 @@ class GridWorldVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.reward_space = spaces.reward_space(self.env, self.params)
         self.objective_names = self.env.objective_names
-        self._streams = self._seed_streams(0 if seed is None else _check_seed(seed))
+        self._streams = self._seed_streams(0 if seed is None else check_seed(seed))
         self._carry = None  # the copies' streams, states and auto-reset flags, packed, on the device
         self._obs_len = self.single_observation_space.shape[0]
 
@@ -128,7 +128,7 @@ class GridWorldVectorEnv(VectorEnv):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is not None:
-            self._streams = self._seed_streams(_check_seed(seed))
+            self._streams = self._seed_streams(check_seed(seed))
         elif self._carry is not None:
             # continue each copy's stream (the packed carry's first two columns)
             self._streams = jax.lax.bitcast_convert_type(self._carry[:, :2], jnp.uint32)

@@ -2,7 +2,7 @@
 
     from immorl_jax import methods
     methods.names()          # ('ols', 'tlo', 'im-morl', 'rm-morl', 'null'), in table order
-    methods.get("ols")       # the OLS method object (methods.ols.OLS)
+    methods.get(name)        # the method object registered under that name
     methods.register(m)      # add a method: an instance of a methods.base.Method subclass
 
 Every layer above the learners (the config's checks, the CLI's choices, ``jobs.run``,

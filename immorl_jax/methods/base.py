@@ -73,7 +73,7 @@ class Method:
     non-stationary condition's moves happen on the run's one clock.
     """
 
-    name: ClassVar[str] = ""  # the registry key, e.g. "im-morl"
+    name: ClassVar[str] = ""  # the registry key (the CLI's --method value)
     label: ClassVar[str] = ""  # as tables and figures print it, e.g. "IM-MORL"
     doc: ClassVar[str] = ""  # one line for --help and docs
     order: ClassVar[int] = 100  # position in tables and figures (lower first)
