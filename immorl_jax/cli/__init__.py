@@ -27,6 +27,7 @@ from typing import List, Optional
 import immorl_jax
 from immorl_jax import validation
 
+from immorl_jax.cli import cluster
 from immorl_jax.cli import options as opts
 from immorl_jax.cli import sql as sql_command
 
@@ -144,10 +145,13 @@ def _cmd_run(o: opts.RunOptions, overrides: dict):
     job = jobs.Job(o.env, preset(o.preset, **overrides), seeds=o.seeds, key=o.key)
     jobs.check([job])
     devices = _devices(o.devices)
+    if o.cluster:
+        cluster.check(o.cluster)
 
     def action():
         _compile_cache(o.compile_cache)
-        result = jobs.run([job], o.out, devices=devices, progress=not o.quiet)[0]
+        with cluster.executor(o.cluster) as executor:
+            result = jobs.run([job], o.out, devices=devices, progress=not o.quiet, executor=executor)[0]
         _print_metrics(result)
         if o.out:
             print(f"saved: {os.path.join(o.out, 'runs')}")
@@ -161,6 +165,8 @@ def _run_study(o, study: str, job_list, out: str, options: dict):
 
     jobs.check(job_list)
     devices = _devices(o.devices)
+    if o.cluster:
+        cluster.check(o.cluster)
     return lambda: _execute_study(o, study, job_list, out, options, devices)
 
 
@@ -180,7 +186,8 @@ def _execute_study(o, study: str, job_list, out: str, options: dict, devices) ->
         tqdm.write(f"{job.name}: {how}", file=sys.stderr)
 
     try:
-        jobs.run(job_list, out, devices=devices, progress=not o.quiet, on_result=told)
+        with cluster.executor(o.cluster) as executor:
+            jobs.run(job_list, out, devices=devices, progress=not o.quiet, on_result=told, executor=executor)
     except KeyboardInterrupt:
         n = sum(store.find(out, j.hash) is not None for j in job_list)
         print(f"interrupted: {n} of {len(job_list)} configurations are saved in {out}; "

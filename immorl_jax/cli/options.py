@@ -35,6 +35,8 @@ class Common:
     quiet: bool = _opt(False, "no progress bar, only the final summary")
     compile_cache: bool = _opt(True, "keep compiled programs in ~/.cache/immorl_jax/xla (or $IMMORL_JAX_CACHE_DIR), "
                                      "so a second run skips XLA compilation")
+    cluster: Optional[str] = _opt(None, "run the tasks on Dask workers: local:N (N worker processes here) or a "
+                                        "scheduler address tcp://HOST:PORT (needs the 'cluster' extra)")
 
 
 @dataclasses.dataclass(frozen=True)

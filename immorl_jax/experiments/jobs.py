@@ -21,10 +21,11 @@ and a job whose result already exists there (same ``store.config_hash``) is load
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import time
-from typing import Callable, Dict, List, Optional, Sequence, Union
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import jax
 import jax.numpy as jnp
@@ -143,14 +144,6 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     return json.loads(json.dumps(result))
 
 
-def _stack_numbers(group: Sequence[Job]):
-    rows = [
-        jax.tree_util.tree_map(lambda x, n=j.seeds: jnp.broadcast_to(x, (n,)), program.traced_numbers(j.config))
-        for j in group
-    ]
-    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *rows)
-
-
 def check(jobs: Sequence[Job]) -> None:
     """The checks a job's run makes before compiling (errors name the field), for every job."""
     for j in jobs:
@@ -158,27 +151,119 @@ def check(jobs: Sequence[Job]) -> None:
         program.check(env, j.config)
 
 
+@dataclasses.dataclass(frozen=True)
+class Part:
+    """Seeds ``first .. stop - 1`` of a job (its keys ``split(key(key), seeds)[first:stop]``)."""
+
+    config: IMMORLConfig
+    key: int
+    seeds: int
+    first: int
+    stop: int
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """The unit of work: rows of jobs that share one compiled program, run as one call.
+
+    Picklable, so an executor can run it in another process or on another host
+    (``run_task``); it returns numbers only, and the caller writes the results.
+    """
+
+    env: str
+    parts: Tuple[Part, ...]
+    devices: Union[str, int] = "all"
+    cache_dir: Optional[str] = None  # a compile-cache folder the worker shares, if any
+
+    @property
+    def rows(self) -> int:
+        return sum(p.stop - p.first for p in self.parts)
+
+
+def run_task(task: Task):
+    """Runs ``task``'s rows through their compiled program; ``(MethodRun as numpy, seconds)``.
+
+    In a worker process it first makes the host's devices and the shared compile cache
+    explicit, as the CLI does in its own process.
+    """
+    import warnings
+
+    import immorl_jax
+
+    with warnings.catch_warnings():  # a worker that ran a task before has started JAX already
+        warnings.simplefilter("ignore", RuntimeWarning)
+        immorl_jax.use_host_devices()
+    if task.cache_dir and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", task.cache_dir)
+    first = task.parts[0].config
+    env, params = envs.make(task.env, layout=first.layout)
+    keys = jnp.concatenate([jax.random.split(jax.random.key(int(p.key)), p.seeds)[p.first:p.stop] for p in task.parts])
+    n = keys.shape[0]
+    params_b = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
+    numbers = jax.tree_util.tree_map(
+        lambda *xs: jnp.concatenate(xs),
+        *[jax.tree_util.tree_map(lambda x, k=p.stop - p.first: jnp.broadcast_to(x, (k,)), program.traced_numbers(p.config))
+          for p in task.parts],
+    )
+    fn = program.program(env, first, task.devices)
+    start = time.perf_counter()
+    out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, numbers))
+    return out, time.perf_counter() - start
+
+
+def tasks(group: Sequence[Job], devices: Union[str, int] = "all", rows: Optional[int] = None,
+          cache_dir: Optional[str] = None) -> List[Task]:
+    """``group`` (jobs of one program) as tasks of at most ``rows`` rows each (None: one task);
+    a job's seeds may be split between tasks, and join back exactly (rows are independent)."""
+    if rows is not None:
+        validation.check_positive_int("task_rows", rows)
+    out, current, size = [], [], 0
+    for j in group:
+        first = 0
+        while first < j.seeds:
+            stop = j.seeds if rows is None else min(j.seeds, first + rows - size)
+            current.append(Part(j.config, int(j.key), j.seeds, first, stop))
+            size += stop - first
+            first = stop
+            if rows is not None and size == rows:
+                out.append(Task(group[0].env, tuple(current), devices, cache_dir))
+                current, size = [], 0
+    if current:
+        out.append(Task(group[0].env, tuple(current), devices, cache_dir))
+    return out
+
+
+def _results(group: Sequence[Job], done: Sequence[Tuple[Task, object, float]]) -> List[dict]:
+    """The group's results from its finished tasks (each ``(task, MethodRun, seconds)``): each
+    job's rows joined back in seed order, then ``summarize``d; its ``seconds`` is the wall time
+    of the calls its rows ran in."""
+    env, params = envs.make(group[0].env, layout=group[0].config.layout)
+    pieces: Dict[str, list] = {}
+    for i, (task, out, seconds) in enumerate(done):
+        row = 0
+        for p in task.parts:
+            k = p.stop - p.first
+            rows = jax.tree_util.tree_map(lambda x, a=row, b=row + k: x[a:b], out)
+            pieces.setdefault(store.config_hash(task.env, p.seeds, p.key, p.config), []).append((p.first, i, rows, seconds))
+            row += k
+    results = []
+    for j in group:
+        mine = sorted(pieces[j.hash], key=lambda piece: piece[0])
+        rows = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *[piece[2] for piece in mine])
+        seconds = sum({i: sec for _, i, _, sec in mine}.values())
+        results.append(summarize(j, env, params, rows, seconds, len(group)))
+    return results
+
+
 def run_group(group: Sequence[Job], devices: Union[str, int] = "all") -> List[dict]:
     """Runs jobs that share a program (equal ``program_key``) through one compiled program."""
     first = group[0]
     if any(j.program_key() != first.program_key() for j in group):
         raise ValueError("run_group: the jobs must share env, layout, seeds and static config")
-    env, params = envs.make(first.env, layout=first.config.layout)
-    for j in group:
-        program.check(env, j.config)
-    keys = jnp.concatenate([jax.random.split(jax.random.key(int(j.key)), j.seeds) for j in group])
-    n = keys.shape[0]
-    params_b = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
-    fn = program.program(env, first.config, devices)
-    start = time.perf_counter()
-    out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, _stack_numbers(group)))
-    seconds = time.perf_counter() - start
-    results, row = [], 0
-    for j in group:
-        rows = jax.tree_util.tree_map(lambda x, a=row, b=row + j.seeds: x[a:b], out)
-        results.append(summarize(j, env, params, rows, seconds, len(group)))
-        row += j.seeds
-    return results
+    check(group)
+    (task,) = tasks(group, devices)
+    out, seconds = run_task(task)
+    return _results(group, [(task, out, seconds)])
 
 
 def groups(jobs: Sequence[Job]) -> List[List[Job]]:
@@ -196,16 +281,30 @@ def run(
     devices: Union[str, int] = "all",
     progress: bool = False,
     on_result: Optional[Callable[[Job, dict, bool], None]] = None,
+    executor: Optional[concurrent.futures.Executor] = None,
+    task_rows: Optional[int] = None,
 ) -> List[dict]:
     """Runs ``jobs`` (grouped into as few compiled calls as their shapes allow).
 
     Args:
         jobs: the configurations; repeated hashes are run once.
         out_dir: a results folder: finished jobs found there are loaded, new ones are saved
-            there (``store.save``) as soon as their group returns. None: nothing is written.
-        devices: ``"all"`` local devices or a count (results do not depend on it).
+            there (``store.save``) as soon as their rows are in. None: nothing is written.
+        devices: ``"all"`` local devices or a count, in the process that runs a task (results
+            do not depend on it, but IM-MORL's and RM-MORL's float rounding does: README).
         progress: a progress bar over the jobs (on stderr), with elapsed and remaining time.
         on_result: called as ``on_result(job, result, reused)`` for every job, in order done.
+        executor: any ``concurrent.futures.Executor`` (a ``ProcessPoolExecutor`` with the
+            "spawn" start method, Dask's ``Client.get_executor()``, ...) to run the tasks on;
+            None runs them here, one after another. Workers only compute (``run_task``) and
+            return their numbers; this process writes every file, so they need no shared
+            filesystem (the compile-cache folder set here, ``jax_compilation_cache_dir``, is
+            handed to them, and used where they can reach it). A task that raises stops the
+            study with its error, after cancelling the tasks not yet started; every result
+            finished before is saved.
+        task_rows: split a program's rows (seeds x configurations) into tasks of at most this
+            many rows; None: one task per program. Rows are independent, so the split changes
+            no number.
 
     Returns:
         One result dict per job, in the order of ``jobs``.
@@ -213,6 +312,8 @@ def run(
     jobs = list(jobs)
     if not jobs:
         raise ValueError("jobs must not be empty")
+    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
+        raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
     done: Dict[str, dict] = {}
     pending = []
     for j in jobs:
@@ -223,20 +324,54 @@ def run(
                 on_result(j, done[j.hash], True)
         elif j.hash not in {p.hash for p in pending}:
             pending.append(j)
+    check(pending)
+    cache_dir = jax.config.jax_compilation_cache_dir or None
+
+    def finished(group, outs):
+        for j, result in zip(group, _results(group, outs)):
+            if out_dir:
+                store.save(out_dir, result)
+            done[j.hash] = result
+            if on_result:
+                on_result(j, result, False)
+            bar.update(1)
+
     bar = _bar(len(jobs), len(jobs) - len(pending), progress)
     try:
-        for group in groups(pending):
-            bar.set_description(f"{group[0].env} {group[0].config.method} x{len(group)}")
-            for j, result in zip(group, run_group(group, devices)):
-                if out_dir:
-                    store.save(out_dir, result)
-                done[j.hash] = result
-                if on_result:
-                    on_result(j, result, False)
-                bar.update(1)
+        if executor is None:
+            for group in groups(pending):
+                bar.set_description(f"{group[0].env} {group[0].config.method} x{len(group)}")
+                ts = tasks(group, devices, task_rows, cache_dir)
+                finished(group, [(t, *run_task(t)) for t in ts])
+        else:
+            _run_on(executor, groups(pending), devices, task_rows, cache_dir, finished, bar)
     finally:
         bar.close()
     return [done[j.hash] for j in jobs]
+
+
+def _run_on(executor, job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
+    """Every group's tasks submitted at once to ``executor``; a group is finished (summarized,
+    saved) as soon as its last task returns."""
+    owner, left, outs = {}, {}, {}
+    for g, group in enumerate(job_groups):
+        ts = tasks(group, devices, task_rows, cache_dir)
+        left[g], outs[g] = len(ts), []
+        for t in ts:
+            owner[executor.submit(run_task, t)] = (g, t)
+    bar.set_description(f"{len(owner)} tasks on {type(executor).__name__}")
+    try:
+        for future in concurrent.futures.as_completed(owner):
+            g, t = owner[future]
+            out, seconds = future.result()  # a task's error stops the study here
+            outs[g].append((t, out, seconds))
+            left[g] -= 1
+            if not left[g]:
+                finished(job_groups[g], outs.pop(g))
+    except BaseException:
+        for future in owner:
+            future.cancel()
+        raise
 
 
 def _bar(total: int, initial: int, enabled: bool):
