@@ -244,3 +244,73 @@ def test_one_seed_run_equals_its_row_of_the_batch(dst_runs, method):
     np.testing.assert_array_equal(one.test.preference, batch.test.preference[1])
     np.testing.assert_allclose(one.test.scalar_return, batch.test.scalar_return[1], rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(one.test.moved, batch.test.moved[1])
+
+
+# --- the metrics' inputs cross-checked (issue: tests that check the science)
+
+DST_LO, DST_HI = np.array([-100.0, 0.0]), np.array([-1.0, 124.0])  # SPEC 2, by hand
+
+
+def test_scalar_returns_are_w_dot_the_vector_returns(dst_runs):
+    # The sum of medians uses the scalar returns, the hypervolume the mean vector returns: per
+    # test preference, the mean scalar return must be w . (mean vector return).
+    *_, out, _ = dst_runs
+    for (m, cond), run in out.items():
+        mean_scalar = run.test.scalar_return.astype(np.float64).mean(axis=-1)
+        w_dot_v = np.einsum("stm,stm->st", run.test.preference, run.test.vector_return)
+        np.testing.assert_allclose(mean_scalar, w_dot_v, rtol=1e-5, atol=1e-4, err_msg=f"{m} {cond}")
+
+
+def test_hypervolume_and_expected_utility_recomputed_by_hand(dst_runs):
+    import moocore
+
+    env, params, _, out, _ = dst_runs
+    grid = np.array([[i / 10, 1 - i / 10] for i in range(11)])  # simplex_grid(2, 10), by hand
+    for (m, cond), run in out.items():
+        scores = protocol.score(run.test, env.objective_bounds(params), 2)
+        for s, pts in enumerate(run.test.vector_return.astype(np.float64)):
+            scaled = np.clip((pts - DST_LO) / (DST_HI - DST_LO), 0.0, 1.0)
+            keep = np.all(scaled > 0, axis=1)
+            hv = float(moocore.hypervolume(scaled[keep], ref=[0.0, 0.0], maximise=True)) if keep.any() else 0.0
+            assert scores["hypervolume"][s] == pytest.approx(hv, rel=1e-12, abs=1e-15), (m, cond, s)
+            eu = np.mean([max(w @ p for p in pts) for w in grid])
+            assert scores["expected_utility"][s] == pytest.approx(eu, rel=1e-12), (m, cond, s)
+
+
+def test_im_morl_test_phase_bootstraps_replay_algorithm_2(dst_runs):
+    # Replays Algorithm 2 over the test phase from the bank training left (the training alone,
+    # same keys and config) and the test records: a test preference starts from its region's
+    # policy, else the better (by beta) of its two neighbours', else a fresh table; after it the
+    # policy is committed if its region is empty or its beta (mean / population std of its
+    # episode returns, std floored at 1e-6) is higher.
+    from immorl_jax.experiments import training
+    from immorl_jax.rfpb import bank as rfpb_bank
+
+    env, params, keys, out, _ = dst_runs
+    for cond in C.CONDITIONS:
+        cfg = C.preset("default", method="im-morl", condition=cond, **SMALL)
+        state, _ = training.run_seeds(keys, env, params, cfg)
+        rfpb = rfpb_bank.RFPB(2)
+        adj = np.asarray(rfpb.adjacency_array)
+        run = out["im-morl", cond]
+        for s in range(N_SEEDS):
+            occupied = np.asarray(state.bank.occupied[s]).copy()
+            beta = np.asarray(state.bank.beta[s], np.float64).copy()
+            for t in range(SMALL["test_preferences"]):
+                g = int(rfpb.region_of(run.test.preference[s, t]))
+                a0, a1 = (int(x) for x in adj[g])
+                if occupied[g]:
+                    want = g
+                elif occupied[a0] and occupied[a1]:
+                    want = a0 if beta[a0] >= beta[a1] else a1
+                elif occupied[a0] or occupied[a1]:
+                    want = a0 if occupied[a0] else a1
+                else:
+                    want = -1
+                assert run.test.source[s, t] == want, (cond, s, t)
+                r = run.test.scalar_return[s, t].astype(np.float64)
+                b = r.mean() / max(r.std(), 1e-6)
+                if not occupied[g] or b > beta[g]:
+                    occupied[g], beta[g] = True, b
+            np.testing.assert_array_equal(occupied, run.held.occupied[s])
+            np.testing.assert_allclose(beta[occupied], run.held.beta[s][occupied], rtol=1e-4)

@@ -346,11 +346,13 @@ def test_update_soft_targets_and_critic_loss():
 # is maximal (0) exactly where to_simplex(a) = w* = (0.8, 0.2); a constant state, gamma = 0.
 W_STAR = jnp.array([0.8, 0.2])
 BANDIT = ddpg.DDPG(state_dim=1, action_dim=2)
-# ou_sigma 0.1 (Table 3: 0.2): with 0.2 the OU noise's stationary std is 0.38 per action
-# entry and about a third of the seeds saturate the actor's sigmoid at the corner (1, 0);
-# 0.1 leaves the optimum unchanged and the learning measurable with 8 seeds.
+# Table 3's settings (tau 0.001, actor lr 1e-4, critic lr 1e-3, OU theta 0.15 sigma 0.2), with
+# gamma 0 for a one-step bandit. Measured at them (500 steps): 5 of 8 seeds (key 0) and 28 of 32
+# (key 1) end within 0.1 of the optimum. A second test keeps the faster settings the first
+# version of this test used (tau 0.01, actor lr 1e-3, sigma 0.1: 7 of 8, 24 of 32).
+TABLE3_HP = ddpg.DDPGHyperparams(gamma=0.0)
 BANDIT_HP = ddpg.DDPGHyperparams(gamma=0.0, tau=0.01, actor_lr=1e-3, ou_sigma=0.1)
-BANDIT_STEPS, BANDIT_SEEDS = 500, 8
+BANDIT_STEPS, BANDIT_SEEDS = 500, 32
 
 
 def _bandit_reward(a):
@@ -358,22 +360,22 @@ def _bandit_reward(a):
 
 
 @jax.jit
-@jax.vmap
-def _run_bandit(key):
+@functools.partial(jax.vmap, in_axes=(0, None))
+def _run_bandit(key, hp):
     k_init, k_loop = jax.random.split(key)
-    state = ddpg.init(k_init, BANDIT, BANDIT_HP)
+    state = ddpg.init(k_init, BANDIT, hp)
     buf = replay.empty(256, 1, 2)
     s = jnp.ones((1,))
 
     def step(carry, k):
         state, buf = carry
         k_act, k_upd = jax.random.split(k)
-        a, state = ddpg.act(k_act, BANDIT, state, s, BANDIT_HP)
+        a, state = ddpg.act(k_act, BANDIT, state, s, hp)
         r = _bandit_reward(a)
         buf = replay.add(buf, replay.Transition(s, a, r, s))
 
         def update(state, kk):
-            return ddpg.update(BANDIT, state, replay.sample(kk, buf, 32), BANDIT_HP)[0], None
+            return ddpg.update(BANDIT, state, replay.sample(kk, buf, 32), hp)[0], None
 
         state, _ = jax.lax.scan(update, state, jax.random.split(k_upd, 4))
         greedy_r = _bandit_reward(BANDIT.actor.apply(state.actor, s))
@@ -383,11 +385,11 @@ def _run_bandit(key):
     return ddpg.to_simplex(BANDIT.actor.apply(state.actor, s)), rewards, greedy
 
 
-def test_ddpg_learns_simplex_bandit():
-    w, rewards, greedy = (np.asarray(x) for x in _run_bandit(jax.random.split(jax.random.PRNGKey(0), BANDIT_SEEDS)))
+def _check_bandit(hp, min_success: float):
+    w, rewards, greedy = (np.asarray(x) for x in _run_bandit(jax.random.split(jax.random.PRNGKey(1), BANDIT_SEEDS), hp))
     dist = np.linalg.norm(w - np.asarray(W_STAR), axis=1)
     assert np.median(dist) < 0.1  # the analytic optimum (0.8, 0.2)
-    assert np.mean(dist < 0.1) >= 0.5
+    assert np.mean(dist < 0.1) >= min_success
     # The greedy (noise-free) preference's reward rises: at init the actor's sigmoid outputs
     # give a preference near (0.5, 0.5) (reward about -0.18); at the optimum the reward is 0.
     assert greedy[:, -50:].mean() > greedy[:, :50].mean() + 0.05
@@ -395,6 +397,14 @@ def test_ddpg_learns_simplex_bandit():
     # The exploring (noisy) actions' reward, averaged over the seeds, rises too.
     assert rewards[:, -50:].mean() > rewards[:, :50].mean()
     assert np.all(np.abs(w.sum(axis=1) - 1) < 1e-5)
+
+
+def test_ddpg_learns_simplex_bandit_at_table_3_settings():
+    _check_bandit(TABLE3_HP, min_success=0.8)  # measured 28 / 32 = 0.875
+
+
+def test_ddpg_learns_simplex_bandit_faster_settings():
+    _check_bandit(BANDIT_HP, min_success=0.7)  # measured 24 / 32 = 0.75
 
 
 # --- replay buffer ---------------------------------------------------------------------------

@@ -94,11 +94,11 @@ def test_finished_jobs_are_loaded_not_rerun(sweep, tmp_path, monkeypatch):
     for r in results[:2]:
         store.save(str(tmp_path), r)
     ran = []
-    real = jobs.run_group
-    monkeypatch.setattr(jobs, "run_group", lambda group, devices="all": ran.append(group) or real(group, devices))
+    real = jobs.run_task
+    monkeypatch.setattr(jobs, "run_task", lambda task: ran.append(task) or real(task))
     seen = []
     out = jobs.run(js, str(tmp_path), on_result=lambda j, r, reused: seen.append((j.label, reused)))
-    assert [g for grp in ran for g in grp] == [js[2]]  # only the missing one ran
+    assert [(p.config, p.first, p.stop) for t in ran for p in t.parts] == [(js[2].config, 0, js[2].seeds)]  # only the missing one ran
     assert seen == [("alpha=0.1", True), ("alpha=0.3", True), ("alpha=0.5", False)]
     assert out[:2] == results[:2] and out[2]["metrics"] == results[2]["metrics"]
 

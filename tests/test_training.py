@@ -185,3 +185,68 @@ def test_a_sweep_over_a_traced_number_reuses_the_program(dst, im_run):
     assert fn.compiled._cache_size() == 1
     assert not np.array_equal(np.asarray(swept.scalar_return[0]), rec.scalar_return[0])
     np.testing.assert_array_equal(np.asarray(swept.scalar_return[1:]), rec.scalar_return[1:])
+
+
+# --- the explorer end to end, against arithmetic written here (issue: tests that check the science)
+
+DST_LO, DST_HI = np.array([-100.0, 0.0]), np.array([-1.0, 124.0])  # SPEC 2: time [-100, -1], treasure [0, 124]
+N_WARM = 20  # the default config's warm-up proposals
+
+
+def test_targets_are_the_returns_scaled_by_the_preference_bounds(im_run):
+    # SPEC 5: target = clip((R - w . lo) / (w . hi - w . lo), 0, 1), DST's bounds by hand.
+    _, _, _, rec = im_run
+    lo, hi = rec.preference @ DST_LO, rec.preference @ DST_HI
+    want = np.clip((rec.scalar_return.astype(np.float64) - lo) / (hi - lo), 0.0, 1.0)
+    np.testing.assert_allclose(rec.target, want, rtol=1e-5, atol=1e-6)
+    assert 0.05 < np.std(rec.target) and rec.target.min() < 0.5 < rec.target.max()  # spread, not one band
+
+
+def _accuracy(prediction: float, targets: np.ndarray) -> float:
+    # Eq. 11's rho (SPEC 5): 1 - mean relative error of the region's prediction on its samples.
+    return 1.0 - float(np.mean(np.abs(prediction - targets) / np.maximum(np.abs(targets), 1e-6)))
+
+
+def test_intrinsic_rewards_follow_eq_11_from_the_records(im_run):
+    # The predictor sees only the one-hot region, so its output for region g is one number: the
+    # recorded prediction at proposal p (made before training on p's sample) is rho's "before";
+    # when proposal p + 1 explores the same region, its recorded prediction is the output after
+    # training on p's sample, rho's "after". Eq. 11 on the region's earlier samples:
+    #   r_int[p] = rho(pred[p + 1]) - rho(pred[p]).
+    _, _, _, rec = im_run
+    checked, biggest = 0, 0.0
+    for s in range(N_SEEDS):
+        for p in range(N_WARM, rec.region.shape[1] - 1):
+            g = rec.region[s, p]
+            earlier = rec.target[s, :p][rec.region[s, :p] == g]
+            if rec.region[s, p + 1] != g or earlier.size == 0:
+                continue
+            want = _accuracy(rec.prediction[s, p + 1], earlier) - _accuracy(rec.prediction[s, p], earlier)
+            np.testing.assert_allclose(rec.intrinsic_reward[s, p], want, atol=2e-5, err_msg=f"seed {s}, proposal {p}")
+            checked += 1
+            biggest = max(biggest, abs(want))
+    assert checked >= 100 and biggest > 1e-3  # enough cases, and rewards that a sign flip would show
+    assert np.all(rec.intrinsic_reward[:, :N_WARM] == 0.0)  # none during the warm-up
+
+
+def test_im_proposals_after_the_warmup_are_not_uniform(im_run):
+    # For 2 objectives the uniform simplex's marginal w_0 is Uniform(0, 1). IM-MORL's warm-up is
+    # uniform; DDPG's proposals after it are not (a Kolmogorov-Smirnov test on 15 x 80 draws).
+    from scipy import stats
+
+    _, _, _, rec = im_run
+    warm, explored = rec.preference[:, :N_WARM, 0].ravel(), rec.preference[:, N_WARM:, 0].ravel()
+    assert stats.kstest(warm, "uniform").pvalue > 0.01
+    assert stats.kstest(explored, "uniform").pvalue < 1e-6
+
+
+def test_rm_proposals_are_uniform_on_the_simplex(rm_run):
+    # RM-MORL's proposals, every one of them, against Uniform(0, 1) (w_0's marginal for M = 2):
+    # the whole distribution, not only its mean (a pile at 0.5 has the right mean).
+    from scipy import stats
+
+    _, _, _, rec = rm_run
+    w0 = rec.preference[..., 0].ravel()
+    assert w0.size == N_SEEDS * 12
+    assert stats.kstest(w0, "uniform").pvalue > 0.01
+    np.testing.assert_allclose(rec.preference.sum(-1), 1.0, rtol=1e-6)
