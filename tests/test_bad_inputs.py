@@ -253,5 +253,6 @@ def test_the_docs_table_is_current():
     if os.environ.get("IMMORL_WRITE_DOCS"):
         with open(DOCS, "w") as f:
             f.write(head + BEGIN + table + END + tail)
-        return
+        with open(DOCS) as f:  # what was written is checked like any other run's docs
+            rest = f.read().split(BEGIN)[1]
     assert rest.split(END)[0] == table, "docs/errors.md is out of date: rerun with IMMORL_WRITE_DOCS=1"

@@ -114,3 +114,25 @@ def test_two_devices_and_a_sweep_change_no_number(method):
     else:
         assert set(out["differ"]) <= set(ROUNDING_ONLY), out["differ"]
         assert max(out["differ"].values(), default=0.0) < 1e-5, out["differ"]
+
+
+@pytest.mark.parametrize("method", ["ols", "im-morl"])
+def test_two_devices_in_the_default_run(method):
+    # The cheap form of the --slow test above, in this process (conftest gives it one device per
+    # core): 3 seeds of one configuration on 2 devices (uneven: 2 + 1 rows) against 1 device.
+    # OLS bit for bit; IM-MORL bit for bit but for the documented float32 rounding fields.
+    import jax
+    import numpy as np
+
+    if jax.local_device_count() < 2:
+        pytest.skip("needs 2 host devices (a machine with 2 cores)")
+    job = jobs.Job("dst", C.preset("default", method=method, **SMALL), seeds=3, key=0)
+    two = jobs.run([job], devices=2)[0]["records"]
+    one = jobs.run([job], devices=1)[0]["records"]
+    for part in one:
+        for field in one[part]:
+            x, y = np.asarray(two[part][field], float), np.asarray(one[part][field], float)
+            if method == "im-morl" and f"{part}.{field}" in ROUNDING_ONLY:
+                np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6, err_msg=f"{part}.{field}")
+            else:
+                np.testing.assert_array_equal(x, y, err_msg=f"{part}.{field}")

@@ -277,7 +277,13 @@ def test_hypervolume_and_expected_utility_recomputed_by_hand(dst_runs):
             assert scores["expected_utility"][s] == pytest.approx(eu, rel=1e-12), (m, cond, s)
 
 
-def test_im_morl_test_phase_bootstraps_replay_algorithm_2(dst_runs):
+# A bank that training leaves sparse (2 proposals) and 10 test preferences, so the test phase
+# meets every branch of Algorithm 2's bootstrap.
+SPARSE = dict(SMALL, n_episodes=50, episodes_per_proposal=25, warmup_proposals=1, test_preferences=10,
+              test_episodes_per_preference=20)
+
+
+def test_im_morl_test_phase_bootstraps_replay_algorithm_2():
     # Replays Algorithm 2 over the test phase from the bank training left (the training alone,
     # same keys and config) and the test records: a test preference starts from its region's
     # policy, else the better (by beta) of its two neighbours', else a fresh table; after it the
@@ -286,31 +292,35 @@ def test_im_morl_test_phase_bootstraps_replay_algorithm_2(dst_runs):
     from immorl_jax.experiments import training
     from immorl_jax.rfpb import bank as rfpb_bank
 
-    env, params, keys, out, _ = dst_runs
+    env, params = immorl_jax.make("dst")
+    keys = jax.random.split(jax.random.key(11), 15)
+    rfpb = rfpb_bank.RFPB(2)
+    adj = np.asarray(rfpb.adjacency_array)
+    branches = {"own": 0, "better neighbour": 0, "one neighbour": 0, "fresh": 0}
     for cond in C.CONDITIONS:
-        cfg = C.preset("default", method="im-morl", condition=cond, **SMALL)
+        cfg = C.preset("default", method="im-morl", condition=cond, **SPARSE)
         state, _ = training.run_seeds(keys, env, params, cfg)
-        rfpb = rfpb_bank.RFPB(2)
-        adj = np.asarray(rfpb.adjacency_array)
-        run = out["im-morl", cond]
-        for s in range(N_SEEDS):
+        run = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
+        for s in range(len(keys)):
             occupied = np.asarray(state.bank.occupied[s]).copy()
             beta = np.asarray(state.bank.beta[s], np.float64).copy()
-            for t in range(SMALL["test_preferences"]):
+            for t in range(SPARSE["test_preferences"]):
                 g = int(rfpb.region_of(run.test.preference[s, t]))
                 a0, a1 = (int(x) for x in adj[g])
                 if occupied[g]:
-                    want = g
+                    want, branch = g, "own"
                 elif occupied[a0] and occupied[a1]:
-                    want = a0 if beta[a0] >= beta[a1] else a1
+                    want, branch = (a0 if beta[a0] >= beta[a1] else a1), "better neighbour"
                 elif occupied[a0] or occupied[a1]:
-                    want = a0 if occupied[a0] else a1
+                    want, branch = (a0 if occupied[a0] else a1), "one neighbour"
                 else:
-                    want = -1
-                assert run.test.source[s, t] == want, (cond, s, t)
+                    want, branch = -1, "fresh"
+                assert run.test.source[s, t] == want, (cond, s, t, branch)
+                branches[branch] += 1
                 r = run.test.scalar_return[s, t].astype(np.float64)
                 b = r.mean() / max(r.std(), 1e-6)
                 if not occupied[g] or b > beta[g]:
                     occupied[g], beta[g] = True, b
             np.testing.assert_array_equal(occupied, run.held.occupied[s])
             np.testing.assert_allclose(beta[occupied], run.held.beta[s][occupied], rtol=1e-4)
+    assert all(n > 0 for n in branches.values()), branches  # every branch met, so each is checked

@@ -51,3 +51,63 @@ def test_the_grid_keeps_its_numbers_bit_for_bit(env, pinned):
         for part in ("train", "test"):
             got = {f: _digest(v) for f, v in r["records"][part].items()}
             assert got == want["records_sha256"][part], (where, part)
+
+
+# --- every env, every method: invariants of the runs (the same programs as above) -------------
+
+# SPEC 2's bounds by hand: (lo, hi) per objective; and the objects that move (25 %, rounded up).
+BOUNDS = {"dst": ([-100.0, 0.0], [-1.0, 124.0]), "rg": ([0.0, -100.0], [2.0, 0.0]),
+          "sar": ([0.0, -300.0, -60.0], [12.0, 0.0, -1.0])}
+MOVED = {"dst": 3, "rg": 1, "sar": 6}  # ceil(0.25 x 10), ceil(0.25 x 4), ceil(0.25 x 24)
+REGIONS = {2: 5, 3: 16}  # SPEC 4: the label tuples the simplex produces
+
+
+@pytest.mark.parametrize("env_name", ["dst", "rg", "sar"])
+def test_every_method_on_every_env_keeps_the_invariants(env_name):
+    import jax
+    import moocore
+    import numpy as np
+
+    import immorl_jax
+    from immorl_jax.experiments import program, protocol
+
+    env, params = immorl_jax.make(env_name)
+    lo, hi = (np.asarray(b) for b in BOUNDS[env_name])
+    m = lo.size
+    keys = jax.random.split(jax.random.key(0), 3)
+    for method in METHODS:
+        for cond in C.CONDITIONS:
+            where = f"{env_name} {method} {cond}"
+            cfg = C.preset("default", method=method, condition=cond, **SMALL)
+            run = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg, devices=1))
+            t = run.test
+            w = t.preference.astype(np.float64)
+            np.testing.assert_allclose(w.sum(-1), 1.0, rtol=1e-6)
+            # Every test episode's scalarized return within [w . lo, w . hi]; each preference's
+            # mean vector return within the bounds; and the mean scalar return is w . that mean.
+            r = t.scalar_return.astype(np.float64)
+            assert np.all(r >= (w @ lo)[..., None] - 1e-3) and np.all(r <= (w @ hi)[..., None] + 1e-3), where
+            assert np.all(t.vector_return >= lo - 1e-3) and np.all(t.vector_return <= hi + 1e-3), where
+            np.testing.assert_allclose(r.mean(-1), np.einsum("stm,stm->st", w, t.vector_return), rtol=1e-5, atol=1e-3,
+                                       err_msg=where)
+            # The hypervolume the results carry is moocore's on the points scaled by hand.
+            scores = protocol.score(t, env.objective_bounds(params), m)
+            for s, pts in enumerate(t.vector_return.astype(np.float64)):
+                scaled = np.clip((pts - lo) / (hi - lo), 0.0, 1.0)
+                keep = np.all(scaled > 0, axis=1)
+                hv = float(moocore.hypervolume(scaled[keep], ref=np.zeros(m), maximise=True)) if keep.any() else 0.0
+                assert scores["hypervolume"][s] == pytest.approx(hv, rel=1e-9, abs=1e-12), where
+            # Where each test preference started: a region of the bank or a filled slot of the
+            # coverage set (or a fresh table, -1).
+            if method in ("im-morl", "rm-morl"):
+                assert np.all((t.source >= -1) & (t.source < REGIONS[m])), where
+                tr = run.train
+                wl, wh = tr.preference @ lo, tr.preference @ hi
+                np.testing.assert_allclose(tr.target, np.clip((tr.scalar_return - wl) / (wh - wl), 0, 1),
+                                           rtol=1e-5, atol=1e-6, err_msg=where)
+            else:
+                filled = np.take_along_axis(run.held.mask, np.maximum(t.source, 0), axis=1)
+                assert np.all((t.source >= 0) & filled), where
+            # The moves: one before each test preference (episodes 200, 300, 400), of 25 % of
+            # the objects, in the non-stationary condition only.
+            assert np.all(t.moved == (MOVED[env_name] if cond == "non-stationary" else 0)), where
