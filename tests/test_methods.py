@@ -54,7 +54,7 @@ class OneWeight(Method):
     Numbers = NoNumbers
 
     def train(self, key, env, clk, params, run, numbers):
-        hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+        hp = numbers.sql
         w = jnp.full((env.n_objectives,), 1.0 / env.n_objectives, jnp.float32)
         q0 = sql.initial_q(env, run.q_kind, w, run.q_init, params)
         params, q, stats, _ = nonstationary.segment(env, clk, key, params, w, q0, hp, 0, run.n_episodes)
@@ -97,6 +97,15 @@ def test_bad_registrations_are_refused():
         methods.register(type("Again", (OneWeight,), {"name": "ols"})())
     with pytest.raises(ValueError, match="instance of immorl_jax.methods.base.Method"):
         methods.register(object())
+
+    class NoStart(Method):  # train without start: an abstract method left out
+        name, label = "no-start", "No-Start"
+
+        def train(self, key, env, clk, params, run, numbers):
+            return None
+
+    with pytest.raises(ValueError, match="NoStart cannot be registered.*start"):
+        methods.register(NoStart)
 
     @dataclasses.dataclass(frozen=True)
     class Bogus:

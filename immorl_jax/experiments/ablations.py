@@ -60,7 +60,7 @@ def _episodes_per_proposal(base: IMMORLConfig, value: int) -> IMMORLConfig:
 ABLATIONS: Dict[str, Ablation] = {
     "robustness": Ablation("robustness", ROBUSTNESS_METRICS, "the region bank's robustness metric (Eq. 4)"),
     # IM-MORL and RM-MORL: the methods with a reward predictor, whose explorers differ.
-    "explorer": Ablation("method", tuple(m.name for m in registry.all_methods() if m.predicts_rewards),
+    "explorer": Ablation("method", registry.predicting(),
                          "the preference explorer: intrinsic (DDPG) or random"),
     "bootstrap": Ablation("bootstrap", (True, False), "RFPB bootstrapping of S-QL on or off (Algorithm 2)"),
     "episodes-per-proposal": Ablation(

@@ -34,7 +34,7 @@ from immorl_jax import validation
 from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
 from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
 from immorl_jax.explorers.predictor import LOSSES
-from immorl_jax.learners.sql import Q_INITS, Q_KINDS
+from immorl_jax.learners.sql import Q_INITS, Q_KINDS, SQLHyperparams
 
 LAYOUTS = ("canonical", "random")
 CONDITIONS = ("stationary", "non-stationary")
@@ -71,6 +71,11 @@ class RunNumbers:
     gamma: Any  # S-QL discount
     nonstationary: Any  # 1.0 for condition="non-stationary", else 0.0: one program serves both
     own: Any  # the method's Numbers (a flax struct)
+
+    @property
+    def sql(self) -> SQLHyperparams:
+        """S-QL's hyperparameters (Algorithm 1): alpha, epsilon, gamma."""
+        return SQLHyperparams(alpha=self.alpha, epsilon=self.epsilon, gamma=self.gamma)
 
 
 # The fields every method shares: those of RunStatic and RunNumbers, the layout (part of the

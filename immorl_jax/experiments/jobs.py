@@ -255,17 +255,6 @@ def _results(group: Sequence[Job], done: Sequence[Tuple[Task, object, float]]) -
     return results
 
 
-def run_group(group: Sequence[Job], devices: Union[str, int] = "all") -> List[dict]:
-    """Runs jobs that share a program (equal ``program_key``) through one compiled program."""
-    first = group[0]
-    if any(j.program_key() != first.program_key() for j in group):
-        raise ValueError("run_group: the jobs must share env, layout, seeds and static config")
-    check(group)
-    (task,) = tasks(group, devices)
-    out, seconds = run_task(task)
-    return _results(group, [(task, out, seconds)])
-
-
 def groups(jobs: Sequence[Job]) -> List[List[Job]]:
     """``jobs`` split into groups that share a program, in first-seen order."""
     out: Dict[object, List[Job]] = {}

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from immorl_jax import host, methods, parallel, validation
-from immorl_jax.envs.base import GridEnv
+from immorl_jax.envs.base import GridEnv, check_inputs
 from immorl_jax.experiments import protocol
 from immorl_jax.experiments.config import IMMORLConfig, RunNumbers, RunStatic
 from immorl_jax.learners import nonstationary, sql
@@ -45,7 +45,7 @@ class MethodRun(NamedTuple):
 def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
     """One seed of ``static.method``: train for ``n_episodes``, then the test phase."""
     method = methods.get(static.method)
-    hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+    hp = numbers.sql
     clk = nonstationary.clock(key, numbers.nonstationary, static)
     trained = method.train(key, env, clk, params, static, numbers)
 
@@ -61,8 +61,6 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
 
 def check_env_config(env: GridEnv, config: IMMORLConfig) -> None:
     """The checks every run makes before compiling: an env from ``make`` and its config agree."""
-    from immorl_jax.envs.base import check_inputs
-
     check_inputs(env)
     if not isinstance(config, IMMORLConfig):
         raise ValueError(f"config must be an IMMORLConfig, got {type(config).__name__}")

@@ -44,7 +44,10 @@ def register(method: Method, *, replace: bool = False) -> Method:
     """
     _ensure_loaded()
     if isinstance(method, type) and issubclass(method, Method):
-        method = method()
+        try:
+            method = method()
+        except TypeError as err:  # an abstract method left out: train or start
+            raise ValueError(f"method class {method.__name__} cannot be registered: {err}") from None
     if not isinstance(method, Method):
         raise ValueError(f"method must be an instance of immorl_jax.methods.base.Method, got {type(method).__name__}")
     if not isinstance(method.name, str) or not method.name or method.name != method.name.strip():
@@ -139,10 +142,15 @@ def with_role(role: str) -> Tuple[Method, ...]:
     return tuple(m for m in all_methods() if m.role == role)
 
 
+def predicting() -> Tuple[str, ...]:
+    """The methods that record a reward predictor's error (Table 4; Figure 10), in order."""
+    return tuple(m.name for m in all_methods() if m.predicts_rewards)
+
+
 def paper_methods() -> Tuple[str, ...]:
     """The methods the paper reports numbers for (SPEC 8), in order: the reproduction's grid."""
     return tuple(m.name for m in all_methods() if m.paper)
 
 
 __all__ = ["DEFAULT", "ENTRY_POINT_GROUP", "Method", "Trained", "all_methods", "get", "load_entry_points", "names",
-           "paper_methods", "register", "unregister", "with_role"]
+           "paper_methods", "predicting", "register", "unregister", "with_role"]

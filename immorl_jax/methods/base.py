@@ -25,11 +25,15 @@ Everything traced (``train``, ``start``, ``finish``) is written for one seed; th
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from typing import Any, ClassVar, Dict, Mapping, Tuple
 
 import chex
+import jax
 from flax import struct
+
+from immorl_jax.envs.layouts import initial_layout
 
 # A method's part in the paper's claims (the report's verdicts are phrased over roles, so a
 # new method takes part by declaring one):
@@ -60,7 +64,17 @@ class Trained:
     params: Any  # the env params (layout) in force when training ends
 
 
-class Method:
+def run_streams(env, key: chex.PRNGKey, params):
+    """``(layout, (k1, k2, k3))``: the run's initial layout and its three other streams.
+
+    Every method splits its run key in four and draws the layout from the first part
+    (``envs.layouts.initial_layout``), so all methods of run i start on the same layout.
+    """
+    k_layout, *rest = jax.random.split(key, 4)
+    return initial_layout(env, k_layout, params), tuple(rest)
+
+
+class Method(abc.ABC):
     """The interface of a method. Subclass it, fill in the class attributes, implement
     ``train`` and ``start`` (and ``finish``, ``summarize``, ``check`` where the method needs
     them), then ``immorl_jax.methods.register(MyMethod())``.
@@ -108,14 +122,14 @@ class Method:
         """Checks that need the env too (e.g. its objective count), made before compiling."""
 
     # ---------------------------------------------------------------- traced, one seed
+    @abc.abstractmethod
     def train(self, key: chex.PRNGKey, env, clk, params, run, numbers) -> Trained:
         """Trains for ``run.n_episodes`` episodes of the run's clock (episodes 0 .. n - 1)."""
-        raise NotImplementedError(f"method {self.name!r} does not implement train")
 
+    @abc.abstractmethod
     def start(self, env, run, params, held, w) -> Tuple[chex.Array, chex.Array]:
         """``(q_init, source)``: the table S-QL starts from at test preference ``w`` and where it
         came from (a bank region, a coverage-set slot; -1 for a fresh table)."""
-        raise NotImplementedError(f"method {self.name!r} does not implement start")
 
     def finish(self, env, run, held, w, q, returns) -> Any:
         """What the method holds after a test preference's episodes (``q``: S-QL's table,

@@ -47,11 +47,10 @@ from flax import struct
 
 from immorl_jax import metrics
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.envs.layouts import initial_layout
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import nonstationary, sql
-from immorl_jax.methods.base import CONTROL, PROPOSED, Method, Trained
+from immorl_jax.methods.base import CONTROL, PROPOSED, Method, Trained, run_streams
 from immorl_jax.rfpb import bank as rfpb_bank
 from immorl_jax.rfpb import membership
 from immorl_jax.rfpb.membership import FuzzySets
@@ -142,16 +141,16 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
     n_props, n_warm = run.n_episodes // static.episodes_per_proposal, static.warmup_proposals
     spec = ddpg.DDPG(n_regions, m, tuple(static.explorer_hidden))
     ddpg_hp = _ddpg_hp(own)
-    sql_hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+    sql_hp = numbers.sql
     n_per = static.episodes_per_proposal
     clk = nonstationary.clock(key, numbers.nonstationary, run)
     im = intrinsic
 
-    k_layout, k_pred, k_ddpg, k_loop = jax.random.split(key, 4)
+    layout, (k_pred, k_ddpg, k_loop) = run_streams(env, key, params)
     q_shape = sql.zero_q(env, run.q_kind).shape
     state = RunState(
         key=k_loop,
-        params=initial_layout(env, k_layout, params),
+        params=layout,
         bank=rfpb_bank.empty_bank(n_regions, q_shape),
         predictor=predictor.init(k_pred, n_regions, own.predictor_lr),
         data=predictor.empty_dataset(n_props),

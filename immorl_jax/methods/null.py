@@ -12,13 +12,11 @@ subclass in one module plus one ``register`` call.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from flax import struct
 
-from immorl_jax.envs.layouts import initial_layout
 from immorl_jax.learners import nonstationary, sql
-from immorl_jax.methods.base import REFERENCE, Method, NoNumbers, NoStatic, Trained
+from immorl_jax.methods.base import REFERENCE, Method, NoNumbers, NoStatic, Trained, run_streams
 
 
 @struct.dataclass
@@ -44,8 +42,8 @@ class Null(Method):
     Numbers = NoNumbers
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
-        k_layout = jax.random.split(key, 4)[0]  # the layout stream every method uses
-        layout, moved = nonstationary.advance(env, clk, initial_layout(env, k_layout, params), 0, run.n_episodes)
+        layout, _ = run_streams(env, key, params)
+        layout, moved = nonstationary.advance(env, clk, layout, 0, run.n_episodes)
         return Trained(records=NullRecords(moved=moved), held=Nothing(), params=layout)
 
     def start(self, env, run, params, held, w):

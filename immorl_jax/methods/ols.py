@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines import ols as ols_algorithm
-from immorl_jax.envs.layouts import initial_layout
 from immorl_jax.learners import sql
-from immorl_jax.methods.base import BASELINE, Method, Trained
+from immorl_jax.methods.base import BASELINE, Method, Trained, run_streams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,14 +35,25 @@ class Numbers:
     ols_epsilon: float  # a policy joins the set if it improves its weight's value by more
 
 
-def coverage_set_start(env, run, params, cs, w, q_kind: str):
-    """The starting policy at test preference ``w`` of a method that holds a coverage set
-    (SPEC 7): the slot with the highest ``w . value``, or a fresh table for an empty set."""
-    q, slot = coverage_set.best(cs, w)
-    return jnp.where(slot >= 0, q, sql.initial_q(env, q_kind, w, run.q_init, params)), slot
+class CoverageSetMethod(Method):
+    """A method that holds a coverage set (OLS, TLO): at each test preference it starts from the
+    set's policy with the highest ``w . value`` (SPEC 7), a fresh table for an empty set, and
+    keeps the set frozen."""
+
+    def table_kind(self, run) -> str:
+        """The kind of the set's tables (``sql.Q_KINDS``)."""
+        return run.q_kind
+
+    def start(self, env, run, params, held, w):
+        q, slot = coverage_set.best(held, w)
+        fresh = sql.initial_q(env, self.table_kind(run), w, run.q_init, params)
+        return jnp.where(slot >= 0, q, fresh), slot
+
+    def held_record(self, held):
+        return {"value": held.value, "weight": held.weight, "mask": held.mask}
 
 
-class OLS(Method):
+class OLS(CoverageSetMethod):
     """Optimistic Linear Support with S-QL as its single-objective solver."""
 
     name = "ols"
@@ -84,25 +93,16 @@ class OLS(Method):
             )
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
-        # The layout from the key's first split, as every method draws it (methods.immorl).
-        k_layout, _, _, k_method = jax.random.split(key, 4)
-        layout = initial_layout(env, k_layout, params)
-        hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+        layout, (_, _, k_method) = run_streams(env, key, params)
         own = run.own
         cs, after, records = ols_algorithm.train(
-            k_method, env, clk, layout, hp, numbers.own.ols_epsilon,
+            k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
             eval_episodes=own.eval_episodes, capacity=own.coverage_set_size, q_kind=run.q_kind,
             q_init=run.q_init, warm_start=own.ols_warm_start,
         )
         return Trained(records=records, held=cs, params=after)
 
-    def start(self, env, run, params, held, w):
-        return coverage_set_start(env, run, params, held, w, run.q_kind)
-
     def summarize(self, train_records):
         # OLS stops when its queue empties: how much of the budget it used
         return {}, {"solver_calls": np.asarray(train_records.active).sum(axis=-1)}
-
-    def held_record(self, held):
-        return {"value": held.value, "weight": held.weight, "mask": held.mask}

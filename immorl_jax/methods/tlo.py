@@ -8,13 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
-
 from immorl_jax.baselines import tlo as tlo_algorithm
-from immorl_jax.envs.layouts import initial_layout
-from immorl_jax.learners import sql
-from immorl_jax.methods.base import BASELINE, Method, NoNumbers, Trained
-from immorl_jax.methods.ols import coverage_set_start
+from immorl_jax.methods.base import BASELINE, NoNumbers, Trained, run_streams
+from immorl_jax.methods.ols import CoverageSetMethod
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,7 +21,7 @@ class Static:
     eval_episodes: int  # greedy TLO rollouts measuring a policy's vector value
 
 
-class TLO(Method):
+class TLO(CoverageSetMethod):
     """Thresholded lexicographic ordering: vector Q-learning at uniform preferences."""
 
     name = "tlo"
@@ -51,18 +47,13 @@ class TLO(Method):
             )
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
-        k_layout, _, _, k_method = jax.random.split(key, 4)  # the layout stream every method uses
-        layout = initial_layout(env, k_layout, params)
-        hp = sql.SQLHyperparams(alpha=numbers.alpha, epsilon=numbers.epsilon, gamma=numbers.gamma)
+        layout, (_, _, k_method) = run_streams(env, key, params)
         cs, after, records = tlo_algorithm.train(
-            k_method, env, clk, layout, hp, n_preferences=run.own.tlo_preferences,
+            k_method, env, clk, layout, numbers.sql, n_preferences=run.own.tlo_preferences,
             episodes=run.n_episodes // run.own.tlo_preferences, eval_episodes=run.own.eval_episodes,
             q_init=run.q_init,
         )
         return Trained(records=records, held=cs, params=after)
 
-    def start(self, env, run, params, held, w):
-        return coverage_set_start(env, run, params, held, w, "vector")  # TLO's tables are vector ones
-
-    def held_record(self, held):
-        return {"value": held.value, "weight": held.weight, "mask": held.mask}
+    def table_kind(self, run) -> str:
+        return "vector"  # TLO's tables are vector ones

@@ -72,7 +72,7 @@ def _grid(n: int, width: float = 4.2, height: float = 3.3):
 
 def prediction_error(runs, path: str) -> str:
     """Figure 10: prediction error per proposal (mean over runs), IM-MORL against RM-MORL."""
-    predicting = [m.name for m in registry.all_methods() if m.predicts_rewards]
+    predicting = registry.predicting()
     envs = [e for e in _envs(runs, "stationary") if any((e, m, "stationary") in runs for m in predicting)]
     fig, axes = _grid(len(envs))
     for ax, env in zip(axes, envs):

@@ -11,7 +11,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from immorl_jax import methods, metrics
-from immorl_jax.experiments.exp1 import PAPER_TABLE_4
+from immorl_jax.experiments.exp1 import PAPER_TABLE_4, predicting_methods
 from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
 from immorl_jax.experiments.protocol import TEST_METRICS
 
@@ -99,7 +99,7 @@ def _verdict(table: int, holds: Dict[str, bool]) -> str:
 def table4(runs) -> Tuple[str, Dict[str, bool]]:
     """Table 4 from the stationary runs of the proposed method and its control (Experiment 1)."""
     holds = {}
-    pair = [m for m in _role("proposed")[:1] + _role("control")[:1] if methods.get(m).predicts_rewards]
+    pair = predicting_methods()
     if len(pair) < 2:
         return "", holds
     a, b = pair
