@@ -16,7 +16,8 @@ Numbers are traced, so a sweep over them ``vmap``s in one compiled program; the 
 traced too (``RunNumbers.nonstationary``): both conditions of an (env, method) share a program.
 
 Presets: ``"default"`` (SPEC's choices), ``"quick"`` (a tenth of every budget) and ``"paper"`` (the paper's literal values where they
-differ and fit a 2,500-episode budget: predictor learning rate 0.09, 100 episodes per proposal).
+differ and fit a 2,500-episode budget: predictor learning rate 0.09, 100 episodes per proposal,
+Eq. 4's robustness on the raw returns).
 The paper's 200-sample warm-up cannot fit its own budget (200 proposals x up to 100 episodes >
 2,500 episodes), so the ``paper`` preset keeps the warm-up at a fifth of its 25 proposals.
 """
@@ -31,7 +32,7 @@ from flax import struct
 
 from immorl_jax import methods as method_registry
 from immorl_jax import validation
-from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
+from immorl_jax.rfpb.bank import RETURN_SCALES, ROBUSTNESS_METRICS
 from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
 from immorl_jax.explorers.predictor import LOSSES
 from immorl_jax.learners.sql import Q_INITS, Q_KINDS, SQLHyperparams
@@ -39,6 +40,7 @@ from immorl_jax.learners.sql import Q_INITS, Q_KINDS, SQLHyperparams
 LAYOUTS = ("canonical", "random")
 CONDITIONS = ("stationary", "non-stationary")
 INTRINSIC_SAMPLES = ("earlier", "all")
+TEST_PREFERENCE_DRAWS = ("fixed", "per-run")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +60,9 @@ class RunStatic:
     relocate_fraction: float  # share of the objects that move (rounded up)
     test_preferences: int  # test preferences per run (paper 5.1.2: 10)
     test_episodes_per_preference: int  # test episodes held at each (paper: 250)
+    test_preference_draw: str  # "fixed": one set for every run (SPEC 7); "per-run": from each run's key
+    test_preference_seed: int  # the key of the fixed set
+    eval_episodes: int  # greedy rollouts measuring a policy's value (zero-shot; OLS's, TLO's set)
     own: Any  # the method's Static (a frozen dataclass)
 
 
@@ -122,15 +127,22 @@ class IMMORLConfig:
     n_episodes: int = 2500
     episodes_per_proposal: int = 25  # S-QL episodes per proposed preference (paper: "max 100")
     warmup_proposals: int = 20  # uniform proposals before the predictor is fitted (paper: 200)
-    layout: str = "canonical"  # "canonical" map for every run, or "random" per run (SPEC 2)
+    # a "random" layout per run (SPEC 2, 7: the paper's runs "differ in the distribution of
+    # objects"), or the "canonical" map for every run
+    layout: str = "random"
     # S-QL (Algorithm 1, SPEC 3)
     alpha: float = 0.1
     epsilon: float = 0.1
     gamma: float = 0.99
     q_kind: str = "scalar"
-    q_init: str = "zeros"  # a fresh table's entries: "zeros" or "optimistic" (sql.initial_q)
+    # a fresh table's entries (sql.initial_q): "optimistic" (SPEC 3: from zeros epsilon-greedy
+    # S-QL never leaves DST's nearest treasure), or "zeros"
+    q_init: str = "optimistic"
     # RFPB (Algorithm 2, Eq. 4)
     robustness: str = "mean/std"
+    # beta on the episode returns "scaled" to [0, 1] by the preference's return bounds (SPEC 4),
+    # or on the "raw" returns (the literal Eq. 4, an ablation)
+    robustness_returns: str = "scaled"
     # S-QL starts from the bank's policy for the proposal's region (Algorithm 2, lines 1-9), or
     # (False, the ablation) always from a fresh table; the bank keeps committing either way
     bootstrap: bool = True
@@ -162,6 +174,11 @@ class IMMORLConfig:
     relocate_fraction: float = 0.25  # share of the objects that move (rounded up)
     test_preferences: int = 10  # uniform test preferences per run, the same for every method
     test_episodes_per_preference: int = 250
+    # one "fixed" set of test preferences for every run and method, drawn once from
+    # test_preference_seed (SPEC 7; the paper's DST spread of +-2.8 needs one set), or drawn
+    # "per-run" from each run's key
+    test_preference_draw: str = "fixed"
+    test_preference_seed: int = 2018
     eval_episodes: int = 10  # greedy rollouts measuring a coverage-set policy's vector value
     # OLS (Roijers et al. 2014; SPEC 6)
     episodes_per_weight: int = 250  # S-QL episodes per popped corner weight
@@ -181,6 +198,9 @@ class IMMORLConfig:
             validation.check_positive_int(name, getattr(self, name))
         for name in ("ols_warm_start", "bootstrap"):
             validation.check_bool(name, getattr(self, name))
+        seed = self.test_preference_seed
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
+            raise ValueError(f"test_preference_seed must be an integer in [0, 2**32), got {seed!r}")
         try:  # a < b < c per set; stored as a tuple of float tuples so the config stays hashable
             object.__setattr__(self, "fuzzy_sets", FuzzySets(self.fuzzy_sets).abc)
         except ValueError as err:
@@ -241,7 +261,8 @@ FIELDS = tuple(f.name for f in dataclasses.fields(IMMORLConfig))
 
 PRESETS: Dict[str, Dict[str, object]] = {
     "default": {},
-    "paper": {"predictor_lr": 0.09, "episodes_per_proposal": 100, "warmup_proposals": 5},
+    "paper": {"predictor_lr": 0.09, "episodes_per_proposal": 100, "warmup_proposals": 5,
+              "robustness_returns": "raw"},
     # A tenth of every budget, for a smoke run of the whole paper (``immorl-jax reproduce
     # --quick``): the run time then all but vanishes beside compilation (~12 s per program).
     "quick": {
@@ -258,6 +279,7 @@ CHOICES: Dict[str, Tuple[str, ...]] = {
     "layout": LAYOUTS, "q_kind": Q_KINDS, "q_init": Q_INITS,
     "robustness": ROBUSTNESS_METRICS, "predictor_loss": LOSSES,
     "intrinsic_samples": INTRINSIC_SAMPLES, "condition": CONDITIONS,
+    "robustness_returns": RETURN_SCALES, "test_preference_draw": TEST_PREFERENCE_DRAWS,
 }
 
 # One line per field: the CLI's help text (``immorl-jax run --help``).
@@ -273,6 +295,7 @@ FIELD_HELP: Dict[str, str] = {
     "q_kind": "Q-table kind: scalar (w . r learned directly) or vector (one value per objective)",
     "q_init": "a fresh Q-table's entries: zeros, or optimistic (the best return the bounds allow)",
     "robustness": "the region bank's robustness metric (Eq. 4: mean/std; ablations mean-std, mean)",
+    "robustness_returns": "beta on returns scaled to [0, 1] by the preference's bounds, or raw (literal Eq. 4)",
     "bootstrap": "start S-QL from the region bank's policy (Algorithm 2), or always from a fresh table",
     "fuzzy_sets": "(a, b, c) corners of the low, medium, high fuzzy sets (Table 1)",
     "predictor_lr": "reward predictor learning rate, in (0, 1] (paper: 0.09)",
@@ -295,7 +318,9 @@ FIELD_HELP: Dict[str, str] = {
     "relocate_fraction": "share of the objects that move, in (0, 1] (rounded up)",
     "test_preferences": "uniform test preferences per run, the same for every method",
     "test_episodes_per_preference": "test episodes held at each test preference",
-    "eval_episodes": "greedy rollouts measuring a coverage-set policy's vector value",
+    "test_preference_draw": "one fixed set of test preferences for every run, or a set per run",
+    "test_preference_seed": "the key the fixed set of test preferences is drawn from",
+    "eval_episodes": "greedy rollouts measuring a policy's value (zero-shot score; OLS's and TLO's sets)",
     "episodes_per_weight": "OLS: S-QL episodes per popped corner weight",
     "coverage_set_size": "OLS: capacity of the coverage set (>= objectives)",
     "ols_epsilon": "OLS: a policy joins the set if it improves its weight's value by more, >= 0",

@@ -52,8 +52,8 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
     def start(held, w, params_now):
         return method.start(env, static, params_now, held, w)
 
-    def finish(held, w, q, returns):
-        return method.finish(env, static, held, w, q, returns)
+    def finish(held, w, q, returns, params_now):
+        return method.finish(env, static, params_now, held, w, q, returns)
 
     _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static)
     return MethodRun(train=trained.records, test=test_rec, held=held)

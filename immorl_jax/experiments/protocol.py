@@ -1,13 +1,23 @@
 """The train/test protocol shared by every method (paper section 5.1.2; SPEC section 7).
 
-- ``test_preferences``: the run's ten uniform test preferences. They and the moves are drawn
-  from streams folded out of the *run's* key, so every method of run i meets the same ten
-  preferences and the same sequence of layouts.
-- ``test_phase``: each test preference held for ``test_episodes_per_preference`` episodes; the
-  method picks its starting policy (``start``), S-QL keeps learning from it, and the method may
-  update what it holds (``finish``: IM-MORL's bank keeps committing; OLS and TLO keep their
-  coverage set frozen). S-QL runs through ``learners.nonstationary.segment``, so the
-  non-stationary condition's moves go on through the test phase.
+- ``test_preferences``: the ten uniform test preferences: by default one fixed set for every
+  run and method, drawn once from ``test_preference_seed`` (SPEC 7: the paper's DST spread of
+  +-2.8 is only possible with one set); with ``test_preference_draw="per-run"`` drawn from a
+  stream of each *run's* key. The moves come from the run's key too, so every method of run i
+  meets the same preferences and the same sequence of layouts.
+- ``test_phase``: at each test preference the method picks its starting policy (``start``),
+  and two measures are taken (SPEC 7):
+
+  * **zero-shot**: the greedy value of that starting policy (``eval_episodes`` rollouts,
+    epsilon 0, no learning) on the layout in force: what the coverage set itself is worth;
+  * **adaptation**: the paper's ``test_episodes_per_preference`` episodes of continued S-QL
+    from it; the method may update what it holds afterwards (``finish``: IM-MORL's bank keeps
+    committing; OLS and TLO keep their coverage set frozen). S-QL runs through
+    ``learners.nonstationary.segment``, so the non-stationary condition's moves go on through
+    the test phase.
+
+  The zero-shot rollouts draw from a stream of their own and do not advance the run's clock,
+  so the adaptation episodes are those of a run without them.
 - ``score``: the test phase's metrics per run (SPEC 7): the sum over the test preferences of
   the median scalarized episode return (Tables 5 and 7), the hypervolume of the mean vector
   returns scaled by the env's objective bounds (moocore; Tables 6 and 8), and the expected
@@ -18,7 +28,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Dict, Tuple
+from typing import Callable, Dict, NamedTuple, Tuple
 
 import chex
 import jax
@@ -36,12 +46,22 @@ from immorl_jax.learners.nonstationary import Clock, segment
 # method of a run sees the same test preferences.
 TEST_PREFS_STREAM = 0x74657374  # "test"
 TEST_LOOP_STREAM = 0x6C6F6F70  # "loop"
+ZERO_SHOT_STREAM = 0x7A65726F  # "zero"
 
 
-def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int) -> chex.Array:
-    """(n, M) uniform test preferences of a run: the same for every method of that run."""
-    keys = jax.random.split(jax.random.fold_in(run_key, TEST_PREFS_STREAM), n)
+def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int, draw: str = "per-run",
+                     seed: int = 0) -> chex.Array:
+    """(n, M) uniform test preferences: with ``draw="fixed"`` the one set drawn from ``seed``
+    (the same for every run), with ``"per-run"`` the set of this run's key (the same for every
+    method of the run)."""
+    base = jax.random.key(seed) if draw == "fixed" else run_key
+    keys = jax.random.split(jax.random.fold_in(base, TEST_PREFS_STREAM), n)
     return jax.vmap(lambda k: uniform_preference(k, n_objectives))(keys)
+
+
+def fixed_test_preferences(n_objectives: int, n: int = 10, seed: int = 2018) -> np.ndarray:
+    """The fixed set of test preferences (``test_preference_draw="fixed"``), as numpy."""
+    return np.asarray(test_preferences(None, n, n_objectives, "fixed", seed))
 
 
 @struct.dataclass
@@ -49,10 +69,13 @@ class TestRecords:
     """The test phase of one run (leading axis: test preferences; seeds in front when batched)."""
 
     preference: chex.Array  # (T, M) the test preferences
-    source: chex.Array  # (T,) int32 the starting policy (bank region or coverage-set slot; -1 zeros)
+    source: chex.Array  # (T,) int32 the starting policy (bank region or coverage-set slot; -1 fresh)
     scalar_return: chex.Array  # (T, E) undiscounted scalarized return of every test episode
     vector_return: chex.Array  # (T, M) mean vector return over the preference's episodes
     moved: chex.Array  # (T,) int32 objects moved during the preference's episodes
+    zero_shot: chex.Array  # (T,) mean undiscounted scalarized return of the start policy's greedy rollouts
+    zero_shot_vector: chex.Array  # (T, M) their mean vector return
+    layout: chex.Array  # (T, n_objects, 2) int32 object cells in force when the preference begins
 
 
 def test_phase(
@@ -72,28 +95,36 @@ def test_phase(
         held: what the method holds (IM-MORL: its region bank; OLS, TLO: the coverage set).
         start: ``start(held, w, params) -> (q_init, source)``, the method's starting policy at
             ``w`` on the layout ``params`` in force.
-        finish: ``finish(held, w, q, returns) -> held`` after the preference's episodes.
+        finish: ``finish(held, w, q, returns, params) -> held`` after the preference's
+            episodes (``params``: the layout in force at their end).
 
     Returns:
         ``(params, held, records)``: the final layout, what the method holds at the end, and
         the ``TestRecords``.
     """
-    prefs = test_preferences(run_key, static.test_preferences, env.n_objectives)
+    prefs = test_preferences(run_key, static.test_preferences, env.n_objectives,
+                             static.test_preference_draw, static.test_preference_seed)
     n_test = static.test_episodes_per_preference
     loop_key = jax.random.fold_in(run_key, TEST_LOOP_STREAM)
+    zero_key = jax.random.fold_in(run_key, ZERO_SHOT_STREAM)
+    greedy = sql.make_rollout(env, static.eval_episodes)
 
     def one(carry, t):
         params, held = carry
         w = prefs[t]
         q0, source = start(held, w, params)
+        layout = params.obj_pos
+        _, zero = greedy(jax.random.fold_in(zero_key, t), params, w, q0, sql.greedy_hyperparams(hp))
         params, q, stats, moved = segment(
             env, clk, jax.random.fold_in(loop_key, t), params, w, q0, hp,
             static.n_episodes + t * n_test, n_test,
         )
-        held = finish(held, w, q, stats.scalar_return)
+        held = finish(held, w, q, stats.scalar_return, params)
         rec = TestRecords(
             preference=w, source=source, scalar_return=stats.scalar_return,
             vector_return=jnp.mean(stats.vector_return, axis=0), moved=moved,
+            zero_shot=jnp.mean(zero.scalar_return), zero_shot_vector=jnp.mean(zero.vector_return, axis=0),
+            layout=layout,
         )
         return (params, held), rec
 
@@ -102,25 +133,44 @@ def test_phase(
 
 
 EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3
+EARLY_EPISODES = 25  # adaptation's early measure: the mean of a preference's first 25 episodes (SPEC 7)
+
+
+class RunTest(NamedTuple):
+    """One run's test phase as a metric reads it (numpy, float64)."""
+
+    returns: np.ndarray  # (T, E) scalarized return of every test episode
+    points: np.ndarray  # (T, M) mean vector return per test preference
+    zero_shot: np.ndarray  # (T,) the start policies' greedy values
+    objective_bounds: Tuple[np.ndarray, np.ndarray]  # env.objective_bounds(params)
+    n_objectives: int
 
 
 @dataclasses.dataclass(frozen=True)
 class TestMetric:
-    """A metric of the test phase: ``fn(returns, points, objective_bounds, n_objectives)`` for
-    one run (``returns`` (T, E) scalarized episode returns, ``points`` (T, M) mean vector
-    returns, both float64) gives a float; ``label`` is how tables print it."""
+    """A metric of the test phase: ``fn(run: RunTest) -> float`` for one run; ``label`` is how
+    tables print it."""
 
     label: str
-    fn: Callable[[np.ndarray, np.ndarray, Tuple[np.ndarray, np.ndarray], int], float]
+    fn: Callable[[RunTest], float]
+
+
+def early_adaptation(returns: np.ndarray) -> np.ndarray:
+    """(T,) the mean scalarized return of each preference's first ``EARLY_EPISODES`` episodes."""
+    return np.mean(returns[..., :EARLY_EPISODES], axis=-1)
 
 
 # The test phase's metrics, in table order: a new one is a function (in ``metrics``) and an
 # entry here. Every result then carries it per seed, with its mean and std.
 TEST_METRICS: Dict[str, TestMetric] = {
-    "sum_of_medians": TestMetric("sum of median rewards", lambda r, p, b, m: float(metrics.sum_of_medians(r))),
-    "hypervolume": TestMetric("hypervolume", lambda r, p, b, m: metrics.hypervolume(p, b)),
+    "sum_of_medians": TestMetric("sum of median rewards", lambda r: float(metrics.sum_of_medians(r.returns))),
+    "hypervolume": TestMetric("hypervolume", lambda r: metrics.hypervolume(r.points, r.objective_bounds)),
     "expected_utility": TestMetric(
-        "expected utility", lambda r, p, b, m: metrics.expected_utility(p, metrics.simplex_grid(m, EU_DIVISIONS))),
+        "expected utility", lambda r: metrics.expected_utility(r.points, metrics.simplex_grid(r.n_objectives, EU_DIVISIONS))),
+    # SPEC 7's two measures of what a method starts each test preference from: the greedy value
+    # of the start policy (zero-shot), and the first 25 episodes of continued learning from it.
+    "zero_shot": TestMetric("zero-shot sum", lambda r: float(np.sum(r.zero_shot))),
+    "early_adaptation": TestMetric("first-25 sum", lambda r: float(np.sum(early_adaptation(r.returns)))),
 }
 METRICS = tuple(TEST_METRICS)
 
@@ -129,12 +179,17 @@ def score(test: TestRecords, objective_bounds, n_objectives: int) -> Dict[str, n
     """The test phase's metrics per run from ``TestRecords`` (numpy, leading seed axis).
 
     ``objective_bounds`` is ``env.objective_bounds(params)`` for the run's rewards. Returns each
-    of ``TEST_METRICS`` as a (seeds,) array and ``"per_preference_median"`` as (seeds, T).
+    of ``TEST_METRICS`` as a (seeds,) array and, per test preference ((seeds, T)),
+    ``"per_preference_median"``, ``"per_preference_early"`` (first 25 episodes' mean) and
+    ``"per_preference_zero_shot"``.
     """
     returns = np.asarray(test.scalar_return, np.float64)
     points = np.asarray(test.vector_return, np.float64)
+    zero = np.asarray(test.zero_shot, np.float64)
     bounds = tuple(np.asarray(b, np.float64) for b in objective_bounds)
-    out = {name: np.array([m.fn(r, p, bounds, n_objectives) for r, p in zip(returns, points)])
-           for name, m in TEST_METRICS.items()}
+    runs = [RunTest(r, p, z, bounds, n_objectives) for r, p, z in zip(returns, points, zero)]
+    out = {name: np.array([m.fn(run) for run in runs]) for name, m in TEST_METRICS.items()}
     out["per_preference_median"] = np.median(returns, axis=-1)
+    out["per_preference_early"] = early_adaptation(returns)
+    out["per_preference_zero_shot"] = zero
     return out

@@ -131,9 +131,10 @@ class Method(abc.ABC):
         """``(q_init, source)``: the table S-QL starts from at test preference ``w`` and where it
         came from (a bank region, a coverage-set slot; -1 for a fresh table)."""
 
-    def finish(self, env, run, held, w, q, returns) -> Any:
-        """What the method holds after a test preference's episodes (``q``: S-QL's table,
-        ``returns``: its scalarized episode returns). By default it keeps what it held."""
+    def finish(self, env, run, params, held, w, q, returns) -> Any:
+        """What the method holds after a test preference's episodes (``params``: the layout in
+        force at their end, ``q``: S-QL's table, ``returns``: its scalarized episode returns).
+        By default it keeps what it held."""
         return held
 
     # ---------------------------------------------------------------- results (numpy)

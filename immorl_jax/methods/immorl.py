@@ -63,6 +63,7 @@ class Static:
     episodes_per_proposal: int  # S-QL episodes per proposed preference
     warmup_proposals: int  # uniform proposals before the predictor is fitted
     robustness: str  # the bank's robustness metric (Eq. 4)
+    robustness_returns: str  # beta on "scaled" or "raw" returns (SPEC 4)
     bootstrap: bool  # RFPB bootstraps S-QL (Algorithm 2), or always a fresh table
     fuzzy_sets: Tuple[Tuple[float, float, float], ...]  # Table 1's (a, b, c) per set
     predictor_loss: str  # "bce" or "mse"
@@ -116,6 +117,7 @@ class ProposalRecords:
     error: chex.Array  # (P,) |prediction - target| / max(|target|, 1e-6) x 100 (SPEC 5)
     intrinsic_reward: chex.Array  # (P,) Eq. 11 (0 during the warm-up)
     beta: chex.Array  # (P,) robustness of the proposal's policy (Eq. 4)
+    replaced: chex.Array  # (P,) bool: its commit displaced a stored policy (Algorithm 2, line 13)
     warmup: chex.Array  # (P,) bool: a warm-up proposal (not counted in the prediction error)
     moved: chex.Array  # (P,) int32 objects moved during the proposal (non-stationary condition)
 
@@ -198,7 +200,8 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
             env, clk, k_sql, state.params, w, q_init, sql_hp, p * n_per, n_per
         )
         ret = jnp.mean(stats.scalar_return)
-        beta = rfpb_bank.robustness(stats.scalar_return, jnp.ones_like(stats.scalar_return, bool), static.robustness)
+        beta = policy_beta(env, static, state.params, w, stats.scalar_return)
+        replaced = rfpb_bank.replaces(bank_cfg, state.bank, w, beta)
         bank = rfpb_bank.commit(bank_cfg, state.bank, w, q, beta)
 
         # 5. the predictor: error before training on the sample, then train
@@ -231,11 +234,23 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
             preference=w, region=g, source=source, scalar_return=ret,
             vector_return=jnp.mean(stats.vector_return, axis=0), target=y, prediction=pred,
             error=100.0 * predictor.relative_error(pred, y), intrinsic_reward=r_int, beta=beta,
-            warmup=warm, moved=moved,
+            replaced=replaced, warmup=warm, moved=moved,
         )
         return new, rec
 
     return jax.lax.scan(proposal, state, jnp.arange(n_props))
+
+
+def policy_beta(env: GridEnv, static: "Static", params, w, returns) -> chex.Array:
+    """The robustness beta (Eq. 4) of a policy from its scalarized episode ``returns`` under
+    ``w``: on the returns scaled to [0, 1] by ``env.scalar_return_bounds(w, params)`` with the
+    std floor ``rfpb.bank.SCALED_STD_FLOOR`` (SPEC 4), or on the raw returns
+    (``robustness_returns="raw"``, the literal Eq. 4)."""
+    mask = jnp.ones_like(returns, bool)
+    if static.robustness_returns == "raw":
+        return rfpb_bank.robustness(returns, mask, static.robustness)
+    scaled = rfpb_bank.scale_returns(returns, env.scalar_return_bounds(w, params))
+    return rfpb_bank.robustness(scaled, mask, static.robustness, rfpb_bank.SCALED_STD_FLOOR)
 
 
 def bank_config(n_objectives: int, static: "Static") -> rfpb_bank.RFPB:
@@ -300,14 +315,16 @@ class IMMORL(Method):
     def start(self, env, run, params, held, w):
         return start_table(env, bank_config(env.n_objectives, run.own), run, params, held, w)
 
-    def finish(self, env, run, held, w, q, returns):
-        beta = rfpb_bank.robustness(returns, jnp.ones_like(returns, bool), run.own.robustness)
+    def finish(self, env, run, params, held, w, q, returns):
+        beta = policy_beta(env, run.own, params, w, returns)
         return rfpb_bank.commit(bank_config(env.n_objectives, run.own), held, w, q, beta)
 
     def summarize(self, train_records):
         error = np.asarray(train_records.error)
         per_seed = {"prediction_error": metrics.prediction_error(error, train_records.warmup).tolist()}
-        return per_seed, {"error_curve": error.mean(axis=0)}
+        # how often a commit displaced a stored policy (SPEC 4: the bank's ordering at work)
+        replacements = np.asarray(train_records.replaced).sum(axis=-1)
+        return per_seed, {"error_curve": error.mean(axis=0), "bank_replacements": replacements}
 
     def held_record(self, held):
         return {"beta": held.beta, "occupied": held.occupied}

@@ -25,7 +25,6 @@ class Static:
     episodes_per_weight: int  # S-QL episodes per popped corner weight
     coverage_set_size: int  # the coverage set's fixed capacity
     ols_warm_start: bool  # S-QL at a corner starts from the set's best policy there
-    eval_episodes: int  # greedy rollouts measuring a policy's vector value
 
 
 @struct.dataclass
@@ -98,7 +97,7 @@ class OLS(CoverageSetMethod):
         cs, after, records = ols_algorithm.train(
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
-            eval_episodes=own.eval_episodes, capacity=own.coverage_set_size, q_kind=run.q_kind,
+            eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=run.q_kind,
             q_init=run.q_init, warm_start=own.ols_warm_start,
         )
         return Trained(records=records, held=cs, params=after)

@@ -18,7 +18,6 @@ class Static:
     """TLO's shape-setting fields (``IMMORLConfig`` names; SPEC 6)."""
 
     tlo_preferences: int  # uniform preferences sharing the training budget
-    eval_episodes: int  # greedy TLO rollouts measuring a policy's vector value
 
 
 class TLO(CoverageSetMethod):
@@ -50,7 +49,7 @@ class TLO(CoverageSetMethod):
         layout, (_, _, k_method) = run_streams(env, key, params)
         cs, after, records = tlo_algorithm.train(
             k_method, env, clk, layout, numbers.sql, n_preferences=run.own.tlo_preferences,
-            episodes=run.n_episodes // run.own.tlo_preferences, eval_episodes=run.own.eval_episodes,
+            episodes=run.n_episodes // run.own.tlo_preferences, eval_episodes=run.eval_episodes,
             q_init=run.q_init,
         )
         return Trained(records=records, held=cs, params=after)

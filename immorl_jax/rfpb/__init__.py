@@ -8,14 +8,18 @@ with the pure ``bootstrap`` / ``commit`` steps of Algorithm 2 and the robustness
 """
 
 from immorl_jax.rfpb.bank import (
+    RETURN_SCALES,
     RFPB,
     ROBUSTNESS_METRICS,
+    SCALED_STD_FLOOR,
     STD_FLOOR,
     RegionBank,
     bootstrap,
     commit,
     empty_bank,
+    replaces,
     robustness,
+    scale_returns,
 )
 from immorl_jax.rfpb.membership import (
     HIGH,
@@ -37,8 +41,10 @@ __all__ = [
     "LABEL_NAMES",
     "LOW",
     "MEDIUM",
+    "RETURN_SCALES",
     "RFPB",
     "ROBUSTNESS_METRICS",
+    "SCALED_STD_FLOOR",
     "RegionBank",
     "STD_FLOOR",
     "TABLE_1",
@@ -50,5 +56,7 @@ __all__ = [
     "label_intervals",
     "region_of",
     "regions",
+    "replaces",
     "robustness",
+    "scale_returns",
 ]

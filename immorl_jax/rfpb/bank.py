@@ -26,6 +26,15 @@ from immorl_jax.rfpb.membership import FuzzySets
 
 ROBUSTNESS_METRICS = ("mean/std", "mean-std", "mean")
 STD_FLOOR = 1e-6  # SPEC 4: a deterministic policy (std 0) must not divide by zero
+# beta's returns (SPEC 4): "scaled" to [0, 1] by the preference's return bounds, or "raw"
+# (the literal Eq. 4). On raw returns beta is negative whenever the mean is (98 % of SAR's
+# proposals), where mean / std ranks the noisier policy higher, and a 1e-6 floor let a
+# deterministic policy's beta pass 1e3, so that nothing displaced it (97 % of RG's slots).
+RETURN_SCALES = ("scaled", "raw")
+# The std floor of beta on scaled returns: a std below 5 % of the return range counts as 5 %
+# (beta <= 20), so a nearly deterministic policy ranks by its mean among its peers instead of
+# by a near-zero std. Measured (benchmarks/README.md, "The region bank's replacements").
+SCALED_STD_FLOOR = 0.05
 
 
 @struct.dataclass
@@ -98,14 +107,23 @@ class RFPB:
         return membership.region_of(w, self.region_table, self.sets)
 
 
-def robustness(returns: chex.Array, mask: chex.Array, metric: str = "mean/std") -> chex.Array:
+def scale_returns(returns: chex.Array, bounds) -> chex.Array:
+    """``returns`` mapped to [0, 1] by ``bounds = (lo, hi)``, the preference's scalarized
+    return bounds (``env.scalar_return_bounds(w, params)``), clipped: SPEC 4's scaled beta."""
+    lo, hi = bounds
+    return jnp.clip((returns - lo) / jnp.maximum(hi - lo, 1e-12), 0.0, 1.0)
+
+
+def robustness(returns: chex.Array, mask: chex.Array, metric: str = "mean/std", floor: float = STD_FLOOR) -> chex.Array:
     """() float32 beta of a deployed policy from its scalarized episode returns (Eq. 4).
 
     Args:
         returns: (E,) scalarized returns of the episodes the policy was deployed for
             (fixed shape; entries where ``mask`` is False are ignored).
         mask: (E,) bool, which entries are real episodes.
-        metric: "mean/std" (paper Eq. 4, std floored at ``STD_FLOOR``), "mean-std" or "mean".
+        metric: "mean/std" (paper Eq. 4, std floored at ``floor``), "mean-std" or "mean".
+        floor: the std floor of "mean/std": ``STD_FLOOR`` on raw returns, ``SCALED_STD_FLOOR``
+            on scaled ones (``scale_returns``).
 
     Returns:
         beta; with no masked-in episode, mean and std are taken as 0.
@@ -118,7 +136,7 @@ def robustness(returns: chex.Array, mask: chex.Array, metric: str = "mean/std") 
     mean = jnp.sum(returns * m) / n
     std = jnp.sqrt(jnp.sum(m * (returns - mean) ** 2) / n)  # population std over the episodes
     if metric == "mean/std":
-        return mean / jnp.maximum(std, STD_FLOOR)
+        return mean / jnp.maximum(std, floor)
     if metric == "mean-std":
         return mean - std
     return mean
@@ -146,6 +164,13 @@ def bootstrap(cfg: RFPB, bank: RegionBank, w: chex.Array) -> Tuple[chex.Array, c
     # Fixed shape: read a real slot (slot 0 when source is -1) and zero it out.
     q_init = jnp.where(source >= 0, bank.q[jnp.maximum(source, 0)], 0.0)
     return q_init, source
+
+
+def replaces(cfg: RFPB, bank: RegionBank, w_prev: chex.Array, beta_prev: chex.Array) -> chex.Array:
+    """() bool: ``commit`` would displace a stored policy (its region is occupied and
+    ``beta_prev`` is strictly higher): the count that shows the bank's ordering at work."""
+    j = membership.region_of(w_prev, cfg.region_table, cfg.sets)
+    return bank.occupied[j] & (jnp.asarray(beta_prev, jnp.float32) > bank.beta[j])
 
 
 def commit(cfg: RFPB, bank: RegionBank, w_prev: chex.Array, q_prev: chex.Array, beta_prev: chex.Array) -> RegionBank:
