@@ -11,7 +11,13 @@
 - ``expected_utility``: the mean over a uniform weight grid (``simplex_grid``) of the best
   scalarized value among the points, as morl-baselines reports it (the paper does not).
 - ``welch_t_test``: the two-sided Welch t-test p-value the paper reports between methods
-  (``scipy.stats.ttest_ind(equal_var=False)``).
+  (``scipy.stats.ttest_ind(equal_var=False)``), shown only beside the paper's own numbers.
+- ``paired_test``: the comparison our verdicts come from (SPEC 7): run i of every method shares
+  its key (layout, moves, test preferences), so two methods are compared on their per-run
+  differences: the mean difference with a 95 % bootstrap interval, the paired t-test and the
+  Wilcoxon signed-rank test.
+- ``normalized_score``: (method - null) / (oracle - null) per test preference, averaged: 0 is no
+  better than no training, 1 is optimal (SPEC 7).
 
 All take numpy arrays (or anything ``np.asarray`` reads) after a run, outside traced code.
 """
@@ -58,6 +64,60 @@ def welch_t_test(a: Sequence[float], b: Sequence[float]) -> float:
     if np.ptp(a) == 0 and np.ptp(b) == 0:
         return 1.0 if a[0] == b[0] else 0.0  # no spread: equal samples or certainly different
     return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+BOOTSTRAP_SAMPLES = 10_000
+
+
+def paired_test(a: Sequence[float], b: Sequence[float], *, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> dict:
+    """``a`` against ``b``, paired run by run (SPEC 7): ``{"n", "mean_difference", "ci95",
+    "p_t", "p_wilcoxon"}``.
+
+    ``mean_difference`` is mean(a - b); ``ci95`` its 95 % percentile bootstrap interval
+    (``n_boot`` resamples of the runs, drawn from ``seed``, so the same inputs give the same
+    interval); ``p_t`` the two-sided paired t-test (``scipy.stats.ttest_rel``) and
+    ``p_wilcoxon`` the two-sided Wilcoxon signed-rank test (``scipy.stats.wilcoxon``; exact
+    for small samples without ties). Where every difference is 0 both p-values are 1.
+    """
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.ndim != 1 or a.shape != b.shape or a.size < 2:
+        raise ValueError(f"paired_test needs two 1-D samples of the same length >= 2, got shapes {a.shape} and {b.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("paired_test samples must be finite (no NaN or inf)")
+    validation.check_positive_int("n_boot", n_boot)
+    d = a - b
+    rng = np.random.default_rng(seed)
+    boot = d[rng.integers(0, d.size, size=(n_boot, d.size))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    if np.all(d == 0):
+        p_t = p_w = 1.0
+    elif np.ptp(d) == 0:  # a constant non-zero difference: certainly different
+        p_t, p_w = 0.0, float(stats.wilcoxon(d).pvalue)
+    else:
+        p_t = float(stats.ttest_rel(a, b).pvalue)
+        p_w = float(stats.wilcoxon(d).pvalue)
+    return {"n": int(d.size), "mean_difference": float(d.mean()), "ci95": [float(lo), float(hi)],
+            "p_t": p_t, "p_wilcoxon": p_w}
+
+
+def normalized_score(method: np.ndarray, null: np.ndarray, oracle: np.ndarray, min_gap: float = 1e-6) -> np.ndarray:
+    """Per run, the mean over test preferences of (method - null) / (oracle - null) (SPEC 7).
+
+    All three are (runs, T) values of the same preferences on the same layouts. A preference
+    where the oracle is not above null by ``min_gap`` cannot be scored (no training has room
+    to help there) and is left out of its run's mean. Returns (runs,) float64; NaN for a run
+    with no scorable preference.
+    """
+    method, null, oracle = (np.asarray(x, np.float64) for x in (method, null, oracle))
+    if not method.shape == null.shape == oracle.shape or method.ndim != 2:
+        raise ValueError(f"method, null and oracle must be (runs, T) arrays of one shape, got "
+                         f"{method.shape}, {null.shape}, {oracle.shape}")
+    gap = oracle - null
+    ok = gap > min_gap
+    ratio = np.where(ok, (method - null) / np.where(ok, gap, 1.0), 0.0)
+    n = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, ratio.sum(axis=1) / n, np.nan)
 
 
 def sum_of_medians(scalar_returns: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ from immorl_jax import methods
 from immorl_jax.envs import ENV_NAMES
 from immorl_jax.experiments.ablations import ABLATIONS
 from immorl_jax.experiments.config import CONDITIONS, FIELD_HELP, PRESETS, IMMORLConfig, choices
+from immorl_jax.experiments.reproduce import REPRODUCE_METHODS
 
 
 def _opt(default, help: str, **extra):  # noqa: A002  (argparse's name)
@@ -55,7 +56,8 @@ class ReproduceOptions(Common):
     quick: bool = _opt(False, "a tenth of every budget (the 'quick' preset): a smoke run of the whole paper")
     out: Optional[str] = _opt(None, "results folder (default: results/paper-quick or results/paper)")
     envs: Tuple[str, ...] = _opt(("sar", "dst", "rg"), "grid worlds", choices=ENV_NAMES)
-    methods: Tuple[str, ...] = _opt(methods.paper_methods(), "methods (default: the paper's)", choices=methods.names())
+    methods: Tuple[str, ...] = _opt(REPRODUCE_METHODS, "methods (default: the paper's and null, the scores' reference)",
+                                    choices=methods.names())
     conditions: Tuple[str, ...] = _opt(CONDITIONS, "conditions", choices=CONDITIONS)
     set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE, e.g. --set alpha=0.2 layout=random")
     figures: bool = _opt(True, "draw the report's PNG figures (needs matplotlib: the 'report' extra)")

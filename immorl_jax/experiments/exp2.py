@@ -24,7 +24,20 @@ import numpy as np
 
 from immorl_jax import metrics, methods, validation
 from immorl_jax.experiments.config import CONDITIONS, FIELDS, preset
-from immorl_jax.experiments.protocol import METRICS
+from immorl_jax.experiments import compare
+from immorl_jax.experiments.protocol import METRICS as TEST_METRICS
+
+PAPER_METRICS = ("sum_of_medians", "hypervolume")  # Tables 5-8
+
+
+def _mean(v):
+    v = [x for x in v if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def _std(v):
+    v = [x for x in v if x is not None]
+    return float(np.std(v, ddof=1)) if len(v) > 1 else None
 
 TABLE_NUMBERS = {("stationary", "sum_of_medians"): 5, ("stationary", "hypervolume"): 6,
                  ("non-stationary", "sum_of_medians"): 7, ("non-stationary", "hypervolume"): 8}
@@ -36,7 +49,10 @@ for _m in methods.all_methods():
         for _env, _value in _m.paper.get(_metric, {}).get(_cond, {}).items():
             PAPER_TABLES[_cond].setdefault(_metric, {}).setdefault(_env, {})[_m.name] = _value
 # The paper's three (the methods it reports Tables 5-8 for); any registered method may be asked for.
-METHODS = tuple(m.name for m in methods.all_methods() if "sum_of_medians" in m.paper)
+PAPER_METHODS = tuple(m.name for m in methods.all_methods() if "sum_of_medians" in m.paper)
+# experiment2's default: the paper's three and the null method, which the normalized scores
+# are measured from (SPEC 7)
+METHODS = PAPER_METHODS + ("null",)
 OVERRIDABLE = tuple(f for f in FIELDS if f not in ("method", "condition"))
 
 
@@ -59,17 +75,26 @@ def experiment2(
         seeds: runs per method (paper: 15).
         key: master PRNG seed; run i of every method uses ``split(key(key), seeds)[i]``.
         methods: registered method names (``immorl_jax.methods.names()``; default: the
-            paper's three).
+            paper's three and null; without null there are no normalized scores).
         devices: ``"all"`` local devices or a count (results do not depend on it).
         **overrides: ``IMMORLConfig`` field names (``n_episodes``, ``test_preferences``,
             ``episodes_per_weight``, ``coverage_set_size``, ``ols_epsilon``, ``layout``, ...).
 
     Returns:
         A dict with ``env``, ``condition``, ``seeds``, ``key``, ``config``,
-        ``test_preferences`` ((seeds, T, M) list, shared by every method), ``p_values``
+        ``test_preferences`` ((T, M) list for the fixed set, (seeds, T, M) for per-run
+        draws; shared by every method), ``oracle`` (per run ``zero_shot`` and ``adaptation``:
+        the sums over the test preferences of the optimum, ``experiments.compare``),
+        ``paired_tests`` (``{metric: {"a vs b": {"mean_difference", "ci95", "p_t",
+        "p_wilcoxon", "n"}}}`` for every pair of methods, ``metrics.paired_test``: the verdicts'
+        statistics), ``p_values``
         (``{metric: {"a vs b": Welch p}}`` for every pair of methods), ``paper`` (Tables 5-8's
         means for this env and condition) and, per method: ``sum_of_medians``,
-        ``hypervolume``, ``expected_utility`` (lists of per-run floats), ``mean`` and ``std``
+        ``hypervolume``, ``expected_utility``, ``zero_shot`` (the sum over the test
+        preferences of the start policies' greedy values), ``early_adaptation`` (of the mean
+        of their first 25 episodes) and, with null among the methods, ``zero_shot_score`` and
+        ``adaptation_score`` (normalized: 0 null, 1 the oracle) (lists of per-run floats);
+        ``bank_replacements`` for IM-MORL and RM-MORL (per run); ``mean`` and ``std``
         (``{metric: float}``, std with ddof 1), ``per_preference_median`` ((seeds, T) list;
         Figures 11 and 13), ``records`` (``{"train", "test", "held"}``: the result's records
         as numpy arrays), ``seconds`` (wall time of its compiled call, compilation included)
@@ -99,22 +124,29 @@ def experiment2(
 
     result = {"env": done[0]["env"], "condition": condition, "seeds": seeds, "key": int(key),
               "config": done[0]["config"]}
+    compared = compare.compare(dict(zip(methods, done)))
     for method, r in zip(methods, done):
-        entry = {m: r["metrics"][m] for m in METRICS}
-        entry["mean"] = {m: r["mean"][m] for m in METRICS}
-        entry["std"] = {m: r["std"][m] for m in METRICS}
+        per_seed = {m: r["metrics"][m] for m in TEST_METRICS}
+        per_seed.update(compared["scores"].get(method, {}))
+        entry = dict(per_seed)
+        entry["mean"] = {m: _mean(v) for m, v in per_seed.items()}
+        entry["std"] = {m: _std(v) for m, v in per_seed.items()}
         entry["per_preference_median"] = r["per_preference_median"]
-        if "solver_calls" in r:
-            entry["solver_calls"] = r["solver_calls"]
+        for extra in ("solver_calls", "bank_replacements"):
+            if extra in r:
+                entry[extra] = r[extra]
         entry["records"] = jobs.records_arrays(r)
         entry["seconds"] = r["seconds"]["group"]
         entry["result"] = r
         result[method] = entry
-    result["test_preferences"] = done[0]["records"]["test"]["preference"]
+    result["test_preferences"] = done[0]["test_preferences"]
+    result["oracle"] = compared["oracle"]
+    result["paired_tests"] = compared["paired_tests"]
+    # Welch's test only beside the paper's own numbers, as the paper reports them
     result["p_values"] = {
         metric: {f"{a} vs {b}": metrics.welch_t_test(result[a][metric], result[b][metric])
                  for a, b in itertools.combinations(methods, 2)}
-        for metric in METRICS
+        for metric in PAPER_METRICS
     }
     paper = PAPER_TABLES[condition]
     result["paper"] = {metric: paper[metric].get(result["env"]) for metric in paper}
@@ -140,7 +172,7 @@ def format_tables(results: Sequence[dict]) -> str:
         label = lambda m: methods.get(m).label  # noqa: E731
         title = f"Table {TABLE_NUMBERS[condition, metric]}: {metric.replace('_', ' ')}, {condition} (ours: mean +- std over runs)"
         head = f"{'env':<5}" + "".join(f" {label(m) + ' (ours)':>20}" for m in methods_here) + \
-            "".join(f" {label(m) + ' (paper)':>16}" for m in METHODS) + \
+            "".join(f" {label(m) + ' (paper)':>16}" for m in PAPER_METHODS) + \
             "".join(f" {'p ' + label(p) + ' vs ' + label(b):>18}" for p, b in pairs)
         lines = [title, head, "-" * len(head)]
         for r in rows:
@@ -150,7 +182,7 @@ def format_tables(results: Sequence[dict]) -> str:
                 d = _decimals(mean)
                 ours += f" {f'{mean:.{d}f} +- {std:.{d}f}':>20}"
             paper = r["paper"].get(metric) or {}
-            theirs = "".join(f" {paper.get(m, float('nan')):>16.4g}" for m in METHODS)
+            theirs = "".join(f" {paper.get(m, float('nan')):>16.4g}" for m in PAPER_METHODS)
             ps = r["p_values"][metric]
             pv = "".join(f" {ps.get(f'{b} vs {p}', ps.get(f'{p} vs {b}', float('nan'))):>18.2g}" for p, b in pairs)
             lines.append(f"{r['env']:<5}{ours}{theirs}{pv}")

@@ -102,7 +102,11 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     job ran in, compilation included; ``group_size``: the configurations in it), ``metrics``
     (per-seed lists: the test phase's ``protocol.METRICS`` and the method's own, e.g.
     ``prediction_error``), ``mean`` and ``std`` of each (std with ddof 1; None for one seed),
-    ``per_preference_median`` ((seeds, T)), ``records`` (``train``: the method's training
+    ``per_preference_median``, ``per_preference_early`` (the mean of the first 25 episodes) and
+    ``per_preference_zero_shot`` (the start policy's greedy value), each (seeds, T);
+    ``test_preferences`` ((T, M) for the fixed set, else (seeds, T, M)); ``oracle``
+    (``protocol.oracle_values``: per test preference ``zero_shot`` and ``adaptation``, (seeds,
+    T), and their per-seed sums ``zero_shot_sum``, ``adaptation_sum``); ``records`` (``train``: the method's training
     records; ``test``: the test records but the per-episode returns; ``held``: the arrays the
     method keeps of what it holds) and the method's extra fields (``Method.summarize``: e.g.
     ``error_curve``, ``solver_calls``).
@@ -115,6 +119,11 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     own_metrics, extras = method.summarize(out.train)
     per_seed.update({k: _aslist(v) for k, v in own_metrics.items()})
     std = lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else None  # noqa: E731
+    keys = jax.random.split(jax.random.key(int(job.key)), job.seeds)
+    best = protocol.oracle_values(env, params, keys, cfg, out.test)
+    prefs = np.asarray(out.test.preference)
+    if cfg.test_preference_draw == "fixed":
+        prefs = prefs[0]
     result = {
         "schema": store.SCHEMA, "hash": job.hash, "label": job.label,
         "env": env.name, "method": cfg.method, "condition": cfg.condition,
@@ -128,11 +137,18 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "mean": {m: float(np.mean(v)) for m, v in per_seed.items()},
         "std": {m: std(v) for m, v in per_seed.items()},
         "per_preference_median": s["per_preference_median"].tolist(),
+        "per_preference_early": s["per_preference_early"].tolist(),
+        "per_preference_zero_shot": s["per_preference_zero_shot"].tolist(),
+        "test_preferences": _aslist(prefs),
+        "oracle": {"zero_shot": best["zero_shot"].tolist(), "adaptation": best["adaptation"].tolist(),
+                   "zero_shot_sum": best["zero_shot"].sum(-1).tolist(),
+                   "adaptation_sum": best["adaptation"].sum(-1).tolist()},
         "records": {
             "train": _tolists(out.train),
             # Every test field but the per-episode returns (10 x 250 a seed, most of a file's
             # size); their per-preference medians, all the metrics use of them, are above.
-            "test": {k: v for k, v in _tolists(out.test).items() if k != "scalar_return"},
+            # (and the layouts, kept as the oracle's values above)
+            "test": {k: v for k, v in _tolists(out.test).items() if k not in ("scalar_return", "layout")},
             "held": {f: _aslist(v) for f, v in method.held_record(out.held).items()},
         },
     }

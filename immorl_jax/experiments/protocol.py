@@ -28,6 +28,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable, Dict, NamedTuple, Tuple
 
 import chex
@@ -39,8 +40,8 @@ from flax import struct
 from immorl_jax import metrics
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers.preferences import uniform_preference
-from immorl_jax.learners import sql
-from immorl_jax.learners.nonstationary import Clock, segment
+from immorl_jax.learners import nonstationary, sql
+from immorl_jax.learners.nonstationary import Clock, layout_at, segment
 
 # Streams folded out of a run's key (as learners.nonstationary.MOVES_STREAM), so that every
 # method of a run sees the same test preferences.
@@ -60,8 +61,12 @@ def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int, draw: str
 
 
 def fixed_test_preferences(n_objectives: int, n: int = 10, seed: int = 2018) -> np.ndarray:
-    """The fixed set of test preferences (``test_preference_draw="fixed"``), as numpy."""
-    return np.asarray(test_preferences(None, n, n_objectives, "fixed", seed))
+    """The fixed set of test preferences (``test_preference_draw="fixed"``), as numpy: the
+    numbers every run's program draws (under the library's PRNG mode, ``host.rng_mode``)."""
+    from immorl_jax import host
+
+    with host.rng_mode():
+        return np.asarray(test_preferences(None, n, n_objectives, "fixed", seed))
 
 
 @struct.dataclass
@@ -75,7 +80,7 @@ class TestRecords:
     moved: chex.Array  # (T,) int32 objects moved during the preference's episodes
     zero_shot: chex.Array  # (T,) mean undiscounted scalarized return of the start policy's greedy rollouts
     zero_shot_vector: chex.Array  # (T, M) their mean vector return
-    layout: chex.Array  # (T, n_objects, 2) int32 object cells in force when the preference begins
+    layout: chex.Array  # (T, n_objects, 2) int32 object cells the preference's first episode is played on
 
 
 def test_phase(
@@ -113,8 +118,10 @@ def test_phase(
         params, held = carry
         w = prefs[t]
         q0, source = start(held, w, params)
-        layout = params.obj_pos
-        _, zero = greedy(jax.random.fold_in(zero_key, t), params, w, q0, sql.greedy_hyperparams(hp))
+        # zero-shot on the layout the preference's first episode is played on (a move may be
+        # due before it); the segment below makes that same move itself
+        first = layout_at(env, clk, params, static.n_episodes + t * n_test)
+        _, zero = greedy(jax.random.fold_in(zero_key, t), first, w, q0, sql.greedy_hyperparams(hp))
         params, q, stats, moved = segment(
             env, clk, jax.random.fold_in(loop_key, t), params, w, q0, hp,
             static.n_episodes + t * n_test, n_test,
@@ -124,7 +131,7 @@ def test_phase(
             preference=w, source=source, scalar_return=stats.scalar_return,
             vector_return=jnp.mean(stats.vector_return, axis=0), moved=moved,
             zero_shot=jnp.mean(zero.scalar_return), zero_shot_vector=jnp.mean(zero.vector_return, axis=0),
-            layout=layout,
+            layout=first.obj_pos,
         )
         return (params, held), rec
 
@@ -193,3 +200,66 @@ def score(test: TestRecords, objective_bounds, n_objectives: int) -> Dict[str, n
     out["per_preference_early"] = early_adaptation(returns)
     out["per_preference_zero_shot"] = zero
     return out
+
+
+# ------------------------------------------------------------------ the oracle of a test phase
+@functools.lru_cache(maxsize=None)
+def _layouts_program(env: GridEnv, static):
+    """``f(keys, params, layouts, nonstationary) -> (seeds, T, C, n_objects, 2)``: the object
+    cells of every chunk of every test preference, replayed from the recorded first layouts
+    with the run's own moves (``learners.nonstationary.chunk_layouts``)."""
+    n_test = static.test_episodes_per_preference
+
+    def one_run(key, params, layouts, flag):
+        clk = nonstationary.clock(key, flag, static)
+        size = nonstationary.chunk_size(clk, n_test)
+
+        def one_pref(t, first):
+            if n_test == size:
+                return first[None]
+            rest = nonstationary.chunk_layouts(
+                env, clk, params.replace(obj_pos=first), static.n_episodes + t * n_test + size, n_test - size)
+            return jnp.concatenate([first[None], rest])
+
+        return jax.vmap(one_pref)(jnp.arange(layouts.shape[0]), layouts)
+
+    return jax.jit(jax.vmap(one_run, in_axes=(0, None, 0, None)))
+
+
+_ORACLE_MEMO: Dict[tuple, float] = {}  # (env, layout, w) -> value: every method of a run shares them
+
+
+def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict[str, np.ndarray]:
+    """The oracle (SPEC 7, ``immorl_jax.oracle``) at every test preference of a batch of runs.
+
+    ``test`` holds the runs' ``TestRecords`` (numpy, leading seed axis), ``keys`` their run
+    keys. Returns (seeds, T) float64 arrays: ``"zero_shot"``, the optimum of the layout the
+    preference's first episode is played on (what a zero-shot value is scored against), and
+    ``"adaptation"``, the mean over the preference's episodes of the optimum of the layout in
+    force at each (non-stationary: recomputed after each move; stationary: the same number).
+    Values already computed in this process (another method of the same runs) are reused.
+    """
+    from immorl_jax import host, oracle
+
+    static = config.static
+    flag = jnp.float32(config.condition == "non-stationary")
+    with host.rng_mode():  # the moves drawn as the run's program drew them
+        layouts = np.asarray(_layouts_program(env, static)(keys, params, jnp.asarray(test.layout), flag))
+    prefs = np.asarray(test.preference, np.float32)
+    s, t, c = layouts.shape[:3]
+    flat = layouts.reshape(s * t * c, *layouts.shape[3:])
+    ws = np.broadcast_to(prefs[:, :, None, :], (s, t, c, prefs.shape[-1])).reshape(s * t * c, -1)
+    # everything of params but the object cells: rewards, death times, attack odds, ...
+    tag = (env, b"".join(np.asarray(getattr(params, f.name)).tobytes()
+                          for f in dataclasses.fields(params) if f.name != "obj_pos"))
+    keys_of = [(tag, a.tobytes(), b.tobytes()) for a, b in zip(flat, ws)]
+    todo = list(dict.fromkeys(k for k in keys_of if k not in _ORACLE_MEMO))
+    if todo:
+        index = {k: i for i, k in enumerate(keys_of)}
+        rows = [index[k] for k in todo]
+        stack = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(rows),) + jnp.shape(x)), params)
+        stack = stack.replace(obj_pos=jnp.asarray(flat[rows]))
+        values = oracle.optimal_values(env, stack, ws[rows].astype(np.float64))
+        _ORACLE_MEMO.update(zip(todo, values.tolist()))
+    v = np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64).reshape(s, t, c)
+    return {"zero_shot": v[:, :, 0], "adaptation": v.mean(axis=-1)}

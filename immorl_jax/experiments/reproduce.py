@@ -1,10 +1,11 @@
 """The paper's two experiments as one list of jobs (paper section 5.1; SPEC 7-8).
 
-Experiment 2 (Tables 5-8) is every method (OLS, TLO, IM-MORL, and RM-MORL beside them) on
-every env in both conditions; its stationary IM-MORL and RM-MORL runs are also Experiment 1
+Experiment 2 (Tables 5-8) is every method (OLS, TLO, IM-MORL, and RM-MORL and the null method
+beside them: null is the reference the normalized scores are measured from) on every env in
+both conditions; its stationary IM-MORL and RM-MORL runs are also Experiment 1
 (Table 4, Figure 10): the same config and the same run keys as ``experiment1`` uses, so their
 training phase is the very run ``experiment1`` makes (tests/test_jobs.py checks the records are
-equal), and reproducing the paper compiles 12 programs, not 18. Each (env, method) is one
+equal), and reproducing the paper compiles 15 programs, not 21. Each (env, method) is one
 compiled call that serves both conditions (``jobs.run``).
 """
 
@@ -19,8 +20,10 @@ from immorl_jax.experiments.config import CONDITIONS, preset
 from immorl_jax.experiments.jobs import Job
 
 ENVS = ("sar", "dst", "rg")  # the paper's table order
-# The methods the paper reports numbers for (SPEC 8), in table order: OLS, TLO, IM-MORL, RM-MORL.
+# The methods the paper reports numbers for (SPEC 8), in table order: OLS, TLO, IM-MORL, RM-MORL;
+# and the reference rows (null), which the scores need.
 PAPER_METHODS = registry.paper_methods()
+REPRODUCE_METHODS = PAPER_METHODS + tuple(m.name for m in registry.with_role(registry.REFERENCE) if m.name not in PAPER_METHODS)
 
 
 def paper_jobs(
@@ -29,7 +32,7 @@ def paper_jobs(
     seeds: int = 15,
     key: int = 0,
     envs: Sequence[str] = ENVS,
-    methods: Sequence[str] = PAPER_METHODS,
+    methods: Sequence[str] = REPRODUCE_METHODS,
     conditions: Sequence[str] = CONDITIONS,
     **overrides,
 ) -> List[Job]:

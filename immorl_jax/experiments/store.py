@@ -30,7 +30,7 @@ import platform
 import sys
 from typing import Dict, List, Optional
 
-SCHEMA = 2  # bumped when a result's content changes meaning, so old files are not reused
+SCHEMA = 3  # bumped when a result's content changes meaning, so old files are not reused
 # 2: the hash covers the fields the method reads, not every field
 
 

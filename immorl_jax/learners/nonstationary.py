@@ -69,6 +69,31 @@ def _maybe_move(env: GridEnv, clk: Clock, params, episode: chex.Array):
     return jax.lax.cond(due, move, lambda: (params, jnp.int32(0)))
 
 
+def layout_at(env: GridEnv, clk: Clock, params, episode) -> object:
+    """The layout run episode ``episode`` is played on when ``params`` was in force before it:
+    the move due before it made, if one is (the same draw ``segment`` makes there)."""
+    return _maybe_move(env, clk, params, jnp.asarray(episode, jnp.int32))[0]
+
+
+def chunk_size(clk: Clock, n_episodes: int) -> int:
+    """The episodes ``segment`` runs between two possible moves: ``gcd(n_episodes, every)``."""
+    return math.gcd(n_episodes, clk.every)
+
+
+def chunk_layouts(env: GridEnv, clk: Clock, params, first_episode, n_episodes: int) -> chex.Array:
+    """(n_episodes // chunk_size, n_objects, 2) int32: the object cells of every chunk of a
+    ``segment`` from ``first_episode`` with ``params`` in force before it, as ``segment`` meets
+    them (the same moves, no learning). The oracle's layouts in force (``protocol``)."""
+    size = chunk_size(clk, n_episodes)
+    first_episode = jnp.asarray(first_episode, jnp.int32)
+
+    def chunk(params, i):
+        params, _ = _maybe_move(env, clk, params, first_episode + i * size)
+        return params, params.obj_pos
+
+    return jax.lax.scan(chunk, params, jnp.arange(n_episodes // size))[1]
+
+
 def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams, first_episode, n_episodes: int):
     """S-QL (Algorithm 1) for ``n_episodes`` starting at run episode ``first_episode``.
 
@@ -80,7 +105,7 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
         ``(params, q, stats, moved)``: the layout after the segment, the learned table, the
         per-episode ``sql.EpisodeStats`` (``n_episodes`` rows) and the number of objects moved.
     """
-    size = math.gcd(n_episodes, clk.every)
+    size = chunk_size(clk, n_episodes)
     n_chunks = n_episodes // size
     rollout = sql.make_rollout(env, size)
     first_episode = jnp.asarray(first_episode, jnp.int32)

@@ -25,7 +25,7 @@ import warnings
 from typing import Dict, Tuple
 
 from immorl_jax import validation
-from immorl_jax.methods.base import ROLES, Method, Trained
+from immorl_jax.methods.base import BASELINE, CONTROL, OTHER, PROPOSED, REFERENCE, ROLES, Method, Trained
 
 ENTRY_POINT_GROUP = "immorl_jax.methods"
 DEFAULT = "im-morl"  # the method a run uses when none is named: the paper's own

@@ -58,6 +58,19 @@ def _missing(lines: List[str], missing: List[dict]) -> None:
                             for j in missing), ""]
 
 
+SCORES_TEXT = (
+    "The paper's metric runs 250 episodes of S-QL at every test preference, which can wash out "
+    "what a method's coverage set held; so each test preference is also scored *zero-shot*: the "
+    "greedy value (epsilon 0, no learning) of the policy the method starts from. Both measures are "
+    "also given normalized, per test preference, as (method − null) / (oracle − null) averaged "
+    "over the preferences: 0 is no better than the null method (no training at all, a fresh "
+    "table), 1 is the oracle (the exact optimum of the layout in force, by dynamic programming; "
+    "for SAR a bound, as it sees the step count). Paired differences: the proposed method minus "
+    "the row's method, run by run (every method of run i shares its layout, moves and test "
+    "preferences), with a 95 % bootstrap interval and the paired t-test's and Wilcoxon's p."
+)
+
+
 def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
     results, missing = _load(out_dir, study)
     lines = ["## The paper's experiments", ""]
@@ -84,6 +97,14 @@ def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
             fig = 12 if number == 6 else 14
             _figure(lines, figures.hypervolume_bars, f"figures/fig{fig}_hypervolume_{cond}.png", out_dir, runs, cond)
             _figure(lines, figures.coverage_sets, f"figures/coverage_sets_{cond}.png", out_dir, runs, cond)
+    quality = tables.quality_tables(runs)
+    if quality:
+        lines += ["## What the coverage sets are worth: zero-shot and adaptation against null and the oracle", "",
+                  SCORES_TEXT, ""]
+        for title, table in quality:
+            lines += [f"### {title}", "", table, ""]
+        if draw:
+            _figure(lines, figures.normalized_scores, "figures/normalized_scores.png", out_dir, runs)
     return lines
 
 

@@ -5,6 +5,8 @@
 - ``hypervolume_bars``: each method's scaled hypervolume, mean ± std (Figures 12, 14);
 - ``coverage_sets``: each method's test-phase mean vector returns in objective space, the
   points its hypervolume is measured on;
+- ``normalized_scores``: every method's zero-shot and adaptation scores, 0 = the null method
+  (no training), 1 = the oracle (SPEC 7);
 - ``ablation_bars``: an ablation's variants side by side.
 
 Each function takes ``runs`` (``{(env, method, condition): result}``) or a list of results and
@@ -18,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from immorl_jax import methods as registry
-from immorl_jax.report.tables import ENV_ORDER, label, method_order, metric_names
+from immorl_jax.report.tables import ENV_ORDER, label, method_order, metric_names, scored
 
 
 def colour(name: str) -> str:
@@ -151,14 +153,45 @@ def coverage_sets(runs, condition: str, path: str) -> str:
 
 def ablation_bars(results: Sequence[dict], title: str, path: str) -> str:
     """An ablation's variants: each metric's mean ± std over runs, one panel per metric."""
-    labels = metric_names()
-    names = [m for m in labels if all(m in r["metrics"] for r in results)]
+    metric_label = metric_names()
+    names = [m for m in metric_label if all(m in r["metrics"] for r in results)]
     fig, axes = _grid(len(names), width=3.6)
     labels = [r["label"].split("=", 1)[-1] for r in results]
     for ax, m in zip(axes, names):
         vals = [np.asarray(r["metrics"][m], float) for r in results]
         ax.bar(labels, [v.mean() for v in vals], yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals], capsize=3)
-        ax.set(title=labels[m])
+        ax.set(title=metric_label[m])
         ax.tick_params(axis="x", labelrotation=30)
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def normalized_scores(runs, path: str) -> str:
+    """Every method's normalized scores (mean ± std over runs), one panel per (condition,
+    score), envs side by side: 0 is the null method (no training), 1 the oracle."""
+    from immorl_jax.experiments.compare import SCORE_LABELS
+
+    conditions = [c for c in ("stationary", "non-stationary") if any(k[2] == c for k in runs)]
+    plt = _plt()
+    fig, axes = plt.subplots(len(conditions), len(SCORE_LABELS), figsize=(6.0 * len(SCORE_LABELS), 3.4 * len(conditions)),
+                             squeeze=False)
+    for row, condition in zip(axes, conditions):
+        envs = _envs(runs, condition)
+        groups = {env: scored(runs, env, condition) for env in envs}
+        names = method_order({m for g in groups.values() for m, r in g.items() if "zero_shot_score" in r["mean"]})
+        width = 0.8 / max(1, len(names))
+        for ax, (score, title) in zip(row, SCORE_LABELS.items()):
+            for i, m in enumerate(names):
+                vals = [np.asarray([v for v in groups[e][m]["metrics"][score] if v is not None], float)
+                        if m in groups[e] and score in groups[e][m]["metrics"] else np.array([np.nan]) for e in envs]
+                x = np.arange(len(envs)) + (i - (len(names) - 1) / 2) * width
+                ax.bar(x, [v.mean() for v in vals], width, yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals],
+                       capsize=2, label=label(m), color=colour(m))
+            ax.axhline(0.0, color="black", lw=0.8)
+            ax.axhline(1.0, color="black", lw=0.8, ls="--")
+            ax.set_xticks(np.arange(len(envs)), [e.upper() for e in envs])
+            ax.set(title=f"{title}, {condition}", ylabel="0 = null, 1 = oracle")
+        row[0].legend(fontsize="small")
+    fig.suptitle("Normalized scores: (method - null) / (oracle - null), per test preference, mean over runs")
+    fig.tight_layout()
     return _save(fig, path)

@@ -1,5 +1,13 @@
-"""The reproduction report's tables in Markdown: ours beside the paper's (SPEC 8), with Welch
-p-values and one sentence per table on whether the paper's claim holds in our runs.
+"""The reproduction report's tables in Markdown: ours beside the paper's (SPEC 8), and one
+sentence per table on whether the paper's claim holds in our runs.
+
+The verdicts come from paired comparisons (SPEC 7; ``experiments.compare``): run i of every
+method shares its key, so the proposed method is compared with each other method on the per-run
+differences (mean difference, 95 % bootstrap interval, paired t-test and Wilcoxon signed-rank
+p-values). Welch's test appears only beside the paper's own numbers, as the paper reports it.
+Two tables of our own score what the paper's metric cannot tell apart (``quality_tables``):
+the coverage set's zero-shot value and the adaptation from it, raw and normalized between the
+null method (0) and the oracle (1).
 
 Input everywhere: ``runs``, a dict ``{(env, method, condition): result}`` of ``jobs`` results.
 """
@@ -11,6 +19,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from immorl_jax import methods, metrics
+from immorl_jax.experiments import compare as compare_mod
 from immorl_jax.experiments.exp1 import PAPER_TABLE_4, predicting_methods
 from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
 from immorl_jax.experiments.protocol import TEST_METRICS
@@ -23,6 +32,7 @@ def metric_names() -> Dict[str, str]:
     """Every metric's printed name, in table order: the test phase's (``protocol.TEST_METRICS``),
     then the registered methods' own (``Method.metric_labels``)."""
     names = {name: m.label for name, m in TEST_METRICS.items()}
+    names.update(compare_mod.SCORE_LABELS)
     for method in methods.all_methods():
         names.update({k: v for k, v in method.metric_labels.items() if k not in names})
     return names
@@ -38,9 +48,9 @@ CLAIMS = {
     8: "in a non-stationary world {proposed}'s coverage set has a larger hypervolume than {baselines_s}",
 }
 TESTS = {
-    4: "{proposed}'s mean below {control}'s with p < {alpha} (Welch)",
-    5: "{proposed} not significantly below either baseline (ahead, or p >= {alpha}, Welch)",
-    7: "{proposed}'s mean above both baselines' with p < {alpha} against each (Welch)",
+    4: "{proposed} below {control} run by run, paired t-test p < {alpha}",
+    5: "{proposed} not significantly below either baseline run by run (mean paired difference >= 0, or paired t-test p >= {alpha})",
+    7: "{proposed} above both baselines run by run, mean paired difference > 0 with paired t-test p < {alpha} against each",
 }
 TESTS[6], TESTS[8] = TESTS[5], TESTS[7]
 
@@ -77,7 +87,31 @@ def fmt(mean: float, std: Optional[float]) -> str:
 
 
 def _p(a: dict, b: dict, metric: str) -> float:
+    """Welch's p (only beside the paper's numbers, and for ablations)."""
     return metrics.welch_t_test(a["metrics"][metric], b["metrics"][metric])
+
+
+def _same_runs(a: dict, b: dict) -> bool:
+    return all(a.get(k) == b.get(k) for k in ("env", "condition", "seeds", "key", "test_preferences"))
+
+
+def paired(a: dict, b: dict, metric: str) -> Optional[dict]:
+    """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists); None when
+    they are not results of the same runs or lack the metric for some run."""
+    va, vb = a["metrics"].get(metric), b["metrics"].get(metric)
+    if va is None or vb is None or None in va or None in vb or len(va) != len(vb) or len(va) < 2 or not _same_runs(a, b):
+        return None
+    return metrics.paired_test(va, vb)
+
+
+def fmt_paired(t: Optional[dict]) -> str:
+    """``+1.2 [0.3, 2.1], p 0.01 / 0.02``: mean paired difference, its 95 % interval, the
+    paired t-test's and the Wilcoxon test's p."""
+    if t is None:
+        return "–"
+    lo, hi = t["ci95"]
+    d = fmt(t["mean_difference"], None)
+    return f"{d} [{fmt(lo, None)}, {fmt(hi, None)}], p {t['p_t']:.2g} / {t['p_wilcoxon']:.2g}"
 
 
 def _envs(runs) -> List[str]:
@@ -104,18 +138,21 @@ def table4(runs) -> Tuple[str, Dict[str, bool]]:
         return "", holds
     a, b = pair
     la, lb = label(a), label(b)
-    lines = [f"| env | {la} (ours) | {lb} (ours) | p (Welch) | {la} (paper) | {lb} (paper) |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"| env | {la} (ours) | {lb} (ours) | {la} − {lb}, paired [95 % CI], p t / Wilcoxon | "
+             f"{la} (paper) | {lb} (paper) | p (Welch, ours) |",
+             "|---|---|---|---|---|---|---|"]
     for env in _envs(runs):
         im, rm = runs.get((env, a, "stationary")), runs.get((env, b, "stationary"))
         if im is None or rm is None:
             continue
-        p = _p(im, rm, "prediction_error")
+        t = paired(im, rm, "prediction_error")
         paper = PAPER_TABLE_4.get(env, {})
         cell = lambda r: fmt(r["mean"]["prediction_error"], r["std"]["prediction_error"])  # noqa: E731
         pap = lambda m: fmt(*paper[m]) if m in paper else "–"  # noqa: E731
-        lines.append(f"| {env.upper()} | {cell(im)} | {cell(rm)} | {p:.2g} | {pap(a)} | {pap(b)} |")
-        holds[env] = im["mean"]["prediction_error"] < rm["mean"]["prediction_error"] and p < ALPHA
+        lines.append(f"| {env.upper()} | {cell(im)} | {cell(rm)} | {fmt_paired(t)} | {pap(a)} | {pap(b)} | "
+                     f"{_p(im, rm, 'prediction_error'):.2g} |")
+        if t is not None:
+            holds[env] = t["mean_difference"] < 0 and t["p_t"] < ALPHA
     return "\n".join(lines), holds
 
 
@@ -126,7 +163,7 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
     proposed = _role("proposed")[:1]
     baselines = _role("baseline")
     head = ["env"] + [f"{label(m)} (ours)" for m in present] + [f"{label(m)} (paper)" for m in paper_methods] + \
-        [f"p {label(p)} vs {label(b)}" for p in proposed for b in baselines]
+        [f"{label(p)} − {label(b)}, paired [95 % CI], p t / Wilcoxon" for p in proposed for b in baselines]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     holds = {}
     for env in _envs(runs):
@@ -137,14 +174,13 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
         paper = (PAPER_TABLES[condition].get(metric) or {}).get(env, {})
         theirs = [fmt(paper[m], None) if m in paper else "–" for m in paper_methods]
         im = rs.get(proposed[0]) if proposed else None
-        ps = {b: _p(im, rs[b], metric) if im and rs.get(b) else float("nan") for b in baselines}
-        lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [f"{ps[b]:.2g}" for b in baselines]) + " |")
-        if im and baselines and all(rs.get(b) for b in baselines):
-            ahead = {b: im["mean"][metric] > rs[b]["mean"][metric] for b in baselines}
+        ts = {b: paired(im, rs[b], metric) if im and rs.get(b) else None for b in baselines}
+        lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [fmt_paired(ts[b]) for b in baselines]) + " |")
+        if im and baselines and all(ts[b] is not None for b in baselines):
             if condition == "stationary":  # on par: not significantly behind either baseline
-                holds[env] = all(ahead[b] or ps[b] >= ALPHA for b in ps)
+                holds[env] = all(ts[b]["mean_difference"] >= 0 or ts[b]["p_t"] >= ALPHA for b in ts)
             else:  # ahead of both, significantly
-                holds[env] = all(ahead[b] and ps[b] < ALPHA for b in ps)
+                holds[env] = all(ts[b]["mean_difference"] > 0 and ts[b]["p_t"] < ALPHA for b in ts)
     return "\n".join(lines), holds
 
 
@@ -174,3 +210,64 @@ def ablation_table(results: Sequence[dict], baseline: int = 0) -> str:
         ps = [("–" if r is results[baseline] else f"{_p(r, results[baseline], m):.2g}") for m in names]
         lines.append("| " + " | ".join([r["label"], *cells, *ps]) + " |")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ coverage-set quality
+QUALITY = {
+    "coverage": ("Coverage-set quality: the zero-shot value of the start policies (greedy, no learning)",
+                 "zero_shot", "zero_shot_score", "zero_shot"),
+    "adaptation": ("Adaptation: the paper's 250 episodes of continued learning from them (sum of medians)",
+                   "sum_of_medians", "adaptation_score", "adaptation"),
+}
+
+
+def scored(runs, env: str, condition: str) -> Dict[str, dict]:
+    """The results of one (env, condition), each with its normalized scores added to its
+    ``metrics`` and ``mean`` (``experiments.compare``; none without a null run)."""
+    rs = {m: r for (e, m, c), r in runs.items() if e == env and c == condition}
+    if compare_mod.NULL not in rs:
+        return rs
+    group = {m: r for m, r in rs.items() if _same_runs(r, rs[compare_mod.NULL])}
+    out = dict(rs)
+    for m, sc in compare_mod.compare(group)["scores"].items():
+        r = dict(group[m])
+        r["metrics"] = {**r["metrics"], **sc}
+        vals = {k: [x for x in v if x is not None] for k, v in sc.items()}
+        r["mean"] = {**r["mean"], **{k: float(np.mean(v)) if v else float("nan") for k, v in vals.items()}}
+        r["std"] = {**r["std"], **{k: float(np.std(v, ddof=1)) if len(v) > 1 else None for k, v in vals.items()}}
+        out[m] = r
+    return out
+
+
+def quality_table(runs, kind: str) -> str:
+    """Every env, condition and method: the raw sum over the test preferences (mean ± std), the
+    normalized score (0 null, 1 oracle), and the proposed method's paired difference to each
+    other method on the score; the oracle's sum as the reference row ("bound" for SAR, whose
+    oracle sees the step count)."""
+    _, raw, score, best = QUALITY[kind]
+    proposed = (_role("proposed") or [None])[0]
+    lines = ["| env | condition | method | sum (mean ± std) | normalized score (mean ± std) | "
+             f"{label(proposed) if proposed else 'proposed'} − method on the score, paired [95 % CI], p t / Wilcoxon |",
+             "|---|---|---|---|---|---|"]
+    for env in _envs(runs):
+        for condition in ("stationary", "non-stationary"):
+            rs = scored(runs, env, condition)
+            if not rs:
+                continue
+            for m in method_order(rs):
+                r = rs[m]
+                sc = fmt(r["mean"][score], r["std"].get(score)) if score in r["mean"] else "–"
+                vs = fmt_paired(paired(rs[proposed], r, score)) if proposed in rs and m != proposed else ""
+                lines.append(f"| {env.upper()} | {condition} | {label(m)} | {fmt(r['mean'][raw], r['std'][raw])} | {sc} | {vs} |")
+            any_r = next(iter(rs.values()))
+            o = np.asarray(any_r["oracle"][f"{best}_sum"], np.float64)
+            name = "oracle (a bound: it sees the step count)" if env == "sar" else "oracle"
+            lines.append(f"| {env.upper()} | {condition} | {name} | {fmt(float(o.mean()), float(o.std(ddof=1)) if o.size > 1 else None)} | 1 | |")
+    return "\n".join(lines)
+
+
+def quality_tables(runs) -> List[Tuple[str, str]]:
+    """``[(title, markdown table)]``: coverage-set quality and adaptation (SPEC 7)."""
+    if not any("oracle" in r for r in runs.values()):
+        return []
+    return [(QUALITY[k][0], quality_table(runs, k)) for k in QUALITY]

@@ -1,0 +1,104 @@
+"""Methods of one (env, condition) compared with each other, the null method and the oracle
+(SPEC 7): the normalized scores and the paired statistics the report's verdicts come from.
+
+Every method of run *i* shares its key: the same layout, moves and test preferences. So
+
+- a method's **normalized scores** are measured against the null method (no training) and the
+  oracle (``immorl_jax.oracle``) on the same runs and preferences, preference by preference:
+  ``zero_shot_score`` from the start policies' greedy values (the coverage set itself) and
+  ``adaptation_score`` from the paper's medians of continued learning (the oracle: the mean over
+  the preference's episodes of the optimum in force). 0 is no better than no training, 1 optimal;
+- two methods are compared **paired**, run by run (``metrics.paired_test``).
+
+``compare(results)`` takes the results (``jobs.summarize``'s schema) of one (env, condition),
+one per method, and returns what ``experiment2`` and the report add to them.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Dict, List, Mapping, Optional
+
+import numpy as np
+
+from immorl_jax import methods, metrics
+from immorl_jax.experiments import protocol
+
+NULL = "null"
+# The per-run scores of a result against null and the oracle: (its per-preference values, the
+# oracle's values they are scored against).
+SCORES = {
+    "zero_shot_score": ("per_preference_zero_shot", "zero_shot"),
+    "adaptation_score": ("per_preference_median", "adaptation"),
+}
+SCORE_LABELS = {"zero_shot_score": "zero-shot score", "adaptation_score": "adaptation score"}
+
+
+def _same_runs(a: dict, b: dict) -> bool:
+    """Two results of the same runs: env, condition, seeds, key and test preferences."""
+    return (a["env"], a["condition"], a["seeds"], a["key"], a["test_preferences"]) == (
+        b["env"], b["condition"], b["seeds"], b["key"], b["test_preferences"])
+
+
+# Who comes first in "a vs b" (the mean difference is a - b): the proposed method, then its
+# control, the baselines, any other method and the reference rows last.
+_ROLE_FIRST = (methods.PROPOSED, methods.CONTROL, methods.BASELINE, methods.OTHER, methods.REFERENCE)
+
+
+def _pair_order(name: str):
+    m = methods.get(name) if name in methods.names() else None
+    return (_ROLE_FIRST.index(m.role) if m else len(_ROLE_FIRST), m.order if m else 100, name)
+
+
+def scores(result: dict, null: dict) -> Dict[str, List[Optional[float]]]:
+    """``{"zero_shot_score", "adaptation_score"}``: per run, ``result``'s normalized scores
+    against ``null`` (the null method's result on the same runs) and the oracle."""
+    if not _same_runs(result, null):
+        raise ValueError(
+            f"null's result is of other runs than {result['method']}'s ({result['env']} "
+            f"{result['condition']}): the scores need the same env, condition, seeds, key and test preferences")
+    out = {}
+    for name, (field, best) in SCORES.items():
+        s = metrics.normalized_score(result[field], null[field], result["oracle"][best])
+        out[name] = [None if np.isnan(v) else float(v) for v in s]
+    return out
+
+
+def metric_names(results: Mapping[str, dict]) -> List[str]:
+    """The per-seed metrics the results share (test metrics, scores, the methods' own)."""
+    names = list(protocol.METRICS) + list(SCORES)
+    own = [k for r in results.values() for k in r["metrics"] if k not in names]
+    return names + list(dict.fromkeys(own))
+
+
+def compare(results: Mapping[str, dict]) -> dict:
+    """Scores and paired tests of one (env, condition)'s results, ``{method: result}``.
+
+    Returns ``{"scores": {method: {score: per-run list}}, "oracle": {...}, "paired_tests":
+    {metric: {"a vs b": metrics.paired_test(...)}}}``: scores for every method when null is
+    among the results (else none); the oracle's per-run sums; a paired test for every pair of
+    methods, in table order, on every metric both have for every run.
+    """
+    if not results:
+        raise ValueError("results must not be empty")
+    first = next(iter(results.values()))
+    for r in results.values():
+        if not _same_runs(r, first):
+            raise ValueError(f"results of different runs cannot be compared paired: {r['method']} "
+                             f"({r['env']} {r['condition']}, key {r['key']}) and {first['method']}")
+    per_seed = {m: dict(r["metrics"]) for m, r in results.items()}
+    out_scores = {}
+    if NULL in results:
+        for m, r in results.items():
+            out_scores[m] = scores(r, results[NULL])
+            per_seed[m].update(out_scores[m])
+    oracle = {"zero_shot": first["oracle"]["zero_shot_sum"], "adaptation": first["oracle"]["adaptation_sum"]}
+    order = sorted(results, key=_pair_order)
+    tests: Dict[str, Dict[str, dict]] = {}
+    for name in metric_names(results):
+        for a, b in itertools.combinations(order, 2):
+            va, vb = per_seed[a].get(name), per_seed[b].get(name)
+            if va is None or vb is None or None in va or None in vb or len(va) < 2:
+                continue
+            tests.setdefault(name, {})[f"{a} vs {b}"] = metrics.paired_test(va, vb)
+    return {"scores": out_scores, "oracle": oracle, "paired_tests": tests}
