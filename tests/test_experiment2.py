@@ -26,6 +26,9 @@ SMALL = dict(
     predictor_steps_per_sample=2, explorer_updates_per_proposal=2, explorer_batch_size=4,
     episodes_per_weight=50, tlo_preferences=4, test_preferences=3, test_episodes_per_preference=100,
     eval_episodes=2,
+    # The mechanics below hold under any of these choices; these are test_pinned_grid's (the
+    # defaults before SPEC 3, 4 and 7 changed them), so the two files share their programs.
+    layout="canonical", q_init="zeros", robustness_returns="raw", test_preference_draw="per-run",
 )
 METHODS = ("ols", "tlo", "im-morl")
 N_SEEDS = 3
@@ -168,10 +171,19 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
                                   np.median(out["ols", "non-stationary"].test.scalar_return, axis=-1))
     assert res["ols"]["result"]["metrics"]["sum_of_medians"] == res["ols"]["sum_of_medians"]  # one schema
     assert all(2 <= c <= 4 for c in res["ols"]["solver_calls"])  # 200 / 50 calls, the 2 extrema first
-    assert set(res["p_values"]) == set(protocol.METRICS)
+    # Welch only beside the paper's numbers (Tables 5-8); the paired tests on every metric
+    assert set(res["p_values"]) == {"sum_of_medians", "hypervolume"}
     for ps in res["p_values"].values():
         assert set(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}
         assert all(0.0 <= p <= 1.0 for p in ps.values())
+    assert set(res["paired_tests"]) >= set(protocol.METRICS)
+    for name, pairs in res["paired_tests"].items():
+        assert set(pairs) == {"im-morl vs ols", "im-morl vs tlo", "ols vs tlo"}, name
+        for t in pairs.values():
+            lo, hi = t["ci95"]
+            assert lo <= t["mean_difference"] <= hi and 0 <= t["p_t"] <= 1 and 0 <= t["p_wilcoxon"] <= 1
+    # the oracle's sums per run, on the runs' fixed or per-run preferences
+    assert len(res["oracle"]["zero_shot"]) == N_SEEDS and len(res["oracle"]["adaptation"]) == N_SEEDS
     assert res["paper"]["sum_of_medians"] == {"ols": 314.2, "tlo": 295.6, "im-morl": 444.8}  # SPEC 8, Table 7
     assert "Table 7" in exp2.format_tables([res]) and "Table 8" in exp2.format_tables([res])
 
@@ -200,7 +212,7 @@ def test_bad_config_names_the_field(field, value):
 
 def test_a_coverage_set_smaller_than_the_objectives_is_refused():
     env, params = immorl_jax.make("sar")
-    cfg = C.IMMORLConfig(method="ols", coverage_set_size=2)
+    cfg = C.IMMORLConfig(method="ols", coverage_set_size=2, layout="canonical")
     with pytest.raises(ValueError, match="coverage_set_size"):
         program.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg)
 
@@ -218,7 +230,7 @@ def test_experiment2_bad_input_names_the_field(kwargs, field):
 def test_training_run_refuses_the_baselines():
     env, params = immorl_jax.make("dst")
     with pytest.raises(ValueError, match="method"):
-        immorl_jax.experiments.run(jax.random.key(0), env, params, C.IMMORLConfig(method="ols"))
+        immorl_jax.experiments.run(jax.random.key(0), env, params, C.IMMORLConfig(method="ols", layout="canonical"))
 
 
 @pytest.mark.slow

@@ -24,7 +24,7 @@ TINY = dict(
     n_episodes=200, episodes_per_proposal=25, warmup_proposals=2, predictor_fit_steps=20,
     predictor_steps_per_sample=2, explorer_updates_per_proposal=2, explorer_batch_size=4,
     episodes_per_weight=50, tlo_preferences=4, test_preferences=3, test_episodes_per_preference=100,
-    eval_episodes=2,
+    eval_episodes=2, layout="canonical", q_init="zeros", robustness_returns="raw", test_preference_draw="per-run",
 )
 ALPHAS = (0.1, 0.3, 0.5)
 
@@ -146,8 +146,10 @@ def test_episodes_per_proposal_keeps_the_warm_up_share():
 
 def test_paper_jobs_cover_the_grid():
     js = reproduce.paper_jobs(quick=True)
-    assert len(js) == 3 * 4 * 2 and len({j.hash for j in js}) == len(js)
-    assert len(jobs.groups(js)) == 12  # both conditions of an (env, method) share a program
+    # every env x (OLS, TLO, IM-MORL, RM-MORL and null, the scores' reference) x condition
+    assert len(js) == 3 * 5 * 2 and len({j.hash for j in js}) == len(js)
+    assert {j.config.method for j in js} == {"ols", "tlo", "im-morl", "rm-morl", "null"}
+    assert len(jobs.groups(js)) == 15  # both conditions of an (env, method) share a program
 
 
 @pytest.mark.parametrize("call, field", [

@@ -37,7 +37,7 @@ from test_experiment2 import SMALL
 
 @dataclasses.dataclass(frozen=True)
 class OneWeightStatic:
-    eval_episodes: int  # read only to show a method may take an IMMORLConfig field
+    episodes_per_weight: int  # read only to show a method may take an IMMORLConfig field
 
 
 class OneWeight(Method):

@@ -68,8 +68,8 @@ def test_a_pipeline_runs_under_debug_nans(method):
 
 
 def _check_many_seeds(env_name: str, method: str, n: int = 1000) -> None:
-    env, params = immorl_jax.make(env_name)
     cfg = C.preset("quick", method=method)
+    env, params = immorl_jax.make(env_name, layout=cfg.layout)
     keys = jax.random.split(jax.random.key(MASTER), n)
     out = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
     assert _floats_finite(out) == [], (env_name, method)
@@ -98,7 +98,7 @@ def test_a_thousand_random_seeds_of_every_quick_run_are_finite(env_name, method)
 @pytest.mark.parametrize("method", immorl_jax.methods.names())
 @pytest.mark.parametrize("env_name", ["rg", "sar"])
 def test_every_pipeline_runs_under_debug_nans_on_every_env(env_name, method):
-    env, params = immorl_jax.make(env_name)
+    env, params = immorl_jax.make(env_name, layout=C.preset("quick").layout)
     keys = jax.random.split(jax.random.key(7), N_SEEDS)
     with jax.debug_nans(True):
         for condition in C.CONDITIONS:

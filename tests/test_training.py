@@ -18,7 +18,7 @@ from immorl_jax.experiments import program, training
 from immorl_jax.rfpb import bank as rfpb_bank
 
 N_SEEDS = 15  # the paper's run count: vmapped seeds must all differ
-SHORT_RM = dict(method="rm-morl", n_episodes=300, episodes_per_proposal=25, warmup_proposals=4)
+SHORT_RM = dict(method="rm-morl", n_episodes=300, episodes_per_proposal=25, warmup_proposals=4, layout="canonical")
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def dst():
 @pytest.fixture(scope="module")
 def im_run(dst):
     env, params = dst
-    cfg = experiments.IMMORLConfig()  # the default: 2,500 episodes, 100 proposals, 20 warm-up
+    cfg = experiments.IMMORLConfig(layout="canonical")  # the default: 2,500 episodes, 100 proposals, 20 warm-up
     keys = jax.random.split(jax.random.key(0), N_SEEDS)
     state, rec = training.run_seeds(keys, env, params, cfg)
     return cfg, keys, state, jax.tree_util.tree_map(np.asarray, rec)
@@ -151,7 +151,9 @@ def test_results_do_not_depend_on_the_device_count(dst, rm_run):
     _, one = training.run_seeds(keys, env, params, cfg, devices=1)
     np.testing.assert_array_equal(rec.region, np.asarray(one.region))
     np.testing.assert_allclose(rec.scalar_return, np.asarray(one.scalar_return), rtol=1e-6)
-    np.testing.assert_allclose(rec.error, np.asarray(one.error), rtol=1e-5, atol=1e-5)
+    # the predictor's numbers differ by float32 rounding between device counts (README's
+    # known limit); an error in percent near 0.05 % moves by ~1e-5 of a percent
+    np.testing.assert_allclose(rec.error, np.asarray(one.error), rtol=1e-5, atol=1e-4)
 
 
 def test_single_seed_run_matches_its_row_of_the_batch(dst, rm_run):
@@ -168,7 +170,7 @@ def test_bad_inputs_name_the_field(dst):
     with pytest.raises(ValueError, match="layout"):
         training.run_seeds(keys, env, params, experiments.IMMORLConfig(layout="random"))
     with pytest.raises(ValueError, match="keys"):
-        training.run_seeds(jnp.arange(2), env, params, experiments.IMMORLConfig())
+        training.run_seeds(jnp.arange(2), env, params, experiments.IMMORLConfig(layout="canonical"))
     with pytest.raises(ValueError, match="config"):
         training.run_seeds(keys, env, params, {"n_episodes": 100})
 

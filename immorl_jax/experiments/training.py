@@ -80,6 +80,11 @@ def _program(env: GridEnv, static: RunStatic, n_devices: int):
     return parallel.sharded_vmap(one, n_devices)
 
 
+def clear_cache() -> None:
+    """Forgets the compiled training programs (the next call traces again)."""
+    _program.cache_clear()
+
+
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
     """The compiled batch program ``f(keys, params, numbers)`` behind ``run_seeds``.
 
