@@ -13,12 +13,14 @@ import dataclasses
 from typing import ClassVar, Tuple
 
 import chex
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
 from immorl_jax import validation
-from immorl_jax.envs.base import GridEnv
+from immorl_jax.envs import dp
+from immorl_jax.envs.base import N_ACTIONS, GridEnv
 
 DEPTHS = (1, 2, 3, 4, 4, 4, 7, 7, 9, 10)
 CONCAVE_VALUES = (1.0, 2.0, 3.0, 5.0, 8.0, 16.0, 24.0, 50.0, 74.0, 124.0)
@@ -93,6 +95,30 @@ class DeepSeaTreasure(GridEnv):
 
     def state_index(self, obs):
         return obs[0] * self.cols + obs[1]
+
+    def dp_model(self, params) -> dp.DPModel:
+        """The oracle's model (SPEC 7): DP states are the tabular states (cells), one outcome
+        per move (DST is deterministic), built by stepping this env from every cell."""
+        cells = jnp.arange(self.n_cells, dtype=jnp.int32)
+        lead = (self.n_cells, N_ACTIONS, 1)
+        _, start = self.reset_from_uniforms(jnp.zeros((1,)), params)
+        states = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, lead + jnp.shape(x)),
+            start.replace(pos=jnp.zeros((2,), jnp.int32)),
+        )
+        pos = jnp.stack([cells // self.cols, cells % self.cols], axis=-1)
+        states = states.replace(pos=jnp.broadcast_to(pos[:, None, None, :], lead + (2,)))
+        nxt, reward, ends = dp.step_outcomes(
+            self, params, states, jnp.zeros(lead + (1,)), lambda s, new, obs: self.state_index(obs)
+        )
+        return dp.DPModel(
+            next_state=nxt,
+            reward=reward,
+            ends=ends,
+            prob_class=jnp.zeros(lead, jnp.int32),
+            prob_table=jnp.ones((1, 1), dp.probability_dtype()),
+            start=self.state_index(self.obs(start)).astype(jnp.int32),
+        )
 
 
 def build(

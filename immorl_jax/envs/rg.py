@@ -19,12 +19,14 @@ import dataclasses
 from typing import ClassVar, Tuple
 
 import chex
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
 from immorl_jax import validation
-from immorl_jax.envs.base import GridEnv
+from immorl_jax.envs import dp
+from immorl_jax.envs.base import N_ACTIONS, GridEnv
 
 SIZE = 5
 HOME = (4, 2)
@@ -119,6 +121,38 @@ class ResourceGathering(GridEnv):
 
     def state_index(self, obs):
         return (obs[0] * self.cols + obs[1]) * 4 + 2 * obs[2] + obs[3]
+
+    def dp_model(self, params) -> dp.DPModel:
+        """The oracle's model (SPEC 7): DP states are the 100 tabular states (cell, has_gold,
+        has_gem); two outcomes per move, built by stepping this env with an attack draw of 0
+        (attacked, when on an enemy cell; probability ``attack_prob``) and of just under 1 (not
+        attacked; probability ``1 - attack_prob``). Off the enemy cells both outcomes coincide."""
+        idx = jnp.arange(self.n_states, dtype=jnp.int32)
+        cell, bag = idx // 4, idx % 4
+        lead = (self.n_states, N_ACTIONS, 2)
+        _, start = self.reset_from_uniforms(jnp.zeros((1,)), params)
+        wide = lambda x: jnp.broadcast_to(x[:, None, None], lead + jnp.shape(x)[1:])  # noqa: E731
+        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, lead + jnp.shape(x)), start)
+        states = states.replace(
+            pos=wide(jnp.stack([cell // self.cols, cell % self.cols], axis=-1)),
+            has_gold=wide(bag // 2 == 1),
+            has_gem=wide(bag % 2 == 1),
+        )
+        not_attacked = 1.0 - jnp.finfo(jnp.float32).epsneg  # the largest float32 below 1
+        draws = jnp.asarray([0.0, not_attacked], jnp.float32)
+        uniforms = jnp.broadcast_to(draws[None, None, :, None], lead + (1,))
+        nxt, reward, ends = dp.step_outcomes(
+            self, params, states, uniforms, lambda s, new, obs: self.state_index(obs)
+        )
+        p = jnp.asarray(params.attack_prob).astype(dp.probability_dtype())
+        return dp.DPModel(
+            next_state=nxt,
+            reward=reward,
+            ends=ends,
+            prob_class=jnp.broadcast_to(jnp.arange(2, dtype=jnp.int32), lead),
+            prob_table=jnp.stack([p, 1.0 - p])[None, :],
+            start=self.state_index(self.obs(start)).astype(jnp.int32),
+        )
 
 
 def build(

@@ -26,12 +26,14 @@ import dataclasses
 from typing import ClassVar, Tuple
 
 import chex
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
 from immorl_jax import validation
-from immorl_jax.envs.base import GridEnv, cells_of, parse_ascii
+from immorl_jax.envs import dp
+from immorl_jax.envs.base import N_ACTIONS, GridEnv, cells_of, parse_ascii
 
 CANONICAL_MAP = (
     "S..O...FH",
@@ -48,6 +50,13 @@ N_VICTIMS, N_FIRES, N_OBSTACLES = 4, 10, 10
 VICTIM_SLOTS = tuple(range(0, N_VICTIMS))
 FIRE_SLOTS = tuple(range(N_VICTIMS, N_VICTIMS + N_FIRES))
 OBSTACLE_SLOTS = tuple(range(N_VICTIMS + N_FIRES, N_VICTIMS + N_FIRES + N_OBSTACLES))
+
+# The oracle's DP state (``dp_model``): cell * 2**N_VICTIMS + sum_i done_i * 2**i, where victim
+# i is done once rescued or once its cell was entered after its death, unknown before.
+# Outcomes of a move in the DP, and probability classes (type * (N_VICTIMS + 1) + unknowns).
+_NONE_GOES_ON, _NONE_ENDS, _ALIVE_GOES_ON, _ALIVE_ENDS, _DEAD_GOES_ON, _DEAD_ENDS = range(6)
+_N_TYPES = 6
+_ZERO_CLASS = _N_TYPES * (N_VICTIMS + 1)
 
 
 @struct.dataclass
@@ -143,6 +152,134 @@ class SearchAndRescue(GridEnv):
     def state_index(self, obs):
         mask = jnp.sum(obs[2:] * (2 ** jnp.arange(N_VICTIMS, dtype=jnp.int32)))
         return (obs[0] * self.cols + obs[1]) * 2**N_VICTIMS + mask
+
+    def dp_model(self, params) -> dp.DPModel:
+        """The oracle's model (SPEC 7): the step count and what the agent knows of the victims.
+
+        DP state ``cell * 16 + sum_i done_i * 2**i`` (1,296 states; with the DP's time index,
+        the step count). Victim ``i`` is *done* once rescued or once its cell was entered when it
+        was already dead (it then gave nothing), *unknown* before. Why this is Markov, and
+        exact:
+
+        Let ``F(s) = P(xi <= s)`` for ``xi ~ Uniform{death_min..death_max}``. Victim ``i`` is
+        alive at the step that brings the count to ``t`` iff ``t < xi_i``, and an episode goes
+        on after step ``t`` iff some victim is neither rescued nor ``t >= xi_i``. A rescued
+        victim had ``xi > t_rescue`` and one entered dead ``xi <= t_entered``; neither can
+        give a reward again nor keep the episode going, so the two are one status ("done",
+        from the agent's view as from the env's). The episode going on after step ``t`` says
+        exactly ``max_{i in K} xi_i > t`` of the set ``K`` of unknown victims (earlier steps
+        going on are implied). The death times are independent, so given the history the
+        ``xi`` of ``K`` are iid conditioned on ``max_K xi > t``: the belief depends only on
+        ``(t, K)``. With ``k = |K|``, ``F0 = F(t)``, ``F1 = F(t + 1)`` and ``D = 1 - F0**k``
+        (the chance the episode is alive before the step), a step from ``t`` to ``t + 1``:
+
+        - entering no unknown victim's cell: goes on w.p. ``(1 - F1**k) / D``, ends otherwise
+          (every victim of ``K`` died at ``t + 1``): ``(F1**k - F0**k) / D``;
+        - entering unknown victim ``v``'s cell: ``v`` alive (rescued, ``victim_reward``) and
+          the others of ``K`` not all dead, so it goes on: ``(1 - F1)(1 - F1**(k-1)) / D``;
+          alive and then over: ``(1 - F1) F1**(k-1) / D``; ``v`` dead (done, no reward) and
+          it goes on: ``F1 (1 - F1**(k-1)) / D``; dead and over: ``(F1**k - F0**k) / D``.
+
+        These sum to 1. ``D = 0`` (``k = 0``, or ``t >= death_max``) is a state the episode has
+        already left: every probability is 0 there. Rewards, moves and end flags come from this
+        env's own step, from constructed states: done victims rescued, unknown ones with a
+        death time that realises the outcome (0 for dead, a time past the horizon for alive).
+        """
+        n_s, n_k = self.n_cells * 2**N_VICTIMS, 4
+        lead = (n_s, N_ACTIONS, n_k)
+        tables = self.tables(params)
+        idx = jnp.arange(n_s, dtype=jnp.int32)
+        cell = idx // 2**N_VICTIMS
+        bits = 2 ** jnp.arange(N_VICTIMS, dtype=jnp.int32)
+        done = (idx[:, None] // bits) % 2 == 1  # (S, N_VICTIMS)
+        n_unknown = jnp.sum(~done, axis=-1)  # (S,)
+        # Whether each move enters an unknown victim's cell, and whose: (S, A).
+        target = tables.next_cell[cell[:, None] * N_ACTIONS + jnp.arange(N_ACTIONS)]
+        slot = tables.slot[target]
+        is_victim = slot < N_VICTIMS
+        v = jnp.where(is_victim, slot, 0)
+        enters = is_victim & ~jnp.take_along_axis(done, v, axis=-1)
+
+        # Outcome k: bit 0 the others of K all dead (it ends), bit 1 the entered victim dead.
+        k = jnp.arange(n_k)
+        others_dead, entered_dead = k % 2 == 1, k // 2 == 1
+        # Off an unknown victim's cell every unknown victim follows bit 0.
+        is_v = (jnp.arange(N_VICTIMS) == v[..., None, None]) & enters[..., None, None]  # (S, A, 1, N_VICTIMS)
+        alive = jnp.where(is_v, ~entered_dead[:, None], ~others_dead[:, None])  # (S, A, K, N_VICTIMS)
+        later = jnp.int32(self.max_steps) + 2  # a death after the horizon: alive throughout
+        death = jnp.where(~done[:, None, None, :] & alive, later, 0).astype(jnp.int32)
+        _, start = self.reset_from_uniforms(jnp.zeros((N_VICTIMS,)), params)
+        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, lead + jnp.shape(x)), start)
+        states = states.replace(
+            pos=jnp.broadcast_to(
+                jnp.stack([cell // self.cols, cell % self.cols], -1)[:, None, None], lead + (2,)
+            ),
+            rescued=jnp.broadcast_to(done[:, None, None], lead + (N_VICTIMS,)),
+            death=death,
+            t=jnp.zeros(lead, jnp.int32),
+        )
+        victims = params.obj_pos[jnp.asarray(VICTIM_SLOTS)]
+
+        def index_of(s, new, obs):
+            entered = jnp.all(victims == new.pos, axis=-1)  # rescued now, or found dead
+            now_done = ((s // bits) % 2 == 1) | new.rescued | entered
+            cell_new = new.pos[0] * self.cols + new.pos[1]
+            return cell_new * 2**N_VICTIMS + jnp.sum(jnp.where(now_done, bits, 0))
+
+        nxt, reward, ends = dp.step_outcomes(self, params, states, jnp.zeros(lead + (1,)), index_of)
+
+        types_in = jnp.asarray([_ALIVE_GOES_ON, _ALIVE_ENDS, _DEAD_GOES_ON, _DEAD_ENDS])
+        types_out = jnp.asarray([_NONE_GOES_ON, _NONE_ENDS, -1, -1])
+        kind = jnp.where(enters[..., None], types_in, types_out)  # (S, A, K)
+        prob_class = jnp.where(kind < 0, _ZERO_CLASS, kind * (N_VICTIMS + 1) + n_unknown[:, None, None])
+        return dp.DPModel(
+            next_state=nxt,
+            reward=reward,
+            ends=ends,
+            prob_class=prob_class.astype(jnp.int32),
+            prob_table=self.dp_probabilities(params),
+            start=(start.pos[0] * self.cols + start.pos[1]) * 2**N_VICTIMS,
+        )
+
+    def dp_probabilities(self, params) -> chex.Array:
+        """(max_steps, 31) of ``dp.probability_dtype()``: row ``t`` holds the probability of
+        each outcome class of a step from ``t`` to ``t + 1`` (``dp_model``'s formulas; class
+        ``type * 5 + k`` for ``k`` unknown victims, the last class 0)."""
+        real = dp.probability_dtype()
+        span = (params.death_max - params.death_min + 1).astype(real)
+
+        def cdf(s):  # P(xi <= s) for xi ~ Uniform{death_min..death_max}
+            count = jnp.clip(s - params.death_min + 1, 0, params.death_max - params.death_min + 1)
+            # exactly 1 from death_max on (XLA may divide by a reciprocal: 41 / 41 < 1), so
+            # the states the episode has left are exactly those with a zero denominator
+            return jnp.where(s >= params.death_max, 1.0, count.astype(real) / span).astype(real)
+
+        def powers(f):  # (T,) -> (T, N_VICTIMS + 1): f**0 .. f**N_VICTIMS, by multiplications
+            return jnp.stack([f**j for j in range(N_VICTIMS + 1)], axis=-1)
+
+        t = jnp.arange(self.max_steps, dtype=jnp.int32)
+        f0, f1 = cdf(t), cdf(t + 1)
+        f0k, f1k = powers(f0), powers(f1)  # F(t)**k, F(t+1)**k for k = 0..N_VICTIMS
+        some = jnp.arange(N_VICTIMS + 1) >= 1  # k >= 1: some victim unknown
+        # F(t+1)**(k-1): the other unknown victims all dead at t + 1 (unused for k = 0)
+        others_dead = jnp.concatenate([jnp.ones_like(f1k[:, :1]), f1k[:, :-1]], axis=-1)
+        before = 1.0 - f0k
+        f1 = f1[:, None]
+        num = jnp.stack(
+            [
+                1.0 - f1k,  # _NONE_GOES_ON
+                f1k - f0k,  # _NONE_ENDS
+                (1.0 - f1) * (1.0 - others_dead),  # _ALIVE_GOES_ON
+                (1.0 - f1) * others_dead,  # _ALIVE_ENDS
+                f1 * (1.0 - others_dead),  # _DEAD_GOES_ON
+                f1k - f0k,  # _DEAD_ENDS
+            ],
+            axis=1,
+        )  # (T, types, k)
+        ok = (before > 0) & some
+        p = jnp.where(ok[:, None, :], num / jnp.where(ok, before, 1.0)[:, None, :], 0.0)
+        p = p.reshape(self.max_steps, _N_TYPES * (N_VICTIMS + 1))
+        return jnp.concatenate([p, jnp.zeros((self.max_steps, 1), real)], axis=1)
 
 
 def canonical_objects() -> np.ndarray:

@@ -1,0 +1,88 @@
+"""The oracle's speed (``immorl_jax.oracle``, SPEC section 7): one finite-horizon DP per
+(layout, preference) pair, for every env, at a batch of 1 and of 150 pairs.
+
+``compile_s`` is the first call of a batch size (trace + compile + one run) less ``run_s``;
+``run_s`` is the median of ``--repeats`` later calls of the same size, each on other layouts and
+preferences (drawn before timing: random layouts, Dirichlet(1) preferences), so they run the
+compiled program again; ``per_layout_ms = 1000 * run_s / batch``. Each call is the public
+``oracle.optimal_values`` (input checks, model build, DP, transfer back), which returns numpy
+values, so nothing is left running when the clock stops. Prints one JSON line per (env, batch);
+``other_processes_cores`` is the CPU other processes kept busy meanwhile (the timings assume the
+machine is ours: the batch is sharded over one XLA CPU device per core).
+
+    python benchmarks/oracle_speed.py [--envs dst,rg,sar] [--batches 1,150] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+
+def _busy_s():
+    """CPU seconds the whole machine has been busy (Linux /proc/stat; else None)."""
+    try:
+        with open("/proc/stat") as f:
+            ticks = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (sum(ticks[:8]) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _own_s() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--envs", default="dst,rg,sar", help="comma-separated env names")
+    p.add_argument("--batches", default="1,150", help="comma-separated batch sizes")
+    p.add_argument("--repeats", type=int, default=3, help="timed calls per (env, batch)")
+    args = p.parse_args()
+    import immorl_jax
+
+    immorl_jax.use_host_devices()
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from immorl_jax import oracle
+
+    for name in args.envs.split(","):
+        env, params = immorl_jax.make(name)
+        for batch in (int(b) for b in args.batches.split(",")):
+            key = jax.random.key(batch)
+            rng = np.random.default_rng(batch)
+            draw = jax.jit(jax.vmap(lambda k: immorl_jax.envs.random_layout(env, k, params)))
+            inputs = []
+            for _ in range(args.repeats + 1):
+                key, sub = jax.random.split(key)
+                layouts = draw(jax.random.split(sub, batch))
+                prefs = rng.dirichlet(np.ones(env.n_objectives), size=batch)
+                inputs.append((jax.block_until_ready(jax.tree_util.tree_map(jnp.asarray, layouts)), prefs))
+            wall0, busy0, own0 = time.perf_counter(), _busy_s(), _own_s()
+            t0 = time.perf_counter()
+            oracle.optimal_values(env, *inputs[0])
+            first = time.perf_counter() - t0
+            runs = []
+            for layouts, prefs in inputs[1:]:
+                t0 = time.perf_counter()
+                oracle.optimal_values(env, layouts, prefs)
+                runs.append(time.perf_counter() - t0)
+            run_s = statistics.median(runs)
+            busy = _busy_s()
+            other = None if busy is None or busy0 is None else max(
+                0.0, ((busy - busy0) - (_own_s() - own0)) / (time.perf_counter() - wall0))
+            print(json.dumps({"env": name, "batch": batch, "compile_s": round(first - run_s, 2),
+                              "run_s": round(run_s, 4), "per_layout_ms": round(1000 * run_s / batch, 2),
+                              "repeats": len(runs), "devices": jax.device_count(), "cores": os.cpu_count(),
+                              "other_processes_cores": None if other is None else round(other, 2),
+                              "jax": jax.__version__}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

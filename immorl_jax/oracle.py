@@ -1,0 +1,241 @@
+"""Exact optimal values by finite-horizon dynamic programming (SPEC section 7, the "oracle").
+
+For a preference ``w`` on the simplex and a layout (an env's ``params``) the oracle is the best
+*expected undiscounted scalarized return* ``E[sum_t w . r_t]`` that a policy can reach within
+the episode cap ``env.max_steps`` (an episode is truncated at ``t = max_steps``, as
+``GridEnv.step_from_uniforms`` does). It is the reference of every normalized score,
+``(method - null) / (oracle - null)``.
+
+The DP runs on the model each env builds of itself, ``env.dp_model(params)`` (a
+``immorl_jax.envs.dp.DPModel``): DP states ``s``, the four moves ``a``, outcomes ``k`` with
+probabilities ``p_t(s, a, k)`` that may depend on the step count ``t``. Backwards over the
+steps, with ``V_T = 0`` at ``T = max_steps`` (the truncation)::
+
+    Q_t(s, a) = sum_k p_t(s, a, k) [w . r(s, a, k) + (1 - ends(s, a, k)) V_{t+1}(next(s, a, k))]
+    V_t(s) = max_a Q_t(s, a)                    value = V_0(start)
+
+one ``lax.scan`` over ``t``, vectorised over states, actions and outcomes. The policy that
+takes ``argmax_a Q_t(s, a)`` after ``t`` steps in DP state ``s`` reaches the value: the optimum
+over every policy, those that look at the step count included (near the cap a stationary
+policy can fall short of it; on DST's and RG's canonical maps it does not).
+
+- DST: DP states are the cells, one outcome per move (deterministic): exact.
+- RG: DP states are the 100 tabular states (cell, has_gold, has_gem), two outcomes per move
+  (attacked with probability ``attack_prob`` on an enemy cell, or not), either attack
+  semantics: exact.
+- SAR: the death times are hidden, so the DP works on what the agent can know: the step count
+  (the DP's time index), the cell, and per victim whether it is done (rescued, or its cell
+  entered after its death: it then gave nothing) or still unknown; 81 x 16 = 1,296 states a
+  step. The belief over the death times is a function of the step count and the unknown
+  victims, so this state is Markov, and the DP is exact for policies that see the step count
+  and remember which victims' cells they entered (``SearchAndRescue.dp_model`` gives the
+  derivation and the outcome probabilities; rescued and found-dead victims are lumped into one
+  status because neither can reward or prolong an episode again). A tabular learner sees only its
+  cell and rescued mask, so for it the figure is an upper **bound**, reached only by a policy
+  that knows more than it does.
+
+Precision: rewards are the env's float32, probabilities and the backup float64 (the programs
+are traced and run under ``jax.enable_x64``, a setting scoped to the call), so the values carry
+no float32 accumulation error: a DST value is its closed form to about 1e-13, where a float32
+backup was off by up to 6e-5 after 19 steps.
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from immorl_jax import parallel, validation
+from immorl_jax.envs import base as envs_base
+from immorl_jax.envs.dp import DPModel
+
+# Traces of the batched program, per env (a test checks that a second batch of the same size
+# runs the same compiled program).
+_TRACES: collections.Counter = collections.Counter()
+
+
+@struct.dataclass
+class DPPolicy:
+    """The DP's time-indexed solution for one layout and preference (``optimal_policy``).
+
+    Numpy arrays. ``q[t, s, a]`` is the best expected scalarized return from DP state ``s``
+    after ``t`` steps when the next move is ``a``; ``action[t, s]`` is its argmax (the lowest action among
+    ties); ``start`` the DP state of the reset, so the optimum is ``q[0, start].max()``. DP
+    states: the env's tabular state index for DST and RG; for SAR ``SearchAndRescue.dp_model``'s
+    ``cell * 16 + done-mask`` (not the tabular index: its mask is of victims done, rescued or
+    found dead). Entries of a ``(t, s)`` the episode cannot be in are 0.
+    """
+
+    q: chex.Array  # (max_steps, S, 4) float64
+    action: chex.Array  # (max_steps, S) int32
+    start: chex.Array  # () int32
+
+    @property
+    def value(self) -> np.ndarray:
+        """(max_steps, S) float64: ``V_t(s) = max_a q[t, s, a]``."""
+        return np.max(self.q, axis=-1)
+
+
+def _backup(model: DPModel, w: chex.Array, horizon: int, keep_q: bool):
+    """The backward scan: ``(V_0 (S,), Q (horizon, S, A) or None)`` for one model."""
+    chex.assert_rank(w, 1)
+    f64 = jnp.float64
+    scalar = model.reward.astype(f64) @ w.astype(f64)  # (S, A, K)
+    table = model.prob_table.astype(f64)
+    last_row = table.shape[0] - 1
+    n_s = model.n_states
+    # An ending outcome continues into a sink state whose value is 0.
+    nxt = jnp.where(model.ends, n_s, model.next_state)
+    fixed = table[0][model.prob_class] if last_row == 0 else None  # time-independent: once
+
+    def step(v_next, t):
+        p = fixed if fixed is not None else table[jnp.minimum(t, last_row)][model.prob_class]  # (S, A, K)
+        v_sink = jnp.concatenate([v_next, jnp.zeros((1,), f64)])
+        q = jnp.sum(p * (scalar + v_sink[nxt]), axis=-1)  # (S, A)
+        return jnp.max(q, axis=-1), (q if keep_q else None)
+
+    v0 = jnp.zeros((n_s,), f64)
+    return jax.lax.scan(step, v0, jnp.arange(horizon, dtype=jnp.int32), reverse=True)
+
+
+def _value(env, params, w):
+    """The optimum of one layout and preference (pure JAX; vmaps)."""
+    model = env.dp_model(params)
+    v0, _ = _backup(model, w, env.max_steps, keep_q=False)
+    return v0[model.start]
+
+
+@functools.lru_cache(maxsize=None)
+def _batched(env):
+    def batch(params, w):  # the rows of one device
+        _TRACES[env] += 1
+        # One pair after the other: a vmap streams every pair's model through each of the
+        # max_steps steps, past a CPU's caches (measured on 2 cores, 150 SAR pairs sharded
+        # over 2 devices: 3.6 ms a pair mapped, 7.2 ms vmapped).
+        return jax.lax.map(lambda pw: _value(env, *pw), (params, w))
+
+    return parallel.sharded(batch)
+
+
+@functools.lru_cache(maxsize=None)
+def _policy_program(env):
+    def solve(params, w):
+        model = env.dp_model(params)
+        _, q = _backup(model, w, env.max_steps, keep_q=True)
+        return DPPolicy(q=q, action=jnp.argmax(q, axis=-1).astype(jnp.int32), start=model.start)
+
+    return jax.jit(solve)
+
+
+def _check_env(env) -> None:
+    envs_base.check_inputs(env)
+    if not callable(getattr(env, "dp_model", None)):
+        raise ValueError(
+            f"env {env.name!r} has no dp_model(params): the oracle needs the env's own model "
+            "(an immorl_jax.envs.dp.DPModel)"
+        )
+
+
+def _check_one(env, params, w) -> np.ndarray:
+    _check_env(env)
+    env.check_params(params)
+    validation.check_preference("w", w, env.n_objectives)
+    if np.ndim(w) != 1:
+        raise ValueError(f"w must be one preference of shape ({env.n_objectives},), got shape {np.shape(w)}")
+    return np.asarray(w, np.float64)
+
+
+def _run_x64(program, params, w):
+    # The backup in float64 (module docstring); the setting is scoped to this call, and the
+    # program is always traced under it, so it is one cache entry.
+    with jax.enable_x64(True):
+        return jax.tree_util.tree_map(np.asarray, program(params, w))
+
+
+def _stack_one(params):
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], params)
+
+
+def optimal_value(env, params, w) -> float:
+    """The oracle of one layout and preference (SPEC 7): the best expected undiscounted
+    scalarized return within ``env.max_steps`` steps, by finite-horizon DP (module docstring).
+
+    Exact for DST and RG; for SAR exact for policies that see the step count, so an upper
+    bound on what a tabular learner can reach.
+
+    Args:
+        env: from ``immorl_jax.make``.
+        params: one layout of that env (its ``params``, or a per-run layout).
+        w: (M,) preference on the simplex.
+
+    Returns:
+        The value ``max E[sum_t w . r_t]`` (float).
+
+    Raises:
+        ValueError: an env that is not ours, params of another env, a ``w`` with the wrong
+            number of entries, not finite, negative or not summing to 1.
+    """
+    w = _check_one(env, params, w)
+    return float(_run_x64(_batched(env), _stack_one(params), w[None])[0])
+
+
+def optimal_values(env, params, w) -> np.ndarray:
+    """``optimal_value`` for a batch of (layout, preference) pairs in one compiled program.
+
+    One compiled program per env and padded batch size (the next power of two, at least 8):
+    other layouts or preferences of a batch of the same padded size run it again without
+    recompiling. The batch is split over the local devices
+    (``immorl_jax.parallel.sharded``; one XLA CPU device per core after
+    ``immorl_jax.use_host_devices()``), and each device solves its pairs one after the other
+    (``lax.map`` of the per-pair DP, which is pure JAX and ``vmap``s as well).
+
+    Args:
+        env: from ``immorl_jax.make``.
+        params: a stack of n layouts (every leaf with a leading axis n, e.g.
+            ``jax.tree_util.tree_map(lambda *x: jnp.stack(x), *layouts)``).
+        w: (n, M) preferences on the simplex, row i for layout i.
+
+    Returns:
+        (n,) float64 optimal values.
+    """
+    _check_env(env)
+    env.check_params(params, batch=True)
+    validation.check_preference("w", w, env.n_objectives)
+    n = int(jnp.shape(params.terrain)[0])
+    if np.ndim(w) != 2 or np.shape(w)[0] != n:
+        raise ValueError(
+            f"w must have shape ({n}, {env.n_objectives}): one preference per layout of the "
+            f"stack of {n}, got shape {np.shape(w)}"
+        )
+    # Batches are padded (repeating the last pair) to the next power of two, at least 8, so a
+    # caller with batches of many sizes (one per results file) compiles a few programs, not one
+    # per size; the padding is dropped.
+    size = max(8, 1 << (n - 1).bit_length())
+    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], size - n, axis=0)]) if size > n else x  # noqa: E731
+    w64 = np.asarray(w, np.float64)
+    w64 = np.concatenate([w64, np.repeat(w64[-1:], size - n, axis=0)])
+    out = _run_x64(_batched(env), jax.tree_util.tree_map(lambda x: pad(jnp.asarray(x)), params), w64)
+    return np.asarray(out, dtype=np.float64)[:n]
+
+
+def optimal_policy(env, params, w) -> DPPolicy:
+    """The DP's time-indexed Q values and greedy actions for one layout and preference.
+
+    For inspection and for following the optimal policy in the real env: after ``t`` steps in
+    DP state ``s``, take ``action[t, s]``. For SAR the DP state needs the victims whose cells
+    the policy has entered (``SearchAndRescue.dp_model``), and the value is a bound for
+    tabular learners (see ``optimal_value``).
+
+    Returns:
+        A ``DPPolicy`` of numpy arrays: ``q`` (max_steps, S, 4) float64, ``action``
+        (max_steps, S) int32, ``start`` (); S is the number of DP states (DST: 110 cells, RG:
+        its 100 tabular states, SAR: 1,296 = 81 cells x 16 done-masks).
+    """
+    w = _check_one(env, params, w)
+    return _run_x64(_policy_program(env), params, w)
