@@ -100,12 +100,13 @@ def paired_test(a: Sequence[float], b: Sequence[float], *, n_boot: int = BOOTSTR
             "p_t": p_t, "p_wilcoxon": p_w}
 
 
-def normalized_score(method: np.ndarray, null: np.ndarray, oracle: np.ndarray, min_gap: float = 1e-6) -> np.ndarray:
+def normalized_score(method: np.ndarray, null: np.ndarray, oracle: np.ndarray, min_gap=1e-6) -> np.ndarray:
     """Per run, the mean over test preferences of (method - null) / (oracle - null) (SPEC 7).
 
     All three are (runs, T) values of the same preferences on the same layouts. A preference
-    where the oracle is not above null by ``min_gap`` cannot be scored (no training has room
-    to help there) and is left out of its run's mean. Returns (runs,) float64; NaN for a run
+    where the oracle is not above null by ``min_gap`` (a number, or one per (run, preference))
+    cannot be scored: no training has room to help there, and a ratio over a vanishing gap would
+    swamp the mean. It is left out of its run's mean. Returns (runs,) float64; NaN for a run
     with no scorable preference.
     """
     method, null, oracle = (np.asarray(x, np.float64) for x in (method, null, oracle))
@@ -113,7 +114,7 @@ def normalized_score(method: np.ndarray, null: np.ndarray, oracle: np.ndarray, m
         raise ValueError(f"method, null and oracle must be (runs, T) arrays of one shape, got "
                          f"{method.shape}, {null.shape}, {oracle.shape}")
     gap = oracle - null
-    ok = gap > min_gap
+    ok = gap > np.asarray(min_gap, np.float64)
     ratio = np.where(ok, (method - null) / np.where(ok, gap, 1.0), 0.0)
     n = ok.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -75,6 +75,7 @@ def _result(method, zero, median, oracle_zero, oracle_adapt, extra=None):
     return {
         "env": "dst", "condition": "stationary", "seeds": zero.shape[0], "key": 0, "method": method,
         "test_preferences": [[0.5, 0.5], [0.2, 0.8]],
+        "objective_bounds": [[-100.0, 0.0], [-1.0, 124.0]],  # DST's: return ranges 112.5 and 119
         "per_preference_zero_shot": zero.tolist(), "per_preference_median": median.tolist(),
         "metrics": {"zero_shot": zero.sum(1).tolist(), "sum_of_medians": median.sum(1).tolist(), **(extra or {})},
         "oracle": {"zero_shot": oracle_zero, "adaptation": oracle_adapt,

@@ -74,6 +74,11 @@ ABLATIONS: Dict[str, Ablation] = {
     ),
     "intrinsic-samples": Ablation("intrinsic_samples", ("earlier", "all"), "Eq. 11's accuracy gain measured on earlier or all samples"),
     "q-init": Ablation("q_init", ("zeros", "optimistic"), "a fresh Q-table's entries"),
+    "robustness-returns": Ablation("robustness_returns", ("scaled", "raw"),
+                                   "beta on returns scaled by the preference's bounds, or raw (the literal Eq. 4)"),
+    "layout": Ablation("layout", ("random", "canonical"), "a random layout per run, or the canonical map"),
+    "test-preferences": Ablation("test_preference_draw", ("fixed", "per-run"),
+                                 "one fixed set of test preferences, or a set per run"),
     # Traced numbers: one compiled program per sweep.
     "alpha": Ablation("alpha", (0.05, 0.1, 0.2, 0.5), "S-QL learning rate"),
     "epsilon": Ablation("epsilon", (0.05, 0.1, 0.2, 0.3), "S-QL exploration rate"),

@@ -32,6 +32,11 @@ SCORES = {
     "adaptation_score": ("per_preference_median", "adaptation"),
 }
 SCORE_LABELS = {"zero_shot_score": "zero-shot score", "adaptation_score": "adaptation score"}
+# A preference is scored only where the oracle is above null by at least this share of the
+# preference's return range (w . hi - w . lo): where null is already within 1 % of the optimum
+# no training has room to help, and the ratio over the vanishing gap would swamp the mean
+# (measured on the full DST grid: a gap of 1e-5 gave scores of -1e6).
+MIN_GAP_FRACTION = 0.01
 
 
 def _same_runs(a: dict, b: dict) -> bool:
@@ -52,16 +57,34 @@ def _pair_order(name: str):
 
 def scores(result: dict, null: dict) -> Dict[str, List[Optional[float]]]:
     """``{"zero_shot_score", "adaptation_score"}``: per run, ``result``'s normalized scores
-    against ``null`` (the null method's result on the same runs) and the oracle."""
+    against ``null`` (the null method's result on the same runs) and the oracle, over the
+    preferences where the oracle is above null by ``MIN_GAP_FRACTION`` of the return range
+    (None for a run with none)."""
     if not _same_runs(result, null):
         raise ValueError(
             f"null's result is of other runs than {result['method']}'s ({result['env']} "
             f"{result['condition']}): the scores need the same env, condition, seeds, key and test preferences")
+    w = np.asarray(result["test_preferences"], np.float64)
+    lo, hi = (np.asarray(b, np.float64) for b in result["objective_bounds"])
+    span = w @ hi - w @ lo  # (T,) or (runs, T)
     out = {}
     for name, (field, best) in SCORES.items():
-        s = metrics.normalized_score(result[field], null[field], result["oracle"][best])
+        gap = MIN_GAP_FRACTION * np.broadcast_to(span, np.shape(result[field]))
+        s = metrics.normalized_score(result[field], null[field], result["oracle"][best], gap)
         out[name] = [None if np.isnan(v) else float(v) for v in s]
     return out
+
+
+def paired_on_common_runs(va, vb) -> Optional[dict]:
+    """``metrics.paired_test`` over the runs where both have a value (a score is None for a run
+    with no scorable preference), with ``left_out``, how many runs were not; None with fewer
+    than 2 such runs."""
+    if va is None or vb is None or len(va) != len(vb):
+        return None
+    keep = [i for i, (x, y) in enumerate(zip(va, vb)) if x is not None and y is not None]
+    if len(keep) < 2:
+        return None
+    return {**metrics.paired_test([va[i] for i in keep], [vb[i] for i in keep]), "left_out": len(va) - len(keep)}
 
 
 def metric_names(results: Mapping[str, dict]) -> List[str]:
@@ -76,7 +99,7 @@ def compare(results: Mapping[str, dict]) -> dict:
 
     Returns ``{"scores": {method: {score: per-run list}}, "oracle": {...}, "paired_tests":
     {metric: {"a vs b": metrics.paired_test(...)}}}``: scores for every method when null is
-    among the results (else none); the oracle's per-run sums; a paired test for every pair of
+    among the results and the env has an oracle (else none; ``"oracle"`` None without one); the oracle's per-run sums; a paired test for every pair of
     methods, in table order, on every metric both have for every run.
     """
     if not results:
@@ -88,17 +111,17 @@ def compare(results: Mapping[str, dict]) -> dict:
                              f"({r['env']} {r['condition']}, key {r['key']}) and {first['method']}")
     per_seed = {m: dict(r["metrics"]) for m, r in results.items()}
     out_scores = {}
-    if NULL in results:
+    if NULL in results and first["oracle"] is not None:
         for m, r in results.items():
             out_scores[m] = scores(r, results[NULL])
             per_seed[m].update(out_scores[m])
-    oracle = {"zero_shot": first["oracle"]["zero_shot_sum"], "adaptation": first["oracle"]["adaptation_sum"]}
+    oracle = None if first["oracle"] is None else {
+        "zero_shot": first["oracle"]["zero_shot_sum"], "adaptation": first["oracle"]["adaptation_sum"]}
     order = sorted(results, key=_pair_order)
     tests: Dict[str, Dict[str, dict]] = {}
     for name in metric_names(results):
         for a, b in itertools.combinations(order, 2):
-            va, vb = per_seed[a].get(name), per_seed[b].get(name)
-            if va is None or vb is None or None in va or None in vb or len(va) < 2:
-                continue
-            tests.setdefault(name, {})[f"{a} vs {b}"] = metrics.paired_test(va, vb)
+            t = paired_on_common_runs(per_seed[a].get(name), per_seed[b].get(name))
+            if t is not None:
+                tests.setdefault(name, {})[f"{a} vs {b}"] = t
     return {"scores": out_scores, "oracle": oracle, "paired_tests": tests}

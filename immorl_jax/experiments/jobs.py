@@ -120,7 +120,8 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     per_seed.update({k: _aslist(v) for k, v in own_metrics.items()})
     std = lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else None  # noqa: E731
     keys = jax.random.split(jax.random.key(int(job.key)), job.seeds)
-    best = protocol.oracle_values(env, params, keys, cfg, out.test)
+    # the oracle needs the env's own model (envs.dp); an env without one has no scores
+    best = protocol.oracle_values(env, params, keys, cfg, out.test) if hasattr(env, "dp_model") else None
     prefs = np.asarray(out.test.preference)
     if cfg.test_preference_draw == "fixed":
         prefs = prefs[0]
@@ -140,9 +141,9 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "per_preference_early": s["per_preference_early"].tolist(),
         "per_preference_zero_shot": s["per_preference_zero_shot"].tolist(),
         "test_preferences": _aslist(prefs),
-        "oracle": {"zero_shot": best["zero_shot"].tolist(), "adaptation": best["adaptation"].tolist(),
-                   "zero_shot_sum": best["zero_shot"].sum(-1).tolist(),
-                   "adaptation_sum": best["adaptation"].sum(-1).tolist()},
+        "oracle": None if best is None else {
+            "zero_shot": best["zero_shot"].tolist(), "adaptation": best["adaptation"].tolist(),
+            "zero_shot_sum": best["zero_shot"].sum(-1).tolist(), "adaptation_sum": best["adaptation"].sum(-1).tolist()},
         "records": {
             "train": _tolists(out.train),
             # Every test field but the per-episode returns (10 x 250 a seed, most of a file's

@@ -183,14 +183,17 @@ def normalized_scores(runs, path: str) -> str:
         for ax, (score, title) in zip(row, SCORE_LABELS.items()):
             for i, m in enumerate(names):
                 vals = [np.asarray([v for v in groups[e][m]["metrics"][score] if v is not None], float)
-                        if m in groups[e] and score in groups[e][m]["metrics"] else np.array([np.nan]) for e in envs]
+                        if m in groups[e] and score in groups[e][m]["metrics"] else np.array([]) for e in envs]
                 x = np.arange(len(envs)) + (i - (len(names) - 1) / 2) * width
-                ax.bar(x, [v.mean() for v in vals], width, yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals],
+                # no bar where no preference could be scored (null within 1 % of the optimum)
+                ax.bar(x, [v.mean() if v.size else 0.0 for v in vals], width,
+                       yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals],
                        capsize=2, label=label(m), color=colour(m))
             ax.axhline(0.0, color="black", lw=0.8)
             ax.axhline(1.0, color="black", lw=0.8, ls="--")
             ax.set_xticks(np.arange(len(envs)), [e.upper() for e in envs])
-            ax.set(title=f"{title}, {condition}", ylabel="0 = null, 1 = oracle")
+            # below -3 a bar is cut: there the method lies far below null (the tables give the number)
+            ax.set(title=f"{title}, {condition}", ylabel="0 = null, 1 = oracle", ylim=(-3.0, 1.5))
         row[0].legend(fontsize="small")
     fig.suptitle("Normalized scores: (method - null) / (oracle - null), per test preference, mean over runs")
     fig.tight_layout()

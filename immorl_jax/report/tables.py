@@ -96,12 +96,12 @@ def _same_runs(a: dict, b: dict) -> bool:
 
 
 def paired(a: dict, b: dict, metric: str) -> Optional[dict]:
-    """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists); None when
-    they are not results of the same runs or lack the metric for some run."""
-    va, vb = a["metrics"].get(metric), b["metrics"].get(metric)
-    if va is None or vb is None or None in va or None in vb or len(va) != len(vb) or len(va) < 2 or not _same_runs(a, b):
+    """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists) over the runs
+    both have a value for; None when they are not results of the same runs, or share fewer than
+    2 such runs."""
+    if not _same_runs(a, b):
         return None
-    return metrics.paired_test(va, vb)
+    return compare_mod.paired_on_common_runs(a["metrics"].get(metric), b["metrics"].get(metric))
 
 
 def fmt_paired(t: Optional[dict]) -> str:
@@ -111,7 +111,8 @@ def fmt_paired(t: Optional[dict]) -> str:
         return "–"
     lo, hi = t["ci95"]
     d = fmt(t["mean_difference"], None)
-    return f"{d} [{fmt(lo, None)}, {fmt(hi, None)}], p {t['p_t']:.2g} / {t['p_wilcoxon']:.2g}"
+    runs = f" ({t['n']} runs)" if t.get("left_out") else ""
+    return f"{d} [{fmt(lo, None)}, {fmt(hi, None)}], p {t['p_t']:.2g} / {t['p_wilcoxon']:.2g}{runs}"
 
 
 def _envs(runs) -> List[str]:
@@ -225,7 +226,7 @@ def scored(runs, env: str, condition: str) -> Dict[str, dict]:
     """The results of one (env, condition), each with its normalized scores added to its
     ``metrics`` and ``mean`` (``experiments.compare``; none without a null run)."""
     rs = {m: r for (e, m, c), r in runs.items() if e == env and c == condition}
-    if compare_mod.NULL not in rs:
+    if compare_mod.NULL not in rs or rs[compare_mod.NULL].get("oracle") is None:
         return rs
     group = {m: r for m, r in rs.items() if _same_runs(r, rs[compare_mod.NULL])}
     out = dict(rs)
@@ -256,10 +257,17 @@ def quality_table(runs, kind: str) -> str:
                 continue
             for m in method_order(rs):
                 r = rs[m]
-                sc = fmt(r["mean"][score], r["std"].get(score)) if score in r["mean"] else "–"
+                if score not in r["mean"]:
+                    sc = "–"
+                elif not np.isfinite(r["mean"][score]):
+                    sc = "– (null within 1 % of the optimum at every preference)"
+                else:
+                    sc = fmt(r["mean"][score], r["std"].get(score))
                 vs = fmt_paired(paired(rs[proposed], r, score)) if proposed in rs and m != proposed else ""
                 lines.append(f"| {env.upper()} | {condition} | {label(m)} | {fmt(r['mean'][raw], r['std'][raw])} | {sc} | {vs} |")
             any_r = next(iter(rs.values()))
+            if any_r.get("oracle") is None:
+                continue
             o = np.asarray(any_r["oracle"][f"{best}_sum"], np.float64)
             name = "oracle (a bound: it sees the step count)" if env == "sar" else "oracle"
             lines.append(f"| {env.upper()} | {condition} | {name} | {fmt(float(o.mean()), float(o.std(ddof=1)) if o.size > 1 else None)} | 1 | |")
@@ -268,6 +276,6 @@ def quality_table(runs, kind: str) -> str:
 
 def quality_tables(runs) -> List[Tuple[str, str]]:
     """``[(title, markdown table)]``: coverage-set quality and adaptation (SPEC 7)."""
-    if not any("oracle" in r for r in runs.values()):
+    if not any(r.get("oracle") for r in runs.values()):
         return []
     return [(QUALITY[k][0], quality_table(runs, k)) for k in QUALITY]

@@ -1,0 +1,80 @@
+"""The committed full reproduction (docs/results, `immorl-jax reproduce --out docs/results`) says
+what the README says of it. Reads the results files only (no JAX work).
+
+- The oracle is never beaten: at every run and test preference, no method's start policy has
+  a greedy value above the optimum of the layout it was measured on. DST is deterministic, so
+  there to float rounding; RG and SAR are stochastic (attacks; death times) and a zero-shot value
+  is the mean of 10 rollouts, so there a value may exceed the expectation by chance: each is
+  allowed 4 standard errors of a 10-episode mean of returns spanning the preference's return
+  bounds, and on average over all of them none may lie above.
+- The region bank replaces stored policies in every env (SPEC 4: its ordering is at work).
+- Every method of run i met the same test preferences, the one fixed set.
+"""
+
+import glob
+import json
+import os
+
+import numpy as np
+import pytest
+
+RESULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "results", "runs")
+
+
+def _results():
+    out = []
+    for path in sorted(glob.glob(os.path.join(RESULTS, "*.json"))):
+        with open(path) as f:
+            out.append(json.load(f))
+    return out
+
+
+RUNS = _results()
+pytestmark = pytest.mark.skipif(not RUNS, reason="no committed results in docs/results/runs")
+
+
+def test_the_committed_grid_is_complete_and_current():
+    from immorl_jax.experiments import store
+
+    assert {r["schema"] for r in RUNS} == {store.SCHEMA}
+    got = {(r["env"], r["method"], r["condition"]) for r in RUNS}
+    want = {(e, m, c) for e in ("dst", "rg", "sar") for m in ("ols", "tlo", "im-morl", "rm-morl", "null")
+            for c in ("stationary", "non-stationary")}
+    assert got == want
+    assert all(r["seeds"] == 15 and r["config"]["n_episodes"] == 2500 for r in RUNS)
+
+
+@pytest.mark.parametrize("env", ["dst", "rg", "sar"])
+def test_no_start_policy_beats_the_oracle(env):
+    excess = []
+    for r in (r for r in RUNS if r["env"] == env):
+        zero = np.asarray(r["per_preference_zero_shot"], float)
+        best = np.asarray(r["oracle"]["zero_shot"], float)
+        w = np.asarray(r["test_preferences"], float)
+        lo, hi = (np.asarray(b, float) for b in r["objective_bounds"])
+        span = w @ hi - w @ lo  # (T,) the range of a scalarized return at each preference
+        if env == "dst":
+            assert np.all(zero <= best + 1e-3), r["method"]
+        else:
+            se = span / np.sqrt(r["config"]["eval_episodes"])
+            assert np.all(zero <= best + 4 * se), r["method"]
+        excess.append(zero - best)
+    assert np.mean(np.concatenate([e.ravel() for e in excess])) <= 0.0
+
+
+@pytest.mark.parametrize("env", ["dst", "rg", "sar"])
+def test_the_bank_replaces_policies_in_every_env(env):
+    for r in RUNS:
+        if r["env"] == env and r["method"] in ("im-morl", "rm-morl"):
+            assert np.mean(r["bank_replacements"]) > 0, (r["method"], r["condition"])
+
+
+def test_every_method_met_the_one_fixed_set_of_test_preferences():
+    from immorl_jax.experiments import protocol
+
+    for r in RUNS:
+        cfg = r["config"]
+        assert cfg["test_preference_draw"] == "fixed"
+        m = len(r["objective_names"])
+        want = protocol.fixed_test_preferences(m, cfg["test_preferences"], cfg["test_preference_seed"])
+        np.testing.assert_array_equal(np.asarray(r["test_preferences"], np.float32), want)
