@@ -140,6 +140,7 @@ def test_a_process_pool_gives_the_same_numbers(reference):
         same(jobs.run(grid(), devices=1, executor=pool), reference)
 
 
+@pytest.mark.slow  # the CLI's --cluster path; the LocalCluster's numbers and files are checked above
 def test_the_cli_runs_a_study_on_a_local_cluster(reference, tmp_path, capsys):
     from immorl_jax import cli
 

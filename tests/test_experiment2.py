@@ -6,7 +6,6 @@ move) does not depend on the budget. Expected counts are worked out by hand from
 each test.
 """
 
-import json
 import math
 
 import immorl_jax
@@ -18,7 +17,7 @@ import pytest
 from immorl_jax import host
 from immorl_jax.envs.layouts import relocate
 from immorl_jax.experiments import config as C
-from immorl_jax.experiments import exp2, program, protocol
+from immorl_jax.experiments import exp2, jobs, program, protocol
 from immorl_jax.learners import nonstationary
 
 SMALL = dict(
@@ -27,7 +26,8 @@ SMALL = dict(
     episodes_per_weight=50, tlo_preferences=4, test_preferences=3, test_episodes_per_preference=100,
     eval_episodes=2,
     # The mechanics below hold under any of these choices; these are test_pinned_grid's (the
-    # defaults before SPEC 3, 4 and 7 changed them), so the two files share their programs.
+    # defaults before SPEC 3, 4 and 7 changed them), so the tests below are of the code paths
+    # the pinned numbers come from.
     layout="canonical", q_init="zeros", robustness_returns="raw", test_preference_draw="per-run",
 )
 METHODS = ("ols", "tlo", "im-morl")
@@ -51,9 +51,14 @@ def dst_runs():
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
         for m in METHODS:
-            for cond in C.CONDITIONS:
-                cfg = C.preset("default", method=m, condition=cond, **SMALL)
-                out[m, cond] = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg))
+            # both conditions as one call of one program on one device (as jobs.run makes it):
+            # test_pinned_grid's programs, which the session's compile cache then holds
+            group = [jobs.Job("dst", C.preset("default", method=m, condition=c, **SMALL), seeds=N_SEEDS, key=7)
+                     for c in C.CONDITIONS]
+            (task,) = jobs.tasks(group, devices=1)
+            both, _ = jobs.run_task(task)
+            for i, cond in enumerate(C.CONDITIONS):
+                out[m, cond] = jax.tree_util.tree_map(lambda x, i=i: x[N_SEEDS * i:N_SEEDS * (i + 1)], both)
     program.clear_cache()  # later calls trace the real function again
     return env, params, keys, out, traces
 
@@ -157,7 +162,8 @@ def test_seeds_differ_and_every_metric_is_finite(dst_runs):
 
 
 def test_experiment2_returns_the_documented_structure(dst_runs):
-    res = exp2.experiment2("dst", "non-stationary", seeds=N_SEEDS, key=7, **SMALL)
+    # the paper's three (the default adds null, the scores' reference: tests/test_scores.py)
+    res = exp2.experiment2("dst", "non-stationary", seeds=N_SEEDS, key=7, methods=METHODS, **SMALL)
     for m in METHODS:
         for name in protocol.METRICS:
             assert len(res[m][name]) == N_SEEDS and all(isinstance(x, float) for x in res[m][name])

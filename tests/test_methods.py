@@ -268,7 +268,11 @@ def test_a_changed_reward_moves_every_consumer_of_the_bounds():
     # The predictor's targets and the hypervolume's scaling, through a whole IM-MORL run.
     cfg = C.preset("default", method="im-morl", **SMALL)
     keys = jax.random.split(jax.random.key(0), 3)
-    run = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, changed, cfg, devices=1))
+    # 6 rows (the keys twice), the shape of test_pinned_grid's call of this config: the same
+    # compiled program, which the session's compile cache then holds; rows are independent.
+    fn = program.program(env, cfg, devices=1)
+    six = program.call_seeds(fn, jnp.concatenate([keys, keys]), changed, cfg)
+    run = jax.tree_util.tree_map(lambda x: np.asarray(x)[:3], six)
     t = run.train
     w_lo, w_hi = t.preference @ lo, t.preference @ hi
     np.testing.assert_allclose(t.target, np.clip((t.scalar_return - w_lo) / (w_hi - w_lo), 0, 1), rtol=1e-5, atol=1e-6)

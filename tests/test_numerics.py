@@ -83,8 +83,9 @@ def _check_many_seeds(env_name: str, method: str, n: int = 1000) -> None:
         assert np.all(np.isfinite(err)), f"{env_name} {method}: prediction error not finite"
 
 
-def test_a_thousand_random_seeds_of_a_quick_im_morl_run_are_finite():
-    _check_many_seeds("dst", "im-morl")
+def test_many_random_seeds_of_a_quick_im_morl_run_are_finite():
+    # 250 seeds in the default run; 1,000 of every env and method with --slow (below)
+    _check_many_seeds("dst", "im-morl", n=250)
 
 
 @pytest.mark.slow

@@ -87,17 +87,21 @@ def test_every_method_on_every_env_keeps_the_invariants(env_name):
     import numpy as np
 
     import immorl_jax
-    from immorl_jax.experiments import program, protocol
+    from immorl_jax.experiments import protocol
 
     env, params = immorl_jax.make(env_name)
     lo, hi = (np.asarray(b) for b in BOUNDS[env_name])
     m = lo.size
-    keys = jax.random.split(jax.random.key(0), 3)
     for method in METHODS:
-        for cond in C.CONDITIONS:
+        # The rows of the bit-for-bit test's call (both conditions of a method are one call of
+        # one program, 6 rows), so this test runs the programs compiled there.
+        group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **SMALL), seeds=3, key=0)
+                 for c in C.CONDITIONS]
+        (task,) = jobs.tasks(group, devices=1)
+        both, _ = jobs.run_task(task)
+        for i, cond in enumerate(C.CONDITIONS):
             where = f"{env_name} {method} {cond}"
-            cfg = C.preset("default", method=method, condition=cond, **SMALL)
-            run = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg, devices=1))
+            run = jax.tree_util.tree_map(lambda x, i=i: x[3 * i:3 * i + 3], both)
             t = run.test
             w = t.preference.astype(np.float64)
             np.testing.assert_allclose(w.sum(-1), 1.0, rtol=1e-6)

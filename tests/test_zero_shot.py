@@ -15,7 +15,7 @@ from immorl_jax import methods
 from immorl_jax.experiments import config as C
 from immorl_jax.experiments import jobs, protocol
 from immorl_jax.learners import nonstationary
-from immorl_jax.methods.base import REFERENCE, Method, Trained, run_streams
+from immorl_jax.methods.base import OTHER, Method, Trained, run_streams
 from immorl_jax.methods.null import NullRecords, Nothing
 
 FRONT_STEPS = np.array([1, 3, 5, 7, 8, 9, 13, 14, 17, 19], float)  # SPEC 2
@@ -34,7 +34,7 @@ class Down(Method):
     name = "down-test"
     label = "down"
     doc = "a test method: greedy 'down' everywhere"
-    role = REFERENCE
+    role = OTHER
 
     def train(self, key, env, clk, params, run, numbers):
         layout, _ = run_streams(env, key, params)
@@ -67,6 +67,30 @@ def test_zero_shot_and_oracle_on_hand_values(down):
     np.testing.assert_allclose(np.asarray(r["oracle"]["zero_shot"]), [best, best], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(np.asarray(r["oracle"]["adaptation"]), [best, best], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(r["oracle"]["zero_shot_sum"], [best.sum()] * 2, rtol=1e-6)
+
+
+def test_experiment2_carries_the_scores_oracle_and_paired_tests(down):
+    """The keys SPEC 7's measures add to ``experiment2``, and the zero-shot score recomputed by
+    hand from the per-preference values: mean over preferences of (down - null) / (oracle - null)."""
+    from immorl_jax.experiments import exp2
+
+    res = exp2.experiment2("dst", "stationary", seeds=2, key=3, methods=("down-test", "null"), devices=1, **TINY)
+    prefs = np.asarray(res["test_preferences"], float)
+    assert prefs.shape == (10, 2)
+    best = np.array([dst_optimum(w) for w in prefs])
+    np.testing.assert_allclose(res["oracle"]["zero_shot"], [best.sum()] * 2, rtol=1e-6)
+    down_z = np.asarray(res["down-test"]["result"]["per_preference_zero_shot"], float)
+    null_z = np.asarray(res["null"]["result"]["per_preference_zero_shot"], float)
+    gap = best - null_z
+    span = prefs @ np.array([-1.0, 124.0]) - prefs @ np.array([-100.0, 0.0])  # DST's bounds (SPEC 2)
+    ok = gap > 0.01 * span
+    by_hand = [np.mean(((down_z - null_z) / gap)[i][ok[i]]) for i in range(2)]
+    np.testing.assert_allclose(res["down-test"]["zero_shot_score"], by_hand, rtol=1e-6)
+    assert res["null"]["zero_shot_score"] == [0.0, 0.0]
+    assert len(res["down-test"]["adaptation_score"]) == 2
+    t = res["paired_tests"]["zero_shot"]["down-test vs null"]
+    assert set(t) >= {"mean_difference", "ci95", "p_t", "p_wilcoxon"}
+    np.testing.assert_allclose(t["mean_difference"], np.mean(down_z.sum(1) - null_z.sum(1)), rtol=1e-5)
 
 
 def test_per_run_draws_differ_between_runs_and_fixed_ones_do_not(down):

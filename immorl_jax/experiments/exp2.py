@@ -118,8 +118,9 @@ def experiment2(
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods must not repeat a name, got {list(methods)}")
     validation.check_known_keys("override", overrides, OVERRIDABLE)
-    config = preset("default", condition=condition, **overrides)
-    job_list = [jobs.Job(env_name, config.replace(method=m), seeds=seeds, key=int(key)) for m in methods]
+    # each method's config built with it, so that only the checks of the methods asked for apply
+    job_list = [jobs.Job(env_name, preset("default", method=m, condition=condition, **overrides), seeds=seeds, key=int(key))
+                for m in methods]
     done = jobs.run(job_list, devices=devices)
 
     result = {"env": done[0]["env"], "condition": condition, "seeds": seeds, "key": int(key),

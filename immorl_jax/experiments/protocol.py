@@ -203,8 +203,18 @@ def score(test: TestRecords, objective_bounds, n_objectives: int) -> Dict[str, n
 
 
 # ------------------------------------------------------------------ the oracle of a test phase
+class _ClockFields(NamedTuple):
+    """The fields of a run's static config that its clock and test phase's length depend on:
+    the layouts program's key, so every method of the same runs shares one program."""
+
+    n_episodes: int
+    test_episodes_per_preference: int
+    relocate_every: int
+    relocate_fraction: float
+
+
 @functools.lru_cache(maxsize=None)
-def _layouts_program(env: GridEnv, static):
+def _layouts_program(env: GridEnv, static: _ClockFields):
     """``f(keys, params, layouts, nonstationary) -> (seeds, T, C, n_objects, 2)``: the object
     cells of every chunk of every test preference, replayed from the recorded first layouts
     with the run's own moves (``learners.nonstationary.chunk_layouts``)."""
@@ -241,7 +251,7 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     """
     from immorl_jax import host, oracle
 
-    static = config.static
+    static = _ClockFields(*(getattr(config, f) for f in _ClockFields._fields))
     flag = jnp.float32(config.condition == "non-stationary")
     with host.rng_mode():  # the moves drawn as the run's program drew them
         layouts = np.asarray(_layouts_program(env, static)(keys, params, jnp.asarray(test.layout), flag))

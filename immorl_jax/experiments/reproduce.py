@@ -50,8 +50,11 @@ def paper_jobs(
             raise ValueError(f"{field}s must be a non-empty list, got {names!r}")
         for n in names:
             validation.check_choice(field, n, allowed)
-    base = preset("quick" if quick else "default", **overrides)
+    if "method" in overrides:
+        raise ValueError("method is not an override of the paper's grid: choose the methods with methods=[...] (--methods)")
+    name = "quick" if quick else "default"
+    # each method's config built with it: only the checks of the methods asked for apply
     return [
-        Job(env, base.replace(method=m, condition=c), seeds=seeds, key=key)
+        Job(env, preset(name, method=m, condition=c, **overrides), seeds=seeds, key=key)
         for env in envs for m in methods for c in conditions
     ]

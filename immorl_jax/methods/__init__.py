@@ -152,5 +152,6 @@ def paper_methods() -> Tuple[str, ...]:
     return tuple(m.name for m in all_methods() if m.paper)
 
 
-__all__ = ["DEFAULT", "ENTRY_POINT_GROUP", "Method", "Trained", "all_methods", "get", "load_entry_points", "names",
+__all__ = ["BASELINE", "CONTROL", "DEFAULT", "ENTRY_POINT_GROUP", "Method", "OTHER", "PROPOSED", "REFERENCE", "ROLES",
+           "Trained", "all_methods", "get", "load_entry_points", "names",
            "paper_methods", "predicting", "register", "unregister", "with_role"]

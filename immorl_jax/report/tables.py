@@ -163,7 +163,11 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
     paper_methods = [m for m in methods.names() if metric in methods.get(m).paper]
     proposed = _role("proposed")[:1]
     baselines = _role("baseline")
-    head = ["env"] + [f"{label(m)} (ours)" for m in present] + [f"{label(m)} (paper)" for m in paper_methods] + \
+    # the oracle as the reference of the sum of medians (the optimum's sum over the test
+    # preferences; its hypervolume would need the optimal policies' vector values)
+    with_oracle = metric == "sum_of_medians" and any(r.get("oracle") for k, r in runs.items() if k[2] == condition)
+    head = ["env"] + [f"{label(m)} (ours)" for m in present] + (["oracle"] if with_oracle else []) + \
+        [f"{label(m)} (paper)" for m in paper_methods] + \
         [f"{label(p)} − {label(b)}, paired [95 % CI], p t / Wilcoxon" for p in proposed for b in baselines]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     holds = {}
@@ -172,6 +176,10 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
         if not any(rs.values()):
             continue
         ours = [fmt(r["mean"][metric], r["std"][metric]) if r else "–" for r in rs.values()]
+        if with_oracle:
+            ref = next((r["oracle"] for r in rs.values() if r and r.get("oracle")), None)
+            ours.append(fmt(float(np.mean(ref["adaptation_sum"])), None) + (" (a bound)" if env == "sar" else "")
+                        if ref else "–")
         paper = (PAPER_TABLES[condition].get(metric) or {}).get(env, {})
         theirs = [fmt(paper[m], None) if m in paper else "–" for m in paper_methods]
         im = rs.get(proposed[0]) if proposed else None
