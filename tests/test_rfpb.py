@@ -295,3 +295,25 @@ def test_bad_preferences_rejected():
         rfpb.commit(CFG2, bank, jnp.array([0.2, 0.3, 0.5]), jnp.zeros((S, A)), 1.0)
     with pytest.raises(ValueError, match="n_objectives"):
         rfpb.RFPB(n_objectives=1)
+
+
+def test_scaled_beta_and_replacements_by_hand():
+    # SPEC 4: returns scaled to [0, 1] by the preference's bounds, then mean / std with the
+    # scaled floor. Returns 10 and 30 within bounds (0, 40): scaled 0.25, 0.75; mean 0.5,
+    # population std 0.25, beta 2. A constant return: std 0 -> the floor, beta = mean / 0.05.
+    scaled = rfpb.scale_returns(jnp.array([10.0, 30.0]), (0.0, 40.0))
+    np.testing.assert_allclose(scaled, [0.25, 0.75])
+    both = jnp.ones(2, bool)
+    np.testing.assert_allclose(rfpb.robustness(scaled, both, "mean/std", rfpb.SCALED_STD_FLOOR), 2.0, rtol=1e-6)
+    flat = rfpb.scale_returns(jnp.array([20.0, 20.0]), (0.0, 40.0))
+    np.testing.assert_allclose(rfpb.robustness(flat, both, "mean/std", rfpb.SCALED_STD_FLOOR), 0.5 / 0.05, rtol=1e-6)
+    # out of bounds clips; the raw Eq. 4's negative mean stays negative, scaled it cannot
+    np.testing.assert_allclose(rfpb.scale_returns(jnp.array([-5.0, 45.0]), (0.0, 40.0)), [0.0, 1.0])
+    # replaces: an empty region is filled, not replaced; an occupied one is replaced only by a
+    # strictly higher beta
+    bank = rfpb.empty_bank(CFG2.n_regions, (S, A))
+    w = jnp.array([0.5, 0.5])
+    assert not bool(rfpb.replaces(CFG2, bank, w, 1.0))
+    bank = rfpb.commit(CFG2, bank, w, jnp.zeros((S, A)), 1.0)
+    assert bool(rfpb.replaces(CFG2, bank, w, 2.0))
+    assert not bool(rfpb.replaces(CFG2, bank, w, 1.0)) and not bool(rfpb.replaces(CFG2, bank, w, 0.5))
