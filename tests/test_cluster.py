@@ -77,6 +77,7 @@ def test_a_local_cluster_gives_the_in_process_numbers_and_files(client, referenc
                 store.load(os.path.join(store.runs_dir(here), name))["metrics"]
 
 
+@pytest.mark.slow  # a minute of the default run; a task's failure and the numbers are checked below
 def test_a_worker_killed_mid_task_loses_nothing(client, tmp_path):
     # A budget of its own, so the workers compile (seconds) and the kill lands in a task.
     job_list = grid(test_episodes_per_preference=50)
@@ -108,24 +109,27 @@ def test_a_worker_killed_mid_task_loses_nothing(client, tmp_path):
 
 
 class FailingExecutor(concurrent.futures.Executor):
-    """Submits to ``inner``, except the ``fail``-th task, which raises in the worker."""
+    """Submits to ``inner``, except the ``fail``-th task, which raises in the worker once
+    ``n_saved`` results are saved in ``runs_dir``."""
 
-    def __init__(self, inner, fail: int):
+    def __init__(self, inner, fail: int, runs_dir: str, n_saved: int):
         self.inner, self.fail, self.n = inner, fail, 0
+        self.runs_dir, self.n_saved = runs_dir, n_saved
 
     def submit(self, fn, *args, **kwargs):
         self.n += 1
         if self.n == self.fail:
-            return self.inner.submit(cluster_faults.fail_later, *args)
+            return self.inner.submit(cluster_faults.fail_once_saved, *args, self.runs_dir, self.n_saved)
         return self.inner.submit(fn, *args, **kwargs)
 
 
 def test_a_task_that_raises_stops_the_study_and_keeps_what_finished(client, reference, tmp_path):
     out = str(tmp_path)
-    # One task per program: TLO's (both conditions) first, then null's, which fails (after a
-    # delay, so TLO's has come back and been saved).
+    # One task per program: TLO's (both conditions) first, then null's, which fails once TLO's
+    # two results have come back and been saved.
+    failing = FailingExecutor(client.get_executor(pure=False), fail=2, runs_dir=store.runs_dir(out), n_saved=2)
     with pytest.raises(RuntimeError, match="failed on purpose"):
-        jobs.run(grid(), out, devices=1, executor=FailingExecutor(client.get_executor(pure=False), fail=2))
+        jobs.run(grid(), out, devices=1, executor=failing)
     tlo_jobs = [j for j in grid() if j.config.method == "tlo"]
     assert sorted(n for n in files(out) if n.endswith(".json")) == sorted(
         os.path.basename(store.find(out, j.hash)) for j in tlo_jobs)

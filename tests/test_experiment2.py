@@ -34,6 +34,18 @@ METHODS = ("ols", "tlo", "im-morl")
 N_SEEDS = 3
 
 
+def both_conditions(env_name: str, method: str, key: int, seeds: int = N_SEEDS, **changes):
+    """``{condition: MethodRun}`` (numpy) of ``method`` under SMALL: both conditions as one call
+    of one program on one device, as ``jobs.run`` makes it, so tests that use it share
+    test_pinned_grid's compiled programs through the session's compile cache."""
+    group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **{**SMALL, **changes}),
+                      seeds=seeds, key=key) for c in C.CONDITIONS]
+    (task,) = jobs.tasks(group, devices=1)
+    out, _ = jobs.run_task(task)
+    return {c: jax.tree_util.tree_map(lambda x, i=i: x[seeds * i:seeds * (i + 1)], out)
+            for i, c in enumerate(C.CONDITIONS)}
+
+
 @pytest.fixture(scope="module")
 def dst_runs():
     """Every method x condition on DST, 3 seeds, counting how often each program is traced."""
@@ -51,14 +63,8 @@ def dst_runs():
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
         for m in METHODS:
-            # both conditions as one call of one program on one device (as jobs.run makes it):
-            # test_pinned_grid's programs, which the session's compile cache then holds
-            group = [jobs.Job("dst", C.preset("default", method=m, condition=c, **SMALL), seeds=N_SEEDS, key=7)
-                     for c in C.CONDITIONS]
-            (task,) = jobs.tasks(group, devices=1)
-            both, _ = jobs.run_task(task)
-            for i, cond in enumerate(C.CONDITIONS):
-                out[m, cond] = jax.tree_util.tree_map(lambda x, i=i: x[N_SEEDS * i:N_SEEDS * (i + 1)], both)
+            for cond, run in both_conditions("dst", m, key=7).items():
+                out[m, cond] = run
     program.clear_cache()  # later calls trace the real function again
     return env, params, keys, out, traces
 
@@ -195,9 +201,7 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
 
 
 def test_ols_on_three_objectives():
-    env, params = immorl_jax.make("sar")
-    cfg = C.preset("default", method="ols", condition="stationary", **SMALL)
-    run = jax.tree_util.tree_map(np.asarray, program.run_seeds(jax.random.split(jax.random.key(0), 2), env, params, cfg))
+    run = both_conditions("sar", "ols", key=0)["stationary"]
     np.testing.assert_array_equal(run.train.weight[0, :3], np.eye(3))
     assert np.all(run.held.mask.sum(-1) >= 1)
     assert np.all(np.isfinite(run.test.vector_return))

@@ -30,7 +30,7 @@ from immorl_jax.learners import nonstationary, sql
 from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.methods.base import OTHER, Method, NoNumbers, Trained
 
-from test_experiment2 import SMALL
+from test_experiment2 import SMALL, both_conditions
 
 # ----------------------------------------------------------------------------- a throwaway method
 
@@ -192,11 +192,8 @@ def test_a_throwaway_method_runs_through_jobs_and_reaches_the_report(one_weight,
 
 
 def test_null_trains_nothing_and_meets_the_same_layouts():
-    env, params = immorl_jax.make("dst")
-    keys = jax.random.split(jax.random.key(7), 3)
-    cfg = C.preset("default", condition="non-stationary", **SMALL)
-    null = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg.replace(method="null"), devices=1))
-    tlo = jax.tree_util.tree_map(np.asarray, program.run_seeds(keys, env, params, cfg.replace(method="tlo"), devices=1))
+    null = both_conditions("dst", "null", key=7)["non-stationary"]
+    tlo = both_conditions("dst", "tlo", key=7)["non-stationary"]
     assert np.all(null.test.source == -1)  # a fresh table at every test preference
     # Training is 200 episodes: one move point (before episode 100), 3 of DST's 10 treasures.
     assert null.train.moved.shape == (3, 1) and np.all(null.train.moved == 3)
@@ -224,8 +221,6 @@ def test_advance_makes_the_moves_segment_makes():
 
 
 def test_another_methods_field_does_not_retrace_a_method():
-    env, params = immorl_jax.make("dst")
-    keys = jax.random.split(jax.random.key(7), 3)
     traced = []
     real = program.run_method
 
@@ -233,17 +228,15 @@ def test_another_methods_field_does_not_retrace_a_method():
         traced.append(static.method)
         return real(key, env_, params_, numbers, static)
 
-    cfg = C.preset("default", method="null", **SMALL)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
-        a = program.run_seeds(keys, env, params, cfg, devices=1)
+        a = both_conditions("dst", "null", key=7)
         # OLS's and IM-MORL's fields: the null program is not traced again, the numbers are equal
-        b = program.run_seeds(keys, env, params, cfg.replace(coverage_set_size=5, warmup_proposals=3, tau=0.5), devices=1)
+        b = both_conditions("dst", "null", key=7, coverage_set_size=5, warmup_proposals=3, tau=0.5)
         assert traced == ["null"]
-        cfg_ols = cfg.replace(method="ols")
-        program.run_seeds(keys, env, params, cfg_ols, devices=1)
-        program.run_seeds(keys, env, params, cfg_ols.replace(coverage_set_size=5), devices=1)  # its own field
+        both_conditions("dst", "ols", key=7)
+        both_conditions("dst", "ols", key=7, coverage_set_size=5)  # its own field
         assert traced == ["null", "ols", "ols"]
     program.clear_cache()
     jax.tree_util.tree_map(np.testing.assert_array_equal, a, b)
