@@ -82,26 +82,20 @@ REGIONS = {2: 5, 3: 16}  # SPEC 4: the label tuples the simplex produces
 
 @pytest.mark.parametrize("env_name", ["dst", "rg", "sar"])
 def test_every_method_on_every_env_keeps_the_invariants(env_name):
-    import jax
     import moocore
     import numpy as np
 
     import immorl_jax
     from immorl_jax.experiments import protocol
+    from test_experiment2 import SMALL as MECHANICS, both_conditions
 
     env, params = immorl_jax.make(env_name)
     lo, hi = (np.asarray(b) for b in BOUNDS[env_name])
     m = lo.size
+    assert MECHANICS == SMALL  # so both_conditions runs the programs the bit-for-bit test compiled
     for method in METHODS:
-        # The rows of the bit-for-bit test's call (both conditions of a method are one call of
-        # one program, 6 rows), so this test runs the programs compiled there.
-        group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **SMALL), seeds=3, key=0)
-                 for c in C.CONDITIONS]
-        (task,) = jobs.tasks(group, devices=1)
-        both, _ = jobs.run_task(task)
-        for i, cond in enumerate(C.CONDITIONS):
+        for cond, run in both_conditions(env_name, method, key=0).items():
             where = f"{env_name} {method} {cond}"
-            run = jax.tree_util.tree_map(lambda x, i=i: x[3 * i:3 * i + 3], both)
             t = run.test
             w = t.preference.astype(np.float64)
             np.testing.assert_allclose(w.sum(-1), 1.0, rtol=1e-6)

@@ -39,10 +39,20 @@ SCORE_LABELS = {"zero_shot_score": "zero-shot score", "adaptation_score": "adapt
 MIN_GAP_FRACTION = 0.01
 
 
-def _same_runs(a: dict, b: dict) -> bool:
-    """Two results of the same runs: env, condition, seeds, key and test preferences."""
-    return (a["env"], a["condition"], a["seeds"], a["key"], a["test_preferences"]) == (
-        b["env"], b["condition"], b["seeds"], b["key"], b["test_preferences"])
+RUN_FIELDS = ("env", "condition", "seeds", "key", "test_preferences")
+
+
+def same_runs(a: dict, b: dict) -> bool:
+    """Two results of the same runs (so comparable paired): env, condition, seeds, key and
+    test preferences."""
+    return all(a.get(k) == b.get(k) for k in RUN_FIELDS)
+
+
+def mean_std(values) -> tuple:
+    """``(mean, std)`` (std with ddof 1) of a per-run list over the runs that have a value (a
+    score is None for a run with no scorable preference); None where there are too few."""
+    v = [x for x in values if x is not None]
+    return (float(np.mean(v)) if v else None), (float(np.std(v, ddof=1)) if len(v) > 1 else None)
 
 
 # Who comes first in "a vs b" (the mean difference is a - b): the proposed method, then its
@@ -60,7 +70,7 @@ def scores(result: dict, null: dict) -> Dict[str, List[Optional[float]]]:
     against ``null`` (the null method's result on the same runs) and the oracle, over the
     preferences where the oracle is above null by ``MIN_GAP_FRACTION`` of the return range
     (None for a run with none)."""
-    if not _same_runs(result, null):
+    if not same_runs(result, null):
         raise ValueError(
             f"null's result is of other runs than {result['method']}'s ({result['env']} "
             f"{result['condition']}): the scores need the same env, condition, seeds, key and test preferences")
@@ -106,7 +116,7 @@ def compare(results: Mapping[str, dict]) -> dict:
         raise ValueError("results must not be empty")
     first = next(iter(results.values()))
     for r in results.values():
-        if not _same_runs(r, first):
+        if not same_runs(r, first):
             raise ValueError(f"results of different runs cannot be compared paired: {r['method']} "
                              f"({r['env']} {r['condition']}, key {r['key']}) and {first['method']}")
     per_seed = {m: dict(r["metrics"]) for m, r in results.items()}

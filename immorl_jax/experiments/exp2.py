@@ -29,16 +29,6 @@ from immorl_jax.experiments.protocol import METRICS as TEST_METRICS
 
 PAPER_METRICS = ("sum_of_medians", "hypervolume")  # Tables 5-8
 
-
-def _mean(v):
-    v = [x for x in v if x is not None]
-    return float(np.mean(v)) if v else None
-
-
-def _std(v):
-    v = [x for x in v if x is not None]
-    return float(np.std(v, ddof=1)) if len(v) > 1 else None
-
 TABLE_NUMBERS = {("stationary", "sum_of_medians"): 5, ("stationary", "hypervolume"): 6,
                  ("non-stationary", "sum_of_medians"): 7, ("non-stationary", "hypervolume"): 8}
 # SPEC 8: Tables 5-8, means over 15 runs (the paper prints no std for them), from each
@@ -130,8 +120,8 @@ def experiment2(
         per_seed = {m: r["metrics"][m] for m in TEST_METRICS}
         per_seed.update(compared["scores"].get(method, {}))
         entry = dict(per_seed)
-        entry["mean"] = {m: _mean(v) for m, v in per_seed.items()}
-        entry["std"] = {m: _std(v) for m, v in per_seed.items()}
+        entry["mean"] = {m: compare.mean_std(v)[0] for m, v in per_seed.items()}
+        entry["std"] = {m: compare.mean_std(v)[1] for m, v in per_seed.items()}
         entry["per_preference_median"] = r["per_preference_median"]
         for extra in ("solver_calls", "bank_replacements"):
             if extra in r:

@@ -91,15 +91,11 @@ def _p(a: dict, b: dict, metric: str) -> float:
     return metrics.welch_t_test(a["metrics"][metric], b["metrics"][metric])
 
 
-def _same_runs(a: dict, b: dict) -> bool:
-    return all(a.get(k) == b.get(k) for k in ("env", "condition", "seeds", "key", "test_preferences"))
-
-
 def paired(a: dict, b: dict, metric: str) -> Optional[dict]:
     """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists) over the runs
     both have a value for; None when they are not results of the same runs, or share fewer than
     2 such runs."""
-    if not _same_runs(a, b):
+    if not compare_mod.same_runs(a, b):
         return None
     return compare_mod.paired_on_common_runs(a["metrics"].get(metric), b["metrics"].get(metric))
 
@@ -236,15 +232,16 @@ def scored(runs, env: str, condition: str) -> Dict[str, dict]:
     rs = {m: r for (e, m, c), r in runs.items() if e == env and c == condition}
     if compare_mod.NULL not in rs or rs[compare_mod.NULL].get("oracle") is None:
         return rs
-    group = {m: r for m, r in rs.items() if _same_runs(r, rs[compare_mod.NULL])}
+    null = rs[compare_mod.NULL]
     out = dict(rs)
-    for m, sc in compare_mod.compare(group)["scores"].items():
-        r = dict(group[m])
-        r["metrics"] = {**r["metrics"], **sc}
-        vals = {k: [x for x in v if x is not None] for k, v in sc.items()}
-        r["mean"] = {**r["mean"], **{k: float(np.mean(v)) if v else float("nan") for k, v in vals.items()}}
-        r["std"] = {**r["std"], **{k: float(np.std(v, ddof=1)) if len(v) > 1 else None for k, v in vals.items()}}
-        out[m] = r
+    for m, r in rs.items():
+        if not compare_mod.same_runs(r, null):
+            continue
+        sc = compare_mod.scores(r, null)  # the scores only: no paired test is needed here
+        stats = {k: compare_mod.mean_std(v) for k, v in sc.items()}
+        out[m] = {**r, "metrics": {**r["metrics"], **sc},
+                  "mean": {**r["mean"], **{k: float("nan") if s[0] is None else s[0] for k, s in stats.items()}},
+                  "std": {**r["std"], **{k: s[1] for k, s in stats.items()}}}
     return out
 
 
