@@ -36,7 +36,21 @@ def test_every_preset_builds(name):
     assert isinstance(cfg, IMMORLConfig)
     for field, value in PRESETS[name].items():
         assert getattr(cfg, field) == value
-    assert cfg.warmup_proposals < cfg.n_proposals
+    # some proposals come after the warm-up (one outside the budget comes before all of them)
+    assert cfg.warmup_proposals < cfg.n_proposals or cfg.warmup_budget == "outside"
+
+
+def test_paper_budget_preset_is_the_papers_literal_budget():
+    cfg = preset("paper-budget")
+    # Section 4.2: 200 warm-up samples "before the beginning of the training process", at most
+    # 100 episodes each; Table 2's learning rate; then the 2,500 training episodes (5.1.1):
+    # 25 proposals of 100 episodes after the warm-up.
+    assert (cfg.warmup_proposals, cfg.warmup_budget, cfg.episodes_per_proposal) == (200, "outside", 100)
+    assert cfg.predictor_lr == 0.09 and cfg.n_episodes == 2500 and cfg.n_proposals == 25
+    assert cfg.ols_remainder == "refine" and cfg.robustness_returns == "raw"
+    # inside the budget the same warm-up is refused, naming the way out
+    with pytest.raises(ValueError, match="warmup_budget='outside'"):
+        cfg.replace(warmup_budget="inside")
 
 
 def test_paper_preset_values():

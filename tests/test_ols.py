@@ -191,7 +191,7 @@ def discounted_ccs(values):
 
 @pytest.mark.parametrize("values, n_ccs", [(CONCAVE, 2), (CONVEX, None)], ids=["canonical", "convex"])
 def test_ols_with_value_iteration_finds_the_dst_convex_coverage_set(values, n_ccs):
-    def solve(key, it, w, cs, carry):
+    def solve(key, it, w, cs, carry, refine):
         vi = lambda w_: dst_value_iteration(w_, values)  # noqa: E731
         value = jax.pure_callback(vi, jax.ShapeDtypeStruct((2,), jnp.float32), w)
         return jnp.zeros((1,)), value, carry, jnp.int32(0)

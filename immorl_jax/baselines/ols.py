@@ -21,9 +21,19 @@ The loop (Roijers et al. 2014, Algorithm 1, with a fixed budget of ``n_iter`` so
    epsilon, and vectors no longer on the surface at any corner leave it.
 
 Decisions: the queue is recomputed from the current set at each step (equivalent to updating
-Roijers' queue, with bounds that use every solved weight so far); when OLS stops early the
-remaining calls run but change nothing, so the run's clock (and the non-stationary moves) goes
-on; a new policy that finds the set full after pruning is not added (``full`` in the records).
+Roijers' queue, with bounds that use every solved weight so far); a new policy that finds the
+set full after pruning is not added (``full`` in the records). When the queue empties before
+the budget does (measured: after 2 of 10 calls in DST and RG), what the remaining calls do is
+``remainder``:
+
+- ``"stop"`` (Roijers et al.: OLS has converged): they run but change nothing, so the run's
+  clock (and the non-stationary moves) goes on, and their episodes are not used;
+- ``"refine"``: they re-solve the solved weights in turn (round robin, in the order they were
+  solved), the solver warm-started from the set's policy at the weight, and the result joins
+  the set by step 3's own rule (it must improve the weight's value by more than epsilon;
+  vectors off the surface leave). So the whole budget becomes experience the set may keep,
+  spent on the weights OLS found to matter, rather than on weights it has shown cannot improve
+  the set; the paper-budget preset uses it (the comparison is then one of equal experience).
 
 For M <= 3 objectives no LP or vertex-enumeration library is needed: a corner of the surface
 is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value planes) and
@@ -49,6 +59,7 @@ from immorl_jax.envs.base import GridEnv
 from immorl_jax.learners import nonstationary, sql
 
 TOLERANCE = 1e-9
+REMAINDERS = ("stop", "refine")  # what the calls left after the queue empties do (see above)
 
 
 def corner_weights(values) -> np.ndarray:
@@ -175,6 +186,7 @@ class OLSRecords:
     weight: chex.Array  # (N, M) the popped weight
     priority: chex.Array  # (N,) its improvement bound (inf for the extrema)
     active: chex.Array  # (N,) bool: OLS was still running (False once the queue emptied)
+    refine: chex.Array  # (N,) bool: a call re-solving a solved weight (remainder="refine")
     value: chex.Array  # (N, M) the solver's policy's vector value
     improvement: chex.Array  # (N,) w . value - V_S(w) before the call
     added: chex.Array  # (N,) bool: the policy joined the set
@@ -234,20 +246,23 @@ def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array,
     return new, added, qualifies & ~added, improvement
 
 
-def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry):
+def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, remainder: str = "stop"):
     """OLS for ``n_iter`` solver calls (one traced ``scan``).
 
     Args:
-        solve: ``solve(key, it, w, cs, carry) -> (q, value, carry, info)``: the single-objective
-            solver at weight ``w`` (S-QL in ``train``; value iteration in the tests).
+        solve: ``solve(key, it, w, cs, carry, refine) -> (q, value, carry, info)``: the
+            single-objective solver at weight ``w`` (S-QL in ``train``; value iteration in the
+            tests); ``refine`` (a traced bool) is True on a call that re-solves a solved weight.
         cs0: the empty coverage set (its capacity and table shape).
         carry: threaded through ``solve`` (S-QL: the env's layout).
+        remainder: what the calls left once the queue empties do, ``REMAINDERS`` (module doc).
 
     Returns:
         ``(state, carry, records)``.
     """
     validation.check_positive_int("n_iter", n_iter)
     validation.check_number("epsilon", epsilon, low=0.0)
+    validation.check_choice("ols_remainder", remainder, REMAINDERS)
     m = cs0.value.shape[1]
     state = OLSState(
         cs=cs0, solved_w=jnp.zeros((n_iter, m), jnp.float32),
@@ -258,19 +273,27 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry):
         state, carry = c
         w, priority, go = select(state, it, epsilon)
         active = go & ~state.done
+        refine = jnp.asarray(False)
+        if remainder == "refine":
+            # Calls are active until the first inactive one, so the solved weights fill slots
+            # 0 .. n - 1 of solved_w and the refine calls start at call n: round robin over them.
+            n = jnp.sum(state.solved_mask)
+            refine = ~active & (n > 0)
+            w = jnp.where(refine, state.solved_w[(it - n) % jnp.maximum(n, 1)], w)
         # The solver runs even once OLS has stopped (its episodes keep the run's clock going,
-        # and under vmap a branch would run anyway); its result is then discarded.
-        q, value, carry, info = solve(jax.random.fold_in(key, it), it, w, state.cs, carry)
+        # and under vmap a branch would run anyway); with "stop" its result is then discarded.
+        q, value, carry, info = solve(jax.random.fold_in(key, it), it, w, state.cs, carry, refine)
         cs, added, full, improvement = add(state.cs, w, q, value, epsilon)
-        cs = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), cs, state.cs)
+        used = active | refine
+        cs = jax.tree_util.tree_map(lambda a, b: jnp.where(used, a, b), cs, state.cs)
         state = OLSState(
             cs=cs,
             solved_w=state.solved_w.at[it].set(jnp.where(active, w, 0.0)),
             solved_mask=state.solved_mask.at[it].set(active),
             done=~active,
         )
-        rec = OLSRecords(weight=w, priority=priority, active=active, value=value, improvement=improvement,
-                         added=added & active, full=full & active, info=info)
+        rec = OLSRecords(weight=w, priority=priority, active=active, refine=refine, value=value,
+                         improvement=improvement, added=added & used, full=full & used, info=info)
         return (state, carry), rec
 
     (state, carry), records = jax.lax.scan(call, (state, carry), jnp.arange(n_iter))
@@ -279,13 +302,14 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry):
 
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, epsilon, *,
           n_calls: int, episodes_per_weight: int, eval_episodes: int, capacity: int,
-          q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False):
+          q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False, remainder: str = "stop"):
     """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
 
     ``n_calls`` solver calls, each S-QL for ``episodes_per_weight`` episodes of the run's
     clock at the popped weight, from a fresh ``q_init`` table of ``q_kind`` (or, with
-    ``warm_start``, from the set's best policy there), its policy's value the mean return of
-    ``eval_episodes`` greedy rollouts; a coverage set of ``capacity`` slots.
+    ``warm_start`` and on a ``remainder="refine"`` call, from the set's best policy there), its
+    policy's value the mean return of ``eval_episodes`` greedy rollouts; a coverage set of
+    ``capacity`` slots.
 
     Returns:
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
@@ -297,14 +321,19 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     q_shape = sql.zero_q(env, q_kind).shape
     evaluator = sql.make_rollout(env, eval_episodes)
 
-    def solve(k, it, w, cs, params):
+    def solve(k, it, w, cs, params, refine):
         k_sql, k_eval = jax.random.split(k)
         fresh = sql.initial_q(env, q_kind, w, q_init, params)
         q0, slot = coverage_set.best(cs, w)
-        q0 = jnp.where(slot >= 0, q0, fresh) if warm_start else fresh
+        if warm_start:
+            q0 = jnp.where(slot >= 0, q0, fresh)
+        elif remainder == "refine":
+            q0 = jnp.where(refine & (slot >= 0), q0, fresh)
+        else:
+            q0 = fresh
         params, q, _, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
         return q, coverage_set.policy_value(evaluator, k_eval, params, q, w), params, moved
 
     cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
-    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params)
+    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder)
     return state.cs, params, records

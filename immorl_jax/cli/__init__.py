@@ -4,13 +4,15 @@
 - ``immorl-jax reproduce [--quick] [--out DIR]``: Experiments 1 and 2 on every env, method and
   condition, each configuration saved as it finishes, then ``DIR/report.md`` with figures;
 - ``immorl-jax ablate NAME``: a named ablation (``experiments.ablations``) as a sweep;
+- ``immorl-jax robustness [--quick] [--out DIR]``: each claim of the paper under every decision
+  it leaves open, varied one at a time (``experiments.robustness``), then ``DIR/report.md``;
 - ``immorl-jax report DIR``: renders a results folder's report again;
 - ``immorl-jax sql``: multi-seed S-QL on one env and preference, a per-seed table and the
   compile / run times (``cli.sql``).
 
 ``python -m immorl_jax`` and ``python -m immorl_jax.cli`` are the same command line.
 
-A rerun of an interrupted ``reproduce`` or ``ablate`` with the same options reuses every
+A rerun of an interrupted ``reproduce``, ``ablate`` or ``robustness`` with the same options reuses every
 finished configuration (``experiments.store``). A bad option value is one line on stderr that
 names the option and what is allowed, exit code 2.
 """
@@ -75,6 +77,12 @@ def _parser() -> argparse.ArgumentParser:
     abl = sub.add_parser("ablate", help="a named ablation of the paper's choices, as a sweep",
                          description="A named ablation: one config field swept; traced fields run as one program.")
     opts.add_options(abl, opts.AblateOptions)
+    rob = sub.add_parser("robustness", help="each claim of the paper under every open decision, paired",
+                         description="Each claim of the paper (Tables 4-8, and the zero-shot score) judged by "
+                                     "paired tests in every env, for each setting of the decisions the paper "
+                                     "leaves open, varied one at a time from the default and the paper-budget "
+                                     "preset; saved as it goes and reused on a rerun.")
+    opts.add_options(rob, opts.RobustnessOptions)
     rpt = sub.add_parser("report", help="render a results folder's report.md again")
     opts.add_options(rpt, opts.ReportOptions)
     sq = sub.add_parser("sql", help="multi-seed S-QL (Algorithm 1) on one env and preference",
@@ -226,6 +234,17 @@ def _cmd_ablate(o: opts.AblateOptions):
     return _run_study(o, f"ablation/{o.name}", job_list, out, options)
 
 
+def _cmd_robustness(o: opts.RobustnessOptions):
+    from immorl_jax.experiments import robustness
+
+    job_list = robustness.study_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, bases=o.bases,
+                                     decisions=o.decisions, **opts.parse_sets(o.set))
+    out = o.out or os.path.join("results", "robustness-quick" if o.quick else "robustness")
+    options = {"quick": o.quick, "envs": list(o.envs), "bases": list(o.bases), "decisions": list(o.decisions),
+               "set": list(o.set)}
+    return _run_study(o, robustness.STUDY, job_list, out, options)
+
+
 def _cmd_report(o: opts.ReportOptions):
     from immorl_jax import report
     from immorl_jax.experiments import store
@@ -256,6 +275,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             action = _cmd_reproduce(opts.build(opts.ReproduceOptions, args))
         elif args.command == "ablate":
             action = _cmd_ablate(opts.build(opts.AblateOptions, args))
+        elif args.command == "robustness":
+            action = _cmd_robustness(opts.build(opts.RobustnessOptions, args))
         elif args.command == "sql":
             action = sql_command.prepare(args)
         else:

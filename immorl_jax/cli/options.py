@@ -17,6 +17,7 @@ from typing import Optional, Tuple
 
 from immorl_jax import methods
 from immorl_jax.envs import ENV_NAMES
+from immorl_jax.experiments import robustness
 from immorl_jax.experiments.ablations import ABLATIONS
 from immorl_jax.experiments.config import CONDITIONS, FIELD_HELP, PRESETS, IMMORLConfig, choices
 from immorl_jax.experiments.reproduce import REPRODUCE_METHODS
@@ -79,10 +80,24 @@ class AblateOptions(Common):
 
 
 @dataclasses.dataclass(frozen=True)
+class RobustnessOptions(Common):
+    """``immorl-jax robustness``: each claim of the paper under every open decision, varied one
+    at a time from the default and the paper-budget preset (``experiments.robustness``)."""
+
+    quick: bool = _opt(False, "a tenth of every budget: a smoke run of the whole study")
+    out: Optional[str] = _opt(None, "results folder (default: results/robustness or results/robustness-quick)")
+    envs: Tuple[str, ...] = _opt(("sar", "dst", "rg"), "grid worlds", choices=ENV_NAMES)
+    bases: Tuple[str, ...] = _opt(robustness.BASES, "the presets the decisions are varied from", choices=robustness.BASES)
+    decisions: Tuple[str, ...] = _opt(robustness.FIELDS, "the decisions varied (config fields)", choices=robustness.FIELDS)
+    set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE (not a varied decision)")
+    figures: bool = _opt(True, "draw the study's heatmap (needs matplotlib)")
+
+
+@dataclasses.dataclass(frozen=True)
 class ReportOptions:
     """``immorl-jax report DIR``: renders a results folder's report again."""
 
-    dir: str = _opt(None, "a results folder written by reproduce or ablate", positional=True)
+    dir: str = _opt(None, "a results folder written by reproduce, ablate or robustness", positional=True)
     figures: bool = _opt(True, "draw the PNG figures (needs matplotlib)")
 
 

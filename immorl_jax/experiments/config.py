@@ -15,11 +15,17 @@ a code edit. What a run's *program* depends on is narrower:
 Numbers are traced, so a sweep over them ``vmap``s in one compiled program; the condition is
 traced too (``RunNumbers.nonstationary``): both conditions of an (env, method) share a program.
 
-Presets: ``"default"`` (SPEC's choices), ``"quick"`` (a tenth of every budget) and ``"paper"`` (the paper's literal values where they
-differ and fit a 2,500-episode budget: predictor learning rate 0.09, 100 episodes per proposal,
-Eq. 4's robustness on the raw returns).
-The paper's 200-sample warm-up cannot fit its own budget (200 proposals x up to 100 episodes >
-2,500 episodes), so the ``paper`` preset keeps the warm-up at a fifth of its 25 proposals.
+Presets: ``"default"`` (SPEC's choices), ``"quick"`` (a tenth of every budget), ``"paper"`` (the
+paper's literal values where they differ and fit a 2,500-episode budget: predictor learning
+rate 0.09, 100 episodes per proposal, Eq. 4's robustness on the raw returns) and
+``"paper-budget"`` (the paper's literal budget too).
+The paper's 200-sample warm-up cannot fit inside its own budget (200 proposals x up to 100
+episodes > 2,500 episodes), so ``paper`` keeps the warm-up at a fifth of its 25 proposals;
+``paper-budget`` runs all 200 *before* the 2,500 training episodes (section 4.2: "before the
+beginning of the training process"; ``warmup_budget="outside"``), so IM-MORL and RM-MORL see
+22,500 episodes to the baselines' 2,500, and OLS spends the budget its queue leaves unused
+(``ols_remainder="refine"``). Every result records the episodes each method used
+(``result["episodes"]``).
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from flax import struct
 
 from immorl_jax import methods as method_registry
 from immorl_jax import validation
+from immorl_jax.baselines.ols import REMAINDERS as OLS_REMAINDERS
 from immorl_jax.rfpb.bank import RETURN_SCALES, ROBUSTNESS_METRICS
 from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
 from immorl_jax.explorers.predictor import LOSSES
@@ -40,6 +47,7 @@ from immorl_jax.learners.sql import Q_INITS, Q_KINDS, SQLHyperparams
 LAYOUTS = ("canonical", "random")
 CONDITIONS = ("stationary", "non-stationary")
 INTRINSIC_SAMPLES = ("earlier", "all")
+WARMUP_BUDGETS = ("inside", "outside")
 TEST_PREFERENCE_DRAWS = ("fixed", "per-run")
 
 
@@ -127,6 +135,10 @@ class IMMORLConfig:
     n_episodes: int = 2500
     episodes_per_proposal: int = 25  # S-QL episodes per proposed preference (paper: "max 100")
     warmup_proposals: int = 20  # uniform proposals before the predictor is fitted (paper: 200)
+    # the warm-up's episodes count "inside" the n_episodes budget, or come "outside" it, before
+    # the training (paper 4.2: "before the beginning of the training process"; the run's clock,
+    # and so the non-stationary moves, starts after it)
+    warmup_budget: str = "inside"
     # a "random" layout per run (SPEC 2, 7: the paper's runs "differ in the distribution of
     # objects"), or the "canonical" map for every run
     layout: str = "random"
@@ -187,6 +199,10 @@ class IMMORLConfig:
     # S-QL at a corner starts from a fresh table (Roijers et al. 2014), or (True) from the
     # set's best policy there: reuse of a scalar table that was learned for another weight
     ols_warm_start: bool = False
+    # once OLS's queue empties, the rest of its budget is left unused ("stop", Roijers et al.
+    # 2014), or spent re-solving the set's corner weights in turn, warm-started from the set's
+    # policy there ("refine"; the result joins the set by OLS's own rule)
+    ols_remainder: str = "stop"
     # TLO (Gabor et al. 1998; SPEC 6)
     tlo_preferences: int = 10  # uniform preferences sharing the training budget
 
@@ -263,6 +279,8 @@ PRESETS: Dict[str, Dict[str, object]] = {
     "default": {},
     "paper": {"predictor_lr": 0.09, "episodes_per_proposal": 100, "warmup_proposals": 5,
               "robustness_returns": "raw"},
+    "paper-budget": {"predictor_lr": 0.09, "episodes_per_proposal": 100, "warmup_proposals": 200,
+                     "warmup_budget": "outside", "robustness_returns": "raw", "ols_remainder": "refine"},
     # A tenth of every budget, for a smoke run of the whole paper (``immorl-jax reproduce
     # --quick``): the run time then all but vanishes beside compilation (~12 s per program).
     "quick": {
@@ -280,6 +298,7 @@ CHOICES: Dict[str, Tuple[str, ...]] = {
     "robustness": ROBUSTNESS_METRICS, "predictor_loss": LOSSES,
     "intrinsic_samples": INTRINSIC_SAMPLES, "condition": CONDITIONS,
     "robustness_returns": RETURN_SCALES, "test_preference_draw": TEST_PREFERENCE_DRAWS,
+    "warmup_budget": WARMUP_BUDGETS, "ols_remainder": OLS_REMAINDERS,
 }
 
 # One line per field: the CLI's help text (``immorl-jax run --help``).
@@ -288,6 +307,7 @@ FIELD_HELP: Dict[str, str] = {
     "n_episodes": "training episodes per run (paper 5.1.1: 2500)",
     "episodes_per_proposal": "S-QL episodes per proposed preference (paper: at most 100)",
     "warmup_proposals": "uniform proposals before the reward predictor is fitted",
+    "warmup_budget": "the warm-up's episodes count inside the n_episodes budget, or come outside it, before training",
     "layout": "canonical map for every run, or a random layout per run (SPEC 2)",
     "alpha": "S-QL learning rate, in [0, 1]",
     "epsilon": "S-QL exploration rate, in [0, 1]",
@@ -325,6 +345,7 @@ FIELD_HELP: Dict[str, str] = {
     "coverage_set_size": "OLS: capacity of the coverage set (>= objectives)",
     "ols_epsilon": "OLS: a policy joins the set if it improves its weight's value by more, >= 0",
     "ols_warm_start": "OLS: S-QL at a corner starts from the set's best policy instead of a fresh table",
+    "ols_remainder": "OLS: once its queue empties, stop (the rest of the budget unused) or refine the set's corners",
     "tlo_preferences": "TLO: uniform preferences sharing the training budget",
 }
 

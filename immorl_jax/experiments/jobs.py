@@ -106,7 +106,9 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     ``per_preference_zero_shot`` (the start policy's greedy value), each (seeds, T);
     ``test_preferences`` ((T, M) for the fixed set, else (seeds, T, M)); ``oracle``
     (``protocol.oracle_values``: per test preference ``zero_shot`` and ``adaptation``, (seeds,
-    T), and their per-seed sums ``zero_shot_sum``, ``adaptation_sum``); ``records`` (``train``: the method's training
+    T), and their per-seed sums ``zero_shot_sum``, ``adaptation_sum``); ``episodes`` (per seed,
+    the training's ``learning`` episodes and ``evaluation`` rollouts: ``Method.experience``;
+    None for a method that does not report them); ``records`` (``train``: the method's training
     records; ``test``: the test records but the per-episode returns; ``held``: the arrays the
     method keeps of what it holds) and the method's extra fields (``Method.summarize``: e.g.
     ``error_curve``, ``solver_calls``).
@@ -122,6 +124,7 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     keys = jax.random.split(jax.random.key(int(job.key)), job.seeds)
     # the oracle needs the env's own model (envs.dp); an env without one has no scores
     best = protocol.oracle_values(env, params, keys, cfg, out.test) if hasattr(env, "dp_model") else None
+    used = method.experience(cfg.static, out.train)
     prefs = np.asarray(out.test.preference)
     if cfg.test_preference_draw == "fixed":
         prefs = prefs[0]
@@ -141,6 +144,8 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "per_preference_early": s["per_preference_early"].tolist(),
         "per_preference_zero_shot": s["per_preference_zero_shot"].tolist(),
         "test_preferences": _aslist(prefs),
+        # the environment episodes the training used, per seed (Method.experience)
+        "episodes": None if used is None else {k: _aslist(np.asarray(v, np.int64)) for k, v in used.items()},
         "oracle": None if best is None else {
             "zero_shot": best["zero_shot"].tolist(), "adaptation": best["adaptation"].tolist(),
             "zero_shot_sum": best["zero_shot"].sum(-1).tolist(), "adaptation_sum": best["adaptation"].sum(-1).tolist()},

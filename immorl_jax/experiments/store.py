@@ -30,8 +30,8 @@ import platform
 import sys
 from typing import Dict, List, Optional
 
-SCHEMA = 3  # bumped when a result's content changes meaning, so old files are not reused
-# 2: the hash covers the fields the method reads, not every field
+SCHEMA = 4  # bumped when a result's content changes meaning, so old files are not reused
+# 2: the hash covers the fields the method reads, not every field; 4: results carry "episodes"
 
 
 def config_hash(env: str, seeds: int, key: int, config) -> str:

@@ -10,7 +10,8 @@ runs of one (env, method) are one compiled program; the moves are drawn from a s
 run's key, so every method of run i meets the same sequence of layouts.
 
 Decisions (SPEC 7 leaves them open): a move happens *before* the episode whose index is a
-multiple of ``relocate_every`` (never before episode 0); greedy rollouts that measure a
+multiple of ``relocate_every`` (never before episode 0, nor at the negative episode numbers of a
+warm-up played before the clock starts: IM-MORL's ``warmup_budget="outside"``); greedy rollouts that measure a
 policy's value (OLS, TLO) do not advance the clock.
 """
 

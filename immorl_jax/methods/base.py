@@ -15,7 +15,8 @@ A method is a subclass of ``Method`` in one module, registered by name
   (``finish``: IM-MORL's bank goes on committing, OLS's set stays frozen);
 - what of its run goes into the results (``summarize``: extra per-seed metrics, printed as
   ``metric_labels`` names them, and extra fields;
-  ``held_record``: the arrays of what it holds worth saving);
+  ``held_record``: the arrays of what it holds worth saving; ``experience``: the episodes its
+  training used);
 - its **label**, **plot colour** and **order** in tables and figures, its **role** in the
   paper's claims, and **the paper's numbers** for it (SPEC 8), if any.
 
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import Any, ClassVar, Dict, Mapping, Tuple
+from typing import Any, ClassVar, Dict, Mapping, Optional, Tuple
 
 import chex
 import jax
@@ -147,6 +148,14 @@ class Method(abc.ABC):
     def held_record(self, held) -> Dict[str, Any]:
         """The arrays of what the method holds that the results file keeps."""
         return {}
+
+    def experience(self, run, train_records) -> Optional[Dict[str, Any]]:
+        """The environment episodes its training used, per seed, from the training records
+        (numpy, leading seed axis) and ``run`` (the ``RunStatic``): ``{"learning": S-QL
+        episodes whose experience the method kept, "evaluation": greedy rollouts that measured a
+        policy's value}``, each (seeds,) ints. A comparison is fair only at equal experience,
+        so the results (``result["episodes"]``) and the report carry it. None: not reported."""
+        return None
 
     def __repr__(self) -> str:
         return f"<method {self.name!r}: {self.label}>"

@@ -62,6 +62,7 @@ class Static:
 
     episodes_per_proposal: int  # S-QL episodes per proposed preference
     warmup_proposals: int  # uniform proposals before the predictor is fitted
+    warmup_budget: str  # the warm-up "inside" the n_episodes budget, or "outside" (before it)
     robustness: str  # the bank's robustness metric (Eq. 4)
     robustness_returns: str  # beta on "scaled" or "raw" returns (SPEC 4)
     bootstrap: bool  # RFPB bootstraps S-QL (Algorithm 2), or always a fresh table
@@ -140,7 +141,11 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
     m = env.n_objectives
     bank_cfg = bank_config(m, static)
     n_regions = bank_cfg.n_regions
-    n_props, n_warm = run.n_episodes // static.episodes_per_proposal, static.warmup_proposals
+    n_warm = static.warmup_proposals
+    # a warm-up outside the budget comes before the run's clock starts: its proposals play at
+    # negative episode numbers, where no move is ever due (learners.nonstationary)
+    n_before = n_warm if static.warmup_budget == "outside" else 0
+    n_props = run.n_episodes // static.episodes_per_proposal + n_before
     spec = ddpg.DDPG(n_regions, m, tuple(static.explorer_hidden))
     ddpg_hp = _ddpg_hp(own)
     sql_hp = numbers.sql
@@ -197,7 +202,7 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
         # 2-4. RFPB bootstrap, S-QL, commit
         q_init, source = start_table(env, bank_cfg, run, state.params, state.bank, w)
         params, q, stats, moved = nonstationary.segment(
-            env, clk, k_sql, state.params, w, q_init, sql_hp, p * n_per, n_per
+            env, clk, k_sql, state.params, w, q_init, sql_hp, (p - n_before) * n_per, n_per
         )
         ret = jnp.mean(stats.scalar_return)
         beta = policy_beta(env, static, state.params, w, stats.scalar_return)
@@ -301,11 +306,11 @@ class IMMORL(Method):
                 f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_proposal "
                 f"({config.episodes_per_proposal})"
             )
-        if config.warmup_proposals >= config.n_proposals:
+        if config.warmup_budget == "inside" and config.warmup_proposals >= config.n_proposals:
             raise ValueError(
                 f"warmup_proposals ({config.warmup_proposals}) must be smaller than the run's "
                 f"{config.n_proposals} proposals (n_episodes / episodes_per_proposal), so that "
-                "some proposals come after the warm-up"
+                "some proposals come after the warm-up; or set warmup_budget='outside'"
             )
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
@@ -328,6 +333,12 @@ class IMMORL(Method):
 
     def held_record(self, held):
         return {"beta": held.beta, "occupied": held.occupied}
+
+    def experience(self, run, train_records):
+        # every proposal, the warm-up's included, ran episodes_per_proposal S-QL episodes
+        seeds, n_props = np.shape(train_records.warmup)
+        return {"learning": np.full(seeds, n_props * run.own.episodes_per_proposal),
+                "evaluation": np.zeros(seeds, int)}
 
 
 class RMMORL(IMMORL):

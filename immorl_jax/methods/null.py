@@ -13,6 +13,7 @@ subclass in one module plus one ``register`` call.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from immorl_jax.learners import nonstationary, sql
@@ -48,3 +49,7 @@ class Null(Method):
 
     def start(self, env, run, params, held, w):
         return sql.initial_q(env, run.q_kind, w, run.q_init, params), jnp.int32(-1)
+
+    def experience(self, run, train_records):
+        seeds = np.shape(train_records.moved)[0]
+        return {"learning": np.zeros(seeds, int), "evaluation": np.zeros(seeds, int)}

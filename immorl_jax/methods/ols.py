@@ -25,6 +25,7 @@ class Static:
     episodes_per_weight: int  # S-QL episodes per popped corner weight
     coverage_set_size: int  # the coverage set's fixed capacity
     ols_warm_start: bool  # S-QL at a corner starts from the set's best policy there
+    ols_remainder: str  # what the calls left once the queue empties do: "stop" or "refine"
 
 
 @struct.dataclass
@@ -98,10 +99,17 @@ class OLS(CoverageSetMethod):
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=run.q_kind,
-            q_init=run.q_init, warm_start=own.ols_warm_start,
+            q_init=run.q_init, warm_start=own.ols_warm_start, remainder=own.ols_remainder,
         )
         return Trained(records=records, held=cs, params=after)
 
     def summarize(self, train_records):
-        # OLS stops when its queue empties: how much of the budget it used
-        return {}, {"solver_calls": np.asarray(train_records.active).sum(axis=-1)}
+        # OLS stops when its queue empties: how many calls it made, and how many refined
+        return {}, {"solver_calls": np.asarray(train_records.active).sum(axis=-1),
+                    "refine_calls": np.asarray(train_records.refine).sum(axis=-1)}
+
+    def experience(self, run, train_records):
+        # the calls whose policy the set could keep: OLS's own and the refine calls; each ran
+        # episodes_per_weight S-QL episodes and eval_episodes greedy rollouts
+        used = (np.asarray(train_records.active) | np.asarray(train_records.refine)).sum(axis=-1)
+        return {"learning": used * run.own.episodes_per_weight, "evaluation": used * run.eval_episodes}

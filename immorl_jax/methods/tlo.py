@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from immorl_jax.baselines import tlo as tlo_algorithm
 from immorl_jax.methods.base import BASELINE, NoNumbers, Trained, run_streams
 from immorl_jax.methods.ols import CoverageSetMethod
@@ -53,6 +55,13 @@ class TLO(CoverageSetMethod):
             q_init=run.q_init,
         )
         return Trained(records=records, held=cs, params=after)
+
+    def experience(self, run, train_records):
+        # each of its preferences: n_episodes / tlo_preferences of S-QL, then the greedy
+        # rollouts that measure the policy's value
+        seeds, n_pref = np.shape(train_records.value)[:2]
+        return {"learning": np.full(seeds, n_pref * (run.n_episodes // run.own.tlo_preferences)),
+                "evaluation": np.full(seeds, n_pref * run.eval_episodes)}
 
     def table_kind(self, run) -> str:
         return "vector"  # TLO's tables are vector ones

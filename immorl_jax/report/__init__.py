@@ -71,6 +71,15 @@ SCORES_TEXT = (
 )
 
 
+EXPERIENCE_TEXT = (
+    "A comparison is fair only at equal experience. IM-MORL and RM-MORL spend their warm-up inside "
+    "the budget by default, or before it (`warmup_budget=\"outside\"`, the paper's reading: "
+    "the `paper-budget` preset); OLS stops when its queue empties and leaves the rest of its "
+    "budget unused, unless `ols_remainder=\"refine\"` spends it on its corners; OLS and TLO also "
+    "measure each policy with greedy rollouts."
+)
+
+
 def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
     results, missing = _load(out_dir, study)
     lines = ["## The paper's experiments", ""]
@@ -97,6 +106,9 @@ def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
             fig = 12 if number == 6 else 14
             _figure(lines, figures.hypervolume_bars, f"figures/fig{fig}_hypervolume_{cond}.png", out_dir, runs, cond)
             _figure(lines, figures.coverage_sets, f"figures/coverage_sets_{cond}.png", out_dir, runs, cond)
+    used = tables.experience_table(runs)
+    if used:
+        lines += ["### Experience: the episodes each method's training used", "", EXPERIENCE_TEXT, "", used, ""]
     quality = tables.quality_tables(runs)
     if quality:
         lines += ["## What the coverage sets are worth: zero-shot and adaptation against null and the oracle", "",
@@ -128,6 +140,37 @@ def _ablation_section(out_dir: str, name: str, study: dict, draw: bool) -> List[
     return lines
 
 
+ROBUSTNESS_TEXT = (
+    "Each claim of the paper, judged run by run (paired tests; `experiments.claims`) in every env, "
+    "under each setting of the decisions the paper leaves open, varied one at a time from our "
+    "defaults (`default`) and from the paper's literal budget (`paper-budget`: the 200-proposal "
+    "warm-up before the 2,500 training episodes, 100 episodes per proposal, the predictor's "
+    "learning rate 0.09, Eq. 4 on the raw returns, OLS spending its whole budget). Each claim is "
+    "judged on the paper's metric and on the zero-shot coverage-set score. A cell gives the "
+    "decisive paired difference (IM-MORL minus the named method), its 95 % bootstrap interval and "
+    "p (t / Wilcoxon)."
+)
+
+
+def _robustness_section(out_dir: str, study: dict, draw: bool) -> List[str]:
+    from immorl_jax.experiments import robustness
+
+    results, missing = _load(out_dir, study)
+    lines = ["## Robustness: the paper's claims under every decision it leaves open", "", ROBUSTNESS_TEXT, ""]
+    _missing(lines, missing)
+    if not results:
+        return lines
+    data = robustness.summary(results)
+    store.write_json(os.path.join(out_dir, robustness.SUMMARY), data)
+    lines += [_settings(results, study["options"]), f"- The verdicts as data: `{robustness.SUMMARY}`.", ""]
+    if draw:
+        _figure(lines, figures.robustness_heatmap, "figures/robustness.png", out_dir, data)
+    lines += ["### Verdicts", ""] + [f"- **{c['name']}**: {c['verdict']}" for c in data["claims"]] + [""]
+    for c in data["claims"]:
+        lines += [f"### {tables.claim_title(c)}", "", tables.robustness_table(c), ""]
+    return lines
+
+
 def render(out_dir: str, *, draw: bool = True) -> str:
     """Writes ``out_dir/report.md`` (and, with matplotlib and ``draw``, its figures); returns its path.
 
@@ -145,6 +188,8 @@ def render(out_dir: str, *, draw: bool = True) -> str:
     studies = manifest["studies"]
     if "paper" in studies:
         lines += _paper_section(out_dir, studies["paper"], draw)
+    if "robustness" in studies:
+        lines += _robustness_section(out_dir, studies["robustness"], draw)
     for study in sorted(s for s in studies if s.startswith("ablation/")):
         lines += _ablation_section(out_dir, study.split("/", 1)[1], studies[study], draw)
     path = os.path.join(out_dir, REPORT)

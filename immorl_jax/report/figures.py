@@ -198,3 +198,39 @@ def normalized_scores(runs, path: str) -> str:
     fig.suptitle("Normalized scores: (method - null) / (oracle - null), per test preference, mean over runs")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def robustness_heatmap(data: dict, path: str) -> str:
+    """The robustness study (``experiments.robustness.summary``'s ``data``): one row per setting,
+    one column per claim and env; green where the claim holds, red where it fails, grey where
+    its runs are missing. The mark in a cell is the sign of the decisive paired difference."""
+    plt = _plt()
+    from matplotlib.colors import ListedColormap
+
+    claims = data["claims"]
+    settings = list(dict.fromkeys(cell["setting"] for c in claims for cell in c["cells"]))
+    envs = list(dict.fromkeys(cell["env"] for c in claims for cell in c["cells"]))
+    cols = [(c["name"], e) for c in claims for e in envs]
+    grid = np.full((len(settings), len(cols)), np.nan)
+    marks = {}
+    for j, (name, env) in enumerate(cols):
+        claim = next(c for c in claims if c["name"] == name)
+        for cell in claim["cells"]:
+            if cell["env"] != env or cell["holds"] is None:
+                continue
+            i = settings.index(cell["setting"])
+            grid[i, j] = float(cell["holds"])
+            marks[i, j] = "+" if cell["mean_difference"] > 0 else "−" if cell["mean_difference"] < 0 else "0"
+    fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3.5, 0.3 * len(settings) + 2.2))
+    cmap = ListedColormap(["#d6604d", "#4dac26"])
+    cmap.set_bad("#cccccc")
+    ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto")
+    for (i, j), m in marks.items():
+        ax.text(j, i, m, ha="center", va="center", fontsize=7, color="white")
+    ax.set_yticks(range(len(settings)), settings, fontsize=7)
+    ax.set_xticks(range(len(cols)), [f"{n} · {e.upper()}" for n, e in cols], rotation=70, ha="right", fontsize=7)
+    for j in range(len(envs), len(cols), len(envs)):
+        ax.axvline(j - 0.5, color="white", lw=2)
+    ax.set_title("The paper's claims under every setting: green holds, red fails (mark: sign of the paired difference)",
+                 fontsize=8)
+    return _save(fig, path)

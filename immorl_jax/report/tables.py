@@ -19,12 +19,13 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from immorl_jax import methods, metrics
+from immorl_jax.experiments import claims
 from immorl_jax.experiments import compare as compare_mod
 from immorl_jax.experiments.exp1 import PAPER_TABLE_4, predicting_methods
 from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
 from immorl_jax.experiments.protocol import TEST_METRICS
 
-ALPHA = 0.05  # the significance level of every verdict
+ALPHA = claims.ALPHA  # the significance level of every verdict
 ENV_ORDER = ("sar", "dst", "rg")
 
 
@@ -53,6 +54,10 @@ TESTS = {
     7: "{proposed} above both baselines run by run, mean paired difference > 0 with paired t-test p < {alpha} against each",
 }
 TESTS[6], TESTS[8] = TESTS[5], TESTS[7]
+
+
+# the claim (experiments.claims) each of Tables 5-8 tests
+CLAIM_OF = {(c.condition, c.metric): c.name for c in claims.CLAIMS if c.metric in ("sum_of_medians", "hypervolume")}
 
 
 def label(name: str) -> str:
@@ -148,8 +153,9 @@ def table4(runs) -> Tuple[str, Dict[str, bool]]:
         pap = lambda m: fmt(*paper[m]) if m in paper else "–"  # noqa: E731
         lines.append(f"| {env.upper()} | {cell(im)} | {cell(rm)} | {fmt_paired(t)} | {pap(a)} | {pap(b)} | "
                      f"{_p(im, rm, 'prediction_error'):.2g} |")
-        if t is not None:
-            holds[env] = t["mean_difference"] < 0 and t["p_t"] < ALPHA
+        j = claims.judge(claims.BY_NAME["table-4"], runs, env)  # the verdict: experiments.claims
+        if j is not None:
+            holds[env] = j.holds
     return "\n".join(lines), holds
 
 
@@ -181,11 +187,10 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
         im = rs.get(proposed[0]) if proposed else None
         ts = {b: paired(im, rs[b], metric) if im and rs.get(b) else None for b in baselines}
         lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [fmt_paired(ts[b]) for b in baselines]) + " |")
-        if im and baselines and all(ts[b] is not None for b in baselines):
-            if condition == "stationary":  # on par: not significantly behind either baseline
-                holds[env] = all(ts[b]["mean_difference"] >= 0 or ts[b]["p_t"] >= ALPHA for b in ts)
-            else:  # ahead of both, significantly
-                holds[env] = all(ts[b]["mean_difference"] > 0 and ts[b]["p_t"] < ALPHA for b in ts)
+        # the verdict: experiments.claims, the one place a claim is decided
+        j = claims.judge(claims.BY_NAME[CLAIM_OF[(condition, metric)]], runs, env)
+        if j is not None:
+            holds[env] = j.holds
     return "\n".join(lines), holds
 
 
@@ -284,3 +289,65 @@ def quality_tables(runs) -> List[Tuple[str, str]]:
     if not any(r.get("oracle") for r in runs.values()):
         return []
     return [(QUALITY[k][0], quality_table(runs, k)) for k in QUALITY]
+
+
+def experience_table(runs) -> str:
+    """Every env, condition and method: the environment episodes its training used, mean over
+    runs (``result["episodes"]``: S-QL episodes it kept, greedy rollouts that measured a
+    policy's value), against the ``n_episodes`` budget. A comparison is fair only at equal
+    experience. Empty when no result records them (older results files)."""
+    rows = []
+    for env in _envs(runs):
+        for condition in ("stationary", "non-stationary"):
+            present = method_order({m for (e, m, c) in runs if e == env and c == condition})
+            for m in present:
+                r = runs[(env, m, condition)]
+                used = r.get("episodes")
+                if not used:
+                    continue
+                mean = {k: float(np.mean(v)) for k, v in used.items()}
+                rows.append(f"| {env.upper()} | {condition} | {label(m)} | {mean['learning']:,.0f} | "
+                            f"{mean['evaluation']:,.0f} | {r['config']['n_episodes']:,} |")
+    if not rows:
+        return ""
+    return "\n".join(["| env | condition | method | S-QL episodes kept (mean) | greedy evaluation rollouts (mean) | budget (n_episodes) |",
+                      "|---|---|---|---|---|---|", *rows])
+
+
+DIRECTION_TESTS = {
+    "below": "below each, mean paired difference < 0 with paired t-test p < {alpha}",
+    "above": "above each, mean paired difference > 0 with paired t-test p < {alpha}",
+    "on par": "significantly below neither, mean paired difference >= 0 or paired t-test p >= {alpha}",
+}
+
+
+def claim_title(claim: dict) -> str:
+    """A claim (``robustness.summary``'s) in words, with the test that decides it."""
+    others = " and ".join(label(m) for m in claims.roles(claim["against"])) or claim["against"]
+    proposed = (claims.roles(methods.PROPOSED) or ["the proposed method"])[0]
+    words = claim["words"].format(proposed=label(proposed), others=others)
+    metric = metric_names().get(claim["metric"], claim["metric"])
+    return (f"{claim['name']} ({metric}): {words}. Test: {label(proposed)} against {others}, "
+            + DIRECTION_TESTS[claim["direction"]].format(alpha=ALPHA))
+
+
+def robustness_table(claim: dict) -> str:
+    """One claim across the study: a row per setting, a column per env; each cell holds /
+    fails with the decisive paired difference (the proposed method minus the named method),
+    its 95 % interval and p (t / Wilcoxon)."""
+    envs = list(dict.fromkeys(c["env"] for c in claim["cells"]))
+    settings = list(dict.fromkeys(c["setting"] for c in claim["cells"]))
+    cell = {(c["setting"], c["env"]): c for c in claim["cells"]}
+    lines = ["| setting | " + " | ".join(e.upper() for e in envs) + " |", "|---|" + "---|" * len(envs)]
+    for s in settings:
+        row = []
+        for e in envs:
+            c = cell.get((s, e))
+            if c is None or c["holds"] is None:
+                row.append("–")
+                continue
+            lo, hi = c["ci95"]
+            row.append(f"{'**holds**' if c['holds'] else 'fails'}: {fmt(c['mean_difference'], None)} "
+                       f"[{fmt(lo, None)}, {fmt(hi, None)}] vs {label(c['against'])}, p {c['p_t']:.2g} / {c['p_wilcoxon']:.2g}")
+        lines.append(f"| `{s}` | " + " | ".join(row) + " |")
+    return "\n".join(lines)

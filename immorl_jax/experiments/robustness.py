@@ -1,0 +1,219 @@
+"""The robustness study (``immorl-jax robustness``): every claim of the paper
+(``experiments.claims``) judged by the paired tests, in every env, under each setting of the
+decisions the paper leaves open, varied one at a time from two bases: our defaults
+(``preset("default")``) and the paper's literal budget (``preset("paper-budget")``).
+
+A claim that fails in every setting fails because of the method, not because of one of our
+choices; one that holds only under some settings says which choice it hangs on.
+
+A *setting* is a base with at most one decision changed (``DECISIONS``). Its jobs are the
+paper's grid (every env, method and condition, null included: the scores' reference), built as
+``reproduce`` builds them; settings that leave a method's config unchanged share its run (one
+file: a change of ``predictor_lr`` does not rerun OLS), and settings that differ only in traced
+numbers (epsilon, the predictor's learning rate) share one compiled program
+(``jobs.run``). The study is saved as it goes and resumes like ``reproduce``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+
+from immorl_jax import validation
+from immorl_jax.experiments import claims as claims_mod
+from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, preset
+from immorl_jax.experiments.jobs import Job
+from immorl_jax.experiments.reproduce import ENVS, REPRODUCE_METHODS
+
+STUDY = "robustness"  # its name in a results folder's manifest
+SUMMARY = "robustness.json"  # the verdicts as data, written beside the report
+BASES = ("default", "paper-budget")
+# --quick: a tenth of every budget (the "quick" preset); the paper-budget base then keeps its
+# choices with a tenth of its budget: 20 warm-up proposals of 10 episodes, before 250 episodes.
+QUICK_PAPER_BUDGET = {**{k: v for k, v in PRESETS["paper-budget"].items() if k not in ("episodes_per_proposal", "warmup_proposals")},
+                      "episodes_per_proposal": 10, "warmup_proposals": 20}
+# the warm-up inside the budget takes at most this share of the proposals (default: 20 of 100;
+# the paper preset's 5 of 25)
+INSIDE_WARMUP_SHARE = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class Decision:
+    """One decision the paper leaves open: a config field and the values the study tries."""
+
+    field: str
+    values: Tuple
+    doc: str
+    quick_values: Optional[Tuple] = None  # where --quick's budgets need others
+
+    def tried(self, quick: bool) -> Tuple:
+        return self.quick_values if quick and self.quick_values is not None else self.values
+
+
+DECISIONS: Tuple[Decision, ...] = (
+    Decision("q_init", ("zeros", "optimistic"), "a fresh Q-table's entries (SPEC 3)"),
+    Decision("layout", ("canonical", "random"), "one map for every run, or a random layout per run (SPEC 2)"),
+    Decision("warmup_budget", ("inside", "outside"), "the warm-up inside the 2,500 episodes, or before them (section 4.2)"),
+    Decision("episodes_per_proposal", (25, 100), "S-QL episodes per proposal (section 4.2: at most 100)", (5, 10)),
+    Decision("robustness_returns", ("scaled", "raw"), "Eq. 4 on scaled returns, or on the raw ones (literal)"),
+    Decision("test_preference_draw", ("fixed", "per-run"), "one set of test preferences, or a set per run (SPEC 7)"),
+    Decision("epsilon", (0.05, 0.1, 0.2), "S-QL's exploration rate (unpublished)"),
+    Decision("predictor_lr", (1e-3, 0.09), "the reward predictor's learning rate (Table 2: 0.09)"),
+    Decision("ols_remainder", ("stop", "refine"), "OLS's budget once its queue empties: unused, or refining its corners"),
+)
+FIELDS = tuple(d.field for d in DECISIONS)
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """A base with at most one decision changed; ``name`` labels its jobs."""
+
+    base: str
+    field: Optional[str] = None
+    value: object = None
+
+    @property
+    def name(self) -> str:
+        return self.base if self.field is None else f"{self.base}: {self.field}={self.value}"
+
+
+def base_config(base: str, quick: bool, **fields) -> IMMORLConfig:
+    """The base's config (``"default"`` or ``"paper-budget"``; with ``quick`` a tenth of its
+    budget) with ``fields`` applied."""
+    validation.check_choice("base", base, BASES)
+    if not quick:
+        return preset(base, **fields)
+    return preset("quick", **{**(QUICK_PAPER_BUDGET if base == "paper-budget" else {}), **fields})
+
+
+def vary(config: IMMORLConfig, field: str, value) -> IMMORLConfig:
+    """``config`` with one decision changed, keeping the run's other budget choices coherent:
+    fewer or more episodes per proposal keep the warm-up's share of the budget when it is inside
+    it (its count when outside); a warm-up moved inside takes at most a fifth of the proposals
+    (``paper-budget``'s 200 become the ``paper`` preset's 5 of 25)."""
+    validation.check_choice("decision", field, FIELDS)
+    if field == "episodes_per_proposal" and config.warmup_budget == "inside":
+        warm = max(1, config.warmup_proposals * config.episodes_per_proposal // value)
+        return config.replace(episodes_per_proposal=value, warmup_proposals=warm)
+    if field == "warmup_budget" and value == "inside":
+        n_props = config.n_episodes // config.episodes_per_proposal
+        warm = max(1, min(config.warmup_proposals, n_props // INSIDE_WARMUP_SHARE))
+        return config.replace(warmup_budget="inside", warmup_proposals=warm)
+    return config.replace(**{field: value})
+
+
+def settings(quick: bool = False, bases: Sequence[str] = BASES,
+             decisions: Sequence[str] = FIELDS) -> List[Setting]:
+    """Every base, then each of its variants: every tried value of every decision but the
+    base's own."""
+    out = []
+    for base in bases:
+        cfg = base_config(base, quick)
+        out.append(Setting(base))
+        for d in DECISIONS:
+            if d.field in decisions:
+                out += [Setting(base, d.field, v) for v in d.tried(quick) if v != getattr(cfg, d.field)]
+    return out
+
+
+def setting_config(s: Setting, quick: bool, method: str, condition: str, **overrides) -> IMMORLConfig:
+    cfg = base_config(s.base, quick, method=method, condition=condition, **overrides)
+    return cfg if s.field is None else vary(cfg, s.field, s.value)
+
+
+def study_jobs(
+    *,
+    quick: bool = False,
+    seeds: int = 15,
+    key: int = 0,
+    envs: Sequence[str] = ENVS,
+    methods: Sequence[str] = REPRODUCE_METHODS,
+    conditions: Sequence[str] = CONDITIONS,
+    bases: Sequence[str] = BASES,
+    decisions: Sequence[str] = FIELDS,
+    **overrides,
+) -> List[Job]:
+    """The study's jobs: for every setting, the paper's grid (``envs`` x ``methods`` x
+    ``conditions``), each labelled with its setting's name. Jobs of the same run (same hash)
+    appear once per setting and run once."""
+    for field, names, allowed in (("base", bases, BASES), ("decision", decisions, FIELDS)):
+        if isinstance(names, str) or not names:
+            raise ValueError(f"{field}s must be a non-empty list, got {names!r}")
+        for n in names:
+            validation.check_choice(field, n, allowed)
+    for f in overrides:
+        if f in FIELDS or f in ("method", "condition"):
+            raise ValueError(f"{f} is what the study varies, not an override (choose decisions=[...] / --decisions)")
+    out = []
+    for s in settings(quick, bases, decisions):
+        for env in envs:
+            for m in methods:
+                for c in conditions:
+                    out.append(Job(env, setting_config(s, quick, m, c, **overrides), seeds=seeds, key=key, label=s.name))
+    return out
+
+
+# ------------------------------------------------------------------------------ the verdicts
+def by_setting(results: Sequence[dict]) -> Dict[str, Dict[Tuple[str, str, str], dict]]:
+    """Results (each ``label`` a setting's name) as ``{setting: {(env, method, condition): result}}``,
+    in first-seen order."""
+    out: Dict[str, Dict[Tuple[str, str, str], dict]] = {}
+    for r in results:
+        out.setdefault(r["label"], {})[(r["env"], r["method"], r["condition"])] = r
+    return out
+
+
+def judge_all(results: Sequence[dict], envs: Optional[Sequence[str]] = None
+              ) -> Dict[str, Dict[str, Dict[str, Optional[claims_mod.Judgement]]]]:
+    """``{claim: {setting: {env: Judgement or None}}}`` for every claim of ``claims.CLAIMS``."""
+    grouped = by_setting(results)
+    envs = list(envs or dict.fromkeys(r["env"] for r in results))
+    return {c.name: {s: {e: claims_mod.judge(c, runs, e) for e in envs} for s, runs in grouped.items()}
+            for c in claims_mod.CLAIMS}
+
+
+def _where(names: List[str]) -> str:
+    return ", ".join(f"`{n}`" for n in names)
+
+
+def verdict(claim_judged: Mapping[str, Mapping[str, Optional[claims_mod.Judgement]]]) -> str:
+    """One sentence per env on where a claim holds across the settings
+    (``judge_all(...)[claim]``): "holds in every setting", "fails in every setting", or "holds
+    only under ..." / "fails only under ..." (whichever list is shorter)."""
+    envs = list(dict.fromkeys(e for per_env in claim_judged.values() for e in per_env))
+    parts = []
+    for env in envs:
+        held = [s for s, per_env in claim_judged.items() if per_env.get(env) is not None and per_env[env].holds]
+        failed = [s for s, per_env in claim_judged.items() if per_env.get(env) is not None and not per_env[env].holds]
+        if not held and not failed:
+            parts.append(f"{env.upper()}: not testable (runs missing)")
+        elif not failed:
+            parts.append(f"{env.upper()}: holds in every setting ({len(held)})")
+        elif not held:
+            parts.append(f"{env.upper()}: fails in every setting ({len(failed)})")
+        elif len(held) <= len(failed):
+            parts.append(f"{env.upper()}: holds only under {_where(held)} ({len(held)} of {len(held) + len(failed)})")
+        else:
+            parts.append(f"{env.upper()}: fails only under {_where(failed)} ({len(failed)} of {len(held) + len(failed)})")
+    return "; ".join(parts) + "."
+
+
+def summary(results: Sequence[dict]) -> dict:
+    """The study's verdicts as JSON-ready data: ``{"claims": [{name, table, condition, metric,
+    against, direction, words, verdict, cells: [{setting, env, holds, against, mean_difference,
+    ci95, p_t, p_wilcoxon, n}]}]}`` (a cell is None-valued where the runs are missing)."""
+    judged = judge_all(results)
+    out = []
+    for c in claims_mod.CLAIMS:
+        cells = []
+        for s, per_env in judged[c.name].items():
+            for env, j in per_env.items():
+                cell = {"setting": s, "env": env, "holds": None if j is None else j.holds}
+                if j is not None:
+                    t = j.effect
+                    cell.update(against=j.decisive, mean_difference=t["mean_difference"], ci95=list(t["ci95"]),
+                                p_t=t["p_t"], p_wilcoxon=t["p_wilcoxon"], n=t["n"])
+                cells.append(cell)
+        out.append({**dataclasses.asdict(c), "verdict": verdict(judged[c.name]), "cells": cells})
+    return {"claims": out}
+
