@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from immorl_jax import validation
+from immorl_jax import choices, validation
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines.coverage_set import CoverageSet
 from immorl_jax.envs.base import GridEnv
@@ -262,7 +262,9 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
     """
     validation.check_positive_int("n_iter", n_iter)
     validation.check_number("epsilon", epsilon, low=0.0)
-    validation.check_choice("ols_remainder", remainder, REMAINDERS)
+    if isinstance(remainder, str):  # else a traced index into REMAINDERS (immorl_jax.choices)
+        validation.check_choice("ols_remainder", remainder, REMAINDERS)
+    refining = choices.is_(remainder, REMAINDERS, "refine")
     m = cs0.value.shape[1]
     state = OLSState(
         cs=cs0, solved_w=jnp.zeros((n_iter, m), jnp.float32),
@@ -274,11 +276,11 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
         w, priority, go = select(state, it, epsilon)
         active = go & ~state.done
         refine = jnp.asarray(False)
-        if remainder == "refine":
+        if refining is not False:
             # Calls are active until the first inactive one, so the solved weights fill slots
             # 0 .. n - 1 of solved_w and the refine calls start at call n: round robin over them.
             n = jnp.sum(state.solved_mask)
-            refine = ~active & (n > 0)
+            refine = refining & ~active & (n > 0)
             w = jnp.where(refine, state.solved_w[(it - n) % jnp.maximum(n, 1)], w)
         # The solver runs even once OLS has stopped (its episodes keep the run's clock going,
         # and under vmap a branch would run anyway); with "stop" its result is then discarded.
@@ -327,7 +329,7 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         q0, slot = coverage_set.best(cs, w)
         if warm_start:
             q0 = jnp.where(slot >= 0, q0, fresh)
-        elif remainder == "refine":
+        elif choices.is_(remainder, REMAINDERS, "refine") is not False:
             q0 = jnp.where(refine & (slot >= 0), q0, fresh)
         else:
             q0 = fresh

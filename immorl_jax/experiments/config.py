@@ -38,6 +38,8 @@ from flax import struct
 
 from immorl_jax import methods as method_registry
 from immorl_jax import validation
+from immorl_jax.choices import TRACED
+from immorl_jax.choices import index as choice_index
 from immorl_jax.baselines.ols import REMAINDERS as OLS_REMAINDERS
 from immorl_jax.rfpb.bank import RETURN_SCALES, ROBUSTNESS_METRICS
 from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
@@ -73,6 +75,14 @@ class RunStatic:
     eval_episodes: int  # greedy rollouts measuring a policy's value (zero-shot; OLS's, TLO's set)
     own: Any  # the method's Static (a frozen dataclass)
 
+    def traced(self, choices) -> "RunStatic":
+        """This config inside a compiled run: its traced choices (``TRACED_CHOICES`` and the
+        method's ``traced_choices``; ``immorl_jax.choices``) replaced by their traced indices
+        from ``RunNumbers.choices``, so the code that acts on them selects, not branches."""
+        shared = {f: v for f, v in choices.items() if f in TRACED_CHOICES}
+        own = {f: v for f, v in choices.items() if f not in TRACED_CHOICES}
+        return dataclasses.replace(self, **shared, own=dataclasses.replace(self.own, **own) if own else self.own)
+
 
 @struct.dataclass
 class RunNumbers:
@@ -84,6 +94,9 @@ class RunNumbers:
     gamma: Any  # S-QL discount
     nonstationary: Any  # 1.0 for condition="non-stationary", else 0.0: one program serves both
     own: Any  # the method's Numbers (a flax struct)
+    # the traced choices, {field: index of the value in CHOICES[field]} (immorl_jax.choices):
+    # TRACED_CHOICES and the method's own traced_choices
+    choices: Any = None
 
     @property
     def sql(self) -> SQLHyperparams:
@@ -94,6 +107,9 @@ class RunNumbers:
 # The fields every method shares: those of RunStatic and RunNumbers, the layout (part of the
 # env) and the condition (traced as RunNumbers.nonstationary).
 SHARED_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(RunStatic) if f.name != "own")
+# Shared choices between computations of the same shapes: traced (immorl_jax.choices), so a
+# setting of one is not a program of its own.
+TRACED_CHOICES = ("q_init", "test_preference_draw")
 SHARED_NUMBER_FIELDS = ("alpha", "epsilon", "gamma")
 SHARED_FIELDS = SHARED_STATIC_FIELDS + SHARED_NUMBER_FIELDS + ("layout", "condition")
 
@@ -255,16 +271,20 @@ class IMMORLConfig:
     @property
     def numbers(self) -> RunNumbers:
         """The traced fields (shared, and the method's own), as Python floats."""
+        method = self.method_object
+        traced = TRACED_CHOICES + tuple(method.traced_choices)
         return RunNumbers(
             **{f: float(getattr(self, f)) for f in SHARED_NUMBER_FIELDS},
             nonstationary=float(self.condition == "non-stationary"),
-            own=self.method_object.numbers_of(self),
+            own=method.numbers_of(self),
+            choices={f: choice_index(getattr(self, f), CHOICES[f]) for f in traced},
         )
 
     @property
     def static(self) -> RunStatic:
-        """The shape-setting fields the method's program depends on: the key of one compilation."""
-        return RunStatic(**{f: getattr(self, f) for f in SHARED_STATIC_FIELDS},
+        """The shape-setting fields the method's program depends on: the key of one compilation
+        (the traced choices as ``choices.TRACED``)."""
+        return RunStatic(**{f: TRACED if f in TRACED_CHOICES else getattr(self, f) for f in SHARED_STATIC_FIELDS},
                          own=self.method_object.static_of(self))
 
     def used_fields(self) -> Tuple[str, ...]:
@@ -356,10 +376,12 @@ def choices() -> Dict[str, Tuple[str, ...]]:
 
 
 def traced_fields() -> Tuple[str, ...]:
-    """The config fields that are traced numbers for the method that reads them: the shared
-    ones and every registered method's ``Numbers`` (a sweep over one is one program)."""
+    """The config fields that are traced for the method that reads them: the shared numbers and
+    choices, every registered method's ``Numbers`` and ``traced_choices`` (a sweep over one is
+    one program)."""
     own = {f.name for m in method_registry.all_methods() for f in dataclasses.fields(m.Numbers)}
-    return SHARED_NUMBER_FIELDS + tuple(f for f in FIELDS if f in own)
+    own |= {f for m in method_registry.all_methods() for f in m.traced_choices}
+    return SHARED_NUMBER_FIELDS + TRACED_CHOICES + tuple(f for f in FIELDS if f in own)
 
 
 def preset(name: str = "default", **overrides) -> IMMORLConfig:

@@ -45,6 +45,7 @@ class MethodRun(NamedTuple):
 def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
     """One seed of ``static.method``: train for ``n_episodes``, then the test phase."""
     method = methods.get(static.method)
+    static = static.traced(numbers.choices)  # the traced choices as their indices
     hp = numbers.sql
     clk = nonstationary.clock(key, numbers.nonstationary, static)
     trained = method.train(key, env, clk, params, static, numbers)

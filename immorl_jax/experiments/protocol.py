@@ -37,8 +37,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from immorl_jax import metrics
+from immorl_jax import choices, metrics
 from immorl_jax.envs.base import GridEnv
+from immorl_jax.experiments.config import TEST_PREFERENCE_DRAWS
 from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.learners.nonstationary import Clock, layout_at, segment
@@ -54,10 +55,16 @@ def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int, draw: str
                      seed: int = 0) -> chex.Array:
     """(n, M) uniform test preferences: with ``draw="fixed"`` the one set drawn from ``seed``
     (the same for every run), with ``"per-run"`` the set of this run's key (the same for every
-    method of the run)."""
-    base = jax.random.key(seed) if draw == "fixed" else run_key
-    keys = jax.random.split(jax.random.fold_in(base, TEST_PREFS_STREAM), n)
-    return jax.vmap(lambda k: uniform_preference(k, n_objectives))(keys)
+    method of the run). ``draw`` may be a traced index into ``TEST_PREFERENCE_DRAWS`` (inside a
+    compiled run: ``immorl_jax.choices``): both sets are drawn and one selected."""
+    def draw_from(base):
+        keys = jax.random.split(jax.random.fold_in(base, TEST_PREFS_STREAM), n)
+        return jax.vmap(lambda k: uniform_preference(k, n_objectives))(keys)
+
+    fixed = choices.is_(draw, TEST_PREFERENCE_DRAWS, "fixed")
+    if isinstance(fixed, bool):
+        return draw_from(jax.random.key(seed) if fixed else run_key)
+    return jnp.where(fixed, draw_from(jax.random.key(seed)), draw_from(run_key))
 
 
 def fixed_test_preferences(n_objectives: int, n: int = 10, seed: int = 2018) -> np.ndarray:

@@ -43,7 +43,7 @@ def _check(env: GridEnv, config: IMMORLConfig) -> IMMORL:
 def _one(key, env, params, numbers, static: RunStatic):
     from immorl_jax import methods
 
-    return training_run(key, env, params, static, numbers, methods.get(static.method).intrinsic)
+    return training_run(key, env, params, static.traced(numbers.choices), numbers, methods.get(static.method).intrinsic)
 
 
 @functools.partial(jax.jit, static_argnames=("env", "static"))

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from immorl_jax import host, parallel, validation
+from immorl_jax import choices, host, parallel, validation
 from immorl_jax.envs import base as envs_base
 from immorl_jax.envs.base import GridEnv
 
@@ -78,14 +78,19 @@ def initial_q(env: GridEnv, q_kind: str, w, mode: str = "zeros", params=None) ->
     table and ``hi`` per objective for a vector one. Optimism makes epsilon-greedy S-QL try
     every action until its value is learned, where from zeros it settles on the first reward
     it meets (DST: the nearest treasure at every preference).
+
+    ``mode`` may also be a traced index into ``Q_INITS`` (inside a compiled run:
+    ``immorl_jax.choices``); both tables are then built and one selected.
     """
     q = zero_q(env, q_kind)
-    if mode == "zeros":
+    optimistic = choices.is_(mode, Q_INITS, "optimistic")
+    if optimistic is False:
         return q
     if params is None:
         raise ValueError("initial_q(mode='optimistic') needs params: the bounds come from the rewards in params")
     hi = jnp.asarray(env.objective_bounds(params)[1], jnp.float32)
-    return q + (hi if q_kind == "vector" else jnp.dot(weights_of(w), hi))
+    high = q + (hi if q_kind == "vector" else jnp.dot(weights_of(w), hi))
+    return high if optimistic is True else jnp.where(optimistic, high, q)
 
 
 def action_values(q_s: chex.Array, w: chex.Array) -> chex.Array:

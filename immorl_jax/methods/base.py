@@ -98,14 +98,22 @@ class Method(abc.ABC):
     metric_labels: ClassVar[Mapping[str, str]] = {}  # printed names of its own per-seed metrics
     Static: ClassVar[type] = NoStatic
     Numbers: ClassVar[type] = NoNumbers
+    # fields of its Static that only choose between computations of the same shapes: traced
+    # (``immorl_jax.choices``), so their settings share one program; the code acting on one
+    # asks ``choices.is_(run.own.field, allowed, name)``
+    traced_choices: ClassVar[Tuple[str, ...]] = ()
     # SPEC 8's numbers for this method: {"prediction_error": {env: (mean, std)}, and for
     # Tables 5-8 {"sum_of_medians" | "hypervolume": {condition: {env: mean}}}}.
     paper: ClassVar[Mapping[str, Mapping]] = {}
 
     # ---------------------------------------------------------------- config
     def static_of(self, config) -> Any:
-        """This method's ``Static`` from a full ``IMMORLConfig``."""
-        return self.Static(**{f.name: getattr(config, f.name) for f in dataclasses.fields(self.Static)})
+        """This method's ``Static`` from a full ``IMMORLConfig`` (its traced choices as
+        ``choices.TRACED``: the program's key does not depend on them)."""
+        from immorl_jax.choices import TRACED
+
+        return self.Static(**{f.name: TRACED if f.name in self.traced_choices else getattr(config, f.name)
+                              for f in dataclasses.fields(self.Static)})
 
     def numbers_of(self, config) -> Any:
         """This method's ``Numbers`` (Python floats) from a full ``IMMORLConfig``."""

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from immorl_jax import metrics
+from immorl_jax import choices, metrics
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.explorers.preferences import uniform_preference
@@ -252,10 +252,13 @@ def policy_beta(env: GridEnv, static: "Static", params, w, returns) -> chex.Arra
     std floor ``rfpb.bank.SCALED_STD_FLOOR`` (SPEC 4), or on the raw returns
     (``robustness_returns="raw"``, the literal Eq. 4)."""
     mask = jnp.ones_like(returns, bool)
-    if static.robustness_returns == "raw":
-        return rfpb_bank.robustness(returns, mask, static.robustness)
+    raw = choices.is_(static.robustness_returns, rfpb_bank.RETURN_SCALES, "raw")
+    beta_raw = lambda: rfpb_bank.robustness(returns, mask, static.robustness)  # noqa: E731
+    if raw is True:
+        return beta_raw()
     scaled = rfpb_bank.scale_returns(returns, env.scalar_return_bounds(w, params))
-    return rfpb_bank.robustness(scaled, mask, static.robustness, rfpb_bank.SCALED_STD_FLOOR)
+    beta = rfpb_bank.robustness(scaled, mask, static.robustness, rfpb_bank.SCALED_STD_FLOOR)
+    return beta if raw is False else jnp.where(raw, beta_raw(), beta)  # a traced choice
 
 
 def bank_config(n_objectives: int, static: "Static") -> rfpb_bank.RFPB:
@@ -290,6 +293,7 @@ class IMMORL(Method):
     metric_labels = {"prediction_error": "prediction error (%)"}
     Static = Static
     Numbers = Numbers
+    traced_choices = ("robustness_returns",)  # two betas of the same episodes: one program
     intrinsic: ClassVar[bool] = True
     # SPEC 8: Table 4 (mean, std) and Tables 5-8 (means).
     paper = {

@@ -64,6 +64,7 @@ class OLS(CoverageSetMethod):
     role = BASELINE
     Static = Static
     Numbers = Numbers
+    traced_choices = ("ols_remainder",)  # the same calls either way: one program
     paper = {
         "sum_of_medians": {"stationary": {"sar": 125.3, "dst": 539.4, "rg": 18.1},
                            "non-stationary": {"sar": 60.1, "dst": 314.2, "rg": 12.2}},

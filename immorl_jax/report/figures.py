@@ -222,8 +222,7 @@ def robustness_heatmap(data: dict, path: str) -> str:
             grid[i, j] = float(cell["holds"])
             marks[i, j] = "+" if cell["mean_difference"] > 0 else "−" if cell["mean_difference"] < 0 else "0"
     fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3.5, 0.3 * len(settings) + 2.2))
-    cmap = ListedColormap(["#d6604d", "#4dac26"])
-    cmap.set_bad("#cccccc")
+    cmap = ListedColormap(["#d6604d", "#4dac26"]).with_extremes(bad="#cccccc")
     ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto")
     for (i, j), m in marks.items():
         ax.text(j, i, m, ha="center", va="center", fontsize=7, color="white")
