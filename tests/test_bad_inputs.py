@@ -29,6 +29,7 @@ from immorl_jax import metrics
 from immorl_jax.baselines import coverage_set, ols
 from immorl_jax.envs.layouts import random_layout, relocate
 from immorl_jax.experiments import ablations, experiment1, experiment2, jobs, program, training
+from immorl_jax.experiments import robustness as study
 from immorl_jax.experiments import config as C
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.explorers.preferences import uniform_preference
@@ -174,6 +175,12 @@ CASES = [
          words=["keys", "1-D array"]),
     Case("ablation_jobs", "unknown ablation", lambda: ablations.ablation_jobs("robustnes"),
          words=["ablation='robustnes'", "did you mean 'robustness'"]),
+    Case("IMMORLConfig", "the paper's 200 warm-up proposals inside the budget",
+         lambda: C.preset("paper-budget", warmup_budget="inside"), words=["warmup_proposals (200)", "warmup_budget='outside'"]),
+    Case("IMMORLConfig", "unknown OLS remainder", lambda: C.IMMORLConfig(ols_remainder="spend"),
+         words=["ols_remainder='spend'", "'stop'", "'refine'"]),
+    Case("robustness.study_jobs", "unknown base", lambda: study.study_jobs(bases=["paper"]),
+         words=["base='paper'", "'paper-budget'"]),
     Case("jobs.sweep", "misspelt field", lambda: jobs.sweep("dst", "alpah", [0.1]), words=["sweep field='alpah'", "'alpha'"]),
     Case("jobs.Job", "0 seeds", lambda: jobs.Job("dst", C.preset("quick"), seeds=0), words=["seeds", "positive integer"]),
     # --- metrics
@@ -196,6 +203,8 @@ CASES = [
     cli("reproduce", "--set", "gama=0.9", words=["--set", "'gama'", "did you mean 'gamma'"]),
     cli("reproduce", "--envs", "dsx", words=["--envs", "'dst'", "did you mean 'dst'"]),
     cli("ablate", "robustnes", words=["name", "did you mean 'robustness'"]),
+    cli("robustness", "--decisions", "q-init", words=["--decisions", "'q_init'", "did you mean 'q_init'"]),
+    cli("robustness", "--set", "epsilon=0.3", words=["epsilon is what the study varies", "--decisions"]),
     cli("report", "/no/such/folder", words=["/no/such/folder"]),
 ]
 

@@ -78,3 +78,62 @@ def test_every_method_met_the_one_fixed_set_of_test_preferences():
         m = len(r["objective_names"])
         want = protocol.fixed_test_preferences(m, cfg["test_preferences"], cfg["test_preference_seed"])
         np.testing.assert_array_equal(np.asarray(r["test_preferences"], np.float32), want)
+
+
+def test_every_result_records_the_experience_its_budget_says():
+    # by hand from the defaults: 2,500 episodes; OLS 250 per solver call plus 10 greedy
+    # rollouts per call, and it stops when its queue empties; TLO 10 x 250 plus 10 x 10
+    for r in RUNS:
+        used, cfg = r["episodes"], r["config"]
+        if r["method"] in ("im-morl", "rm-morl"):
+            assert used["learning"] == [2500] * 15 and used["evaluation"] == [0] * 15
+        elif r["method"] == "ols":
+            assert used["learning"] == [250 * c for c in r["solver_calls"]]
+            assert used["evaluation"] == [10 * c for c in r["solver_calls"]]
+        elif r["method"] == "tlo":
+            assert used["learning"] == [2500] * 15 and used["evaluation"] == [100] * 15
+        else:
+            assert used["learning"] == [0] * 15, r["method"]
+
+
+# --- the robustness study (docs/results/robustness, `immorl-jax robustness`) -------------------
+
+STUDY = os.path.join(os.path.dirname(RESULTS), "robustness")
+
+
+@pytest.fixture(scope="module")
+def study():
+    from immorl_jax.experiments import robustness, store
+
+    if not os.path.isdir(os.path.join(STUDY, "runs")):
+        pytest.skip("no committed robustness study")
+    jobs_ = store.read_manifest(STUDY)["studies"][robustness.STUDY]["jobs"]
+    results = []
+    for j in jobs_:
+        path = store.find(STUDY, j["hash"])
+        assert path, f"{j['env']} {j['method']} {j['condition']} [{j['label']}] is missing"
+        results.append({**store.load(path), "label": j["label"]})
+    return results
+
+
+def test_the_committed_study_is_the_whole_grid_and_its_verdicts_come_from_its_runs(study):
+    from immorl_jax.experiments import robustness
+
+    assert {r["label"] for r in study} == {s.name for s in robustness.settings()}
+    assert len(study) == len(robustness.settings()) * 3 * 5 * 2
+    with open(os.path.join(STUDY, robustness.SUMMARY)) as f:
+        committed = json.load(f)
+    # recomputed by the current code from the committed runs (NaN, a t-test of equal runs, as equal)
+    again = json.loads(json.dumps(robustness.summary(study)))
+    assert json.dumps(again, sort_keys=True) == json.dumps(committed, sort_keys=True)
+
+
+def test_the_paper_budget_gives_im_morl_nine_times_the_experience(study):
+    for r in study:
+        if r["label"] != "paper-budget":
+            continue
+        used = r["episodes"]["learning"]
+        if r["method"] in ("im-morl", "rm-morl"):
+            assert used == [22500] * 15  # (200 + 25) proposals x 100 episodes
+        elif r["method"] in ("ols", "tlo"):
+            assert used == [2500] * 15  # OLS refines its corners with what its queue leaves

@@ -79,6 +79,10 @@ ABLATIONS: Dict[str, Ablation] = {
     "layout": Ablation("layout", ("random", "canonical"), "a random layout per run, or the canonical map"),
     "test-preferences": Ablation("test_preference_draw", ("fixed", "per-run"),
                                  "one fixed set of test preferences, or a set per run"),
+    "warmup-budget": Ablation("warmup_budget", ("inside", "outside"),
+                              "the warm-up inside the n_episodes budget, or before it (section 4.2)"),
+    "ols-remainder": Ablation("ols_remainder", ("stop", "refine"),
+                              "OLS's budget once its queue empties: unused, or refining its corners (--method ols)"),
     # Traced numbers: one compiled program per sweep.
     "alpha": Ablation("alpha", (0.05, 0.1, 0.2, 0.5), "S-QL learning rate"),
     "epsilon": Ablation("epsilon", (0.05, 0.1, 0.2, 0.3), "S-QL exploration rate"),

@@ -110,8 +110,16 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
 # independent, so the numbers do not change.
 MAX_ROWS_PER_DEVICE = 8
 
+# The compiled programs a process keeps, most recently used first. XLA:CPU maps each
+# executable's code into the process: about 1,400 memory maps a program (measured, DST), and
+# Linux's default limit of 65,530 maps ended a 132-program robustness study after about 45
+# programs ("LLVM compilation error: Cannot allocate memory", then a segfault). A program
+# evicted and needed again is traced again, and loaded from the persistent compile cache where
+# one is set (the CLI's default).
+PROGRAMS_KEPT = 8
 
-@functools.lru_cache(maxsize=None)
+
+@functools.lru_cache(maxsize=PROGRAMS_KEPT)
 def _program(env: GridEnv, static: RunStatic, n_devices: int):
     def one(key, params, numbers):
         return run_method(key, env, params, numbers, static)

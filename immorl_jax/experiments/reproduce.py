@@ -11,12 +11,12 @@ compiled call that serves both conditions (``jobs.run``).
 
 from __future__ import annotations
 
-from typing import List, Sequence
+from typing import Callable, List, Sequence
 
 from immorl_jax import envs as envs_mod
 from immorl_jax import methods as registry
 from immorl_jax import validation
-from immorl_jax.experiments.config import CONDITIONS, preset
+from immorl_jax.experiments.config import CONDITIONS, IMMORLConfig, preset
 from immorl_jax.experiments.jobs import Job
 
 ENVS = ("sar", "dst", "rg")  # the paper's table order
@@ -44,17 +44,24 @@ def paper_jobs(
         envs, methods, conditions: subsets of the paper's grid.
         **overrides: ``IMMORLConfig`` fields applied on top of the preset.
     """
+    if "method" in overrides:
+        raise ValueError("method is not an override of the paper's grid: choose the methods with methods=[...] (--methods)")
+    name = "quick" if quick else "default"
+    return grid_jobs(lambda m, c: preset(name, method=m, condition=c, **overrides),
+                     envs=envs, methods=methods, conditions=conditions, seeds=seeds, key=key)
+
+
+def grid_jobs(config: Callable[[str, str], IMMORLConfig], *, envs: Sequence[str] = ENVS,
+              methods: Sequence[str] = REPRODUCE_METHODS, conditions: Sequence[str] = CONDITIONS,
+              seeds: int = 15, key: int = 0, label: str = "") -> List[Job]:
+    """The jobs of the grid ``envs`` x ``methods`` x ``conditions`` (each list checked), the
+    config of each from ``config(method, condition)``: built per method, so only the checks of
+    the methods asked for apply."""
     for field, names, allowed in (("env", envs, envs_mod.ENV_NAMES), ("method", methods, registry.names()),
                                   ("condition", conditions, CONDITIONS)):
         if isinstance(names, str) or not names:
             raise ValueError(f"{field}s must be a non-empty list, got {names!r}")
         for n in names:
             validation.check_choice(field, n, allowed)
-    if "method" in overrides:
-        raise ValueError("method is not an override of the paper's grid: choose the methods with methods=[...] (--methods)")
-    name = "quick" if quick else "default"
-    # each method's config built with it: only the checks of the methods asked for apply
-    return [
-        Job(env, preset(name, method=m, condition=c, **overrides), seeds=seeds, key=key)
-        for env in envs for m in methods for c in conditions
-    ]
+    return [Job(env, config(m, c), seeds=seeds, key=key, label=label)
+            for env in envs for m in methods for c in conditions]

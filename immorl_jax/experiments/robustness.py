@@ -23,7 +23,7 @@ from immorl_jax import validation
 from immorl_jax.experiments import claims as claims_mod
 from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, preset
 from immorl_jax.experiments.jobs import Job
-from immorl_jax.experiments.reproduce import ENVS, REPRODUCE_METHODS
+from immorl_jax.experiments.reproduce import ENVS, REPRODUCE_METHODS, grid_jobs
 
 STUDY = "robustness"  # its name in a results folder's manifest
 SUMMARY = "robustness.json"  # the verdicts as data, written beside the report
@@ -146,10 +146,8 @@ def study_jobs(
             raise ValueError(f"{f} is what the study varies, not an override (choose decisions=[...] / --decisions)")
     out = []
     for s in settings(quick, bases, decisions):
-        for env in envs:
-            for m in methods:
-                for c in conditions:
-                    out.append(Job(env, setting_config(s, quick, m, c, **overrides), seeds=seeds, key=key, label=s.name))
+        out += grid_jobs(lambda m, c, s=s: setting_config(s, quick, m, c, **overrides), envs=envs, methods=methods,
+                         conditions=conditions, seeds=seeds, key=key, label=s.name)
     return out
 
 

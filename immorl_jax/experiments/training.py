@@ -19,7 +19,7 @@ import jax
 from immorl_jax import host, parallel, validation
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import IMMORLConfig, RunStatic
-from immorl_jax.experiments.program import call_seeds, check_env_config, traced_numbers
+from immorl_jax.experiments.program import PROGRAMS_KEPT, call_seeds, check_env_config, traced_numbers
 from immorl_jax.methods.immorl import IMMORL, ProposalRecords, RunState, training_run
 
 __all__ = ["ProposalRecords", "RunState", "program", "run", "run_seeds"]
@@ -72,7 +72,7 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: Optional[IMMORLConfig] 
         return _run_jit(key, env, params, traced_numbers(config), config.static)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.lru_cache(maxsize=PROGRAMS_KEPT)
 def _program(env: GridEnv, static: RunStatic, n_devices: int):
     def one(key, params, numbers):
         return _one(key, env, params, numbers, static)
