@@ -253,12 +253,17 @@ def policy_beta(env: GridEnv, static: "Static", params, w, returns) -> chex.Arra
     (``robustness_returns="raw"``, the literal Eq. 4)."""
     mask = jnp.ones_like(returns, bool)
     raw = choices.is_(static.robustness_returns, rfpb_bank.RETURN_SCALES, "raw")
-    beta_raw = lambda: rfpb_bank.robustness(returns, mask, static.robustness)  # noqa: E731
     if raw is True:
-        return beta_raw()
+        return rfpb_bank.robustness(returns, mask, static.robustness)
     scaled = rfpb_bank.scale_returns(returns, env.scalar_return_bounds(w, params))
-    beta = rfpb_bank.robustness(scaled, mask, static.robustness, rfpb_bank.SCALED_STD_FLOOR)
-    return beta if raw is False else jnp.where(raw, beta_raw(), beta)  # a traced choice
+    if raw is False:
+        return rfpb_bank.robustness(scaled, mask, static.robustness, rfpb_bank.SCALED_STD_FLOOR)
+    # A traced choice: the returns and the floor are selected, and one beta computed from them.
+    # (Two betas and a select of the results rounded the scaled one differently, by an ulp:
+    # XLA fused its sums with the raw one's; measured against the static choice.)
+    x = jnp.where(raw, returns, scaled)
+    floor = jnp.where(raw, rfpb_bank.STD_FLOOR, rfpb_bank.SCALED_STD_FLOOR)
+    return rfpb_bank.robustness(x, mask, static.robustness, floor)
 
 
 def bank_config(n_objectives: int, static: "Static") -> rfpb_bank.RFPB:
