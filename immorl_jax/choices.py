@@ -30,5 +30,8 @@ def index(value: str, allowed: Sequence[str]) -> float:
 def is_(value, allowed: Sequence[str], name: str):
     """Whether the choice ``value`` (a name, or a traced index into ``allowed``) is ``name``."""
     if isinstance(value, str):
+        if value == TRACED:  # a program's key, not a run's config: no answer would be right
+            raise ValueError("a traced choice reached the code without its value: pass "
+                             "static.traced(numbers.choices), as experiments.program.run_method does")
         return value == name
     return jnp.asarray(value) == index(name, allowed)
