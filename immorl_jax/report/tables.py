@@ -72,12 +72,8 @@ def method_order(present) -> List[str]:
     return known + sorted(set(present) - set(known))
 
 
-def _role(role: str) -> List[str]:
-    return [m.name for m in methods.with_role(role)]
-
-
 def _words() -> Dict[str, str]:
-    proposed, control, baselines = _role("proposed")[:1], _role("control")[:1], _role("baseline")
+    proposed, control, baselines = claims.roles("proposed")[:1], claims.roles("control")[:1], claims.roles("baseline")
     names = [label(b) for b in baselines]
     both = " and ".join(names)
     return {"proposed": label(proposed[0]) if proposed else "the proposed method",
@@ -163,8 +159,8 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
     """Table 5, 6, 7 or 8: every method's ``metric`` in ``condition``."""
     present = method_order({k[1] for k in runs if k[2] == condition})
     paper_methods = [m for m in methods.names() if metric in methods.get(m).paper]
-    proposed = _role("proposed")[:1]
-    baselines = _role("baseline")
+    proposed = claims.roles("proposed")[:1]
+    baselines = claims.roles("baseline")
     # the oracle as the reference of the sum of medians (the optimum's sum over the test
     # preferences; its hypervolume would need the optimal policies' vector values)
     with_oracle = metric == "sum_of_medians" and any(r.get("oracle") for k, r in runs.items() if k[2] == condition)
@@ -256,7 +252,7 @@ def quality_table(runs, kind: str) -> str:
     other method on the score; the oracle's sum as the reference row ("bound" for SAR, whose
     oracle sees the step count)."""
     _, raw, score, best = QUALITY[kind]
-    proposed = (_role("proposed") or [None])[0]
+    proposed = (claims.roles("proposed") or [None])[0]
     lines = ["| env | condition | method | sum (mean ± std) | normalized score (mean ± std) | "
              f"{label(proposed) if proposed else 'proposed'} − method on the score, paired [95 % CI], p t / Wilcoxon |",
              "|---|---|---|---|---|---|"]
