@@ -104,6 +104,7 @@ class Measurement:
     compile_s: Optional[float] = None
     first_call_s: Optional[float] = None
     greedy_return: Optional[float] = None
+    lane_utilisation: Optional[float] = None  # jax: steps over lane-steps run (train + eval)
     note: str = ""
 
     @property
@@ -200,16 +201,17 @@ def measure_jax(env_name, w, n_train, n_eval, args) -> Measurement:
     w_arg = jnp.asarray(w[0] if np.all(w == w[0]) else w, jnp.float32)
     jax.block_until_ready((keys, eval_keys, w_arg))
 
-    def once():
-        q, stats = sql.train_batch(keys, env, params, w_arg, n_train)
-        ev = sql.evaluate_batch(eval_keys, env, params, q, w_arg, n_eval)
-        return jax.block_until_ready((stats, ev))
+    def once(report=False):
+        out = sql.train_batch(keys, env, params, w_arg, n_train, lanes=args.lanes, report=report)
+        ev = sql.evaluate_batch(eval_keys, env, params, out[0], w_arg, n_eval, lanes=args.lanes, report=report)
+        return jax.block_until_ready((out, ev))
 
     with CompileTimer() as timer:
         start = time.perf_counter()
-        stats, ev = once()
+        (_, stats, train_lanes), (ev, eval_lanes) = once(report=True)
         first = time.perf_counter() - start
     runs = repeat(once, args.repeats, args.budget_s, spent=first)
+    lane_steps = train_lanes.lane_steps + eval_lanes.lane_steps
     steps = int(np.asarray(stats.length, np.int64).sum() + np.asarray(ev.length, np.int64).sum())
     return Measurement(
         "jax",
@@ -218,6 +220,7 @@ def measure_jax(env_name, w, n_train, n_eval, args) -> Measurement:
         compile_s=timer.seconds,
         first_call_s=first,
         greedy_return=float(np.mean(np.asarray(ev.scalar_return))),
+        lane_utilisation=(train_lanes.steps + eval_lanes.steps) / lane_steps,
     )
 
 
@@ -397,6 +400,7 @@ def json_record(env_name, n_agents, n_train, n_eval, results, info) -> Dict[str,
         if m.note:
             rec[f"{key}_note"] = m.note
     rec["jax_first_call_s"] = jx.first_call_s
+    rec["lane_utilisation"] = jx.lane_utilisation
     for ref in ("mo-gymnasium", "numba", "numba-par"):
         rec[f"speedup_vs_{JSON_NAME[ref]}"] = _ratio(jx, results.get(ref))
     rec.update(info)
@@ -424,6 +428,7 @@ def parse_args(argv=None):
     )
     p.add_argument("--skip-slow", action="store_true", help="never run the CPython references")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lanes", type=int, default=None, help="S-QL lanes per device (default: sql.LANES)")
     p.add_argument("--json", action="store_true", help="also print one JSON object per (env, agents)")
     args = p.parse_args(argv)
     args.envs = [e.strip() for e in args.envs.split(",") if e.strip()]

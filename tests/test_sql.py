@@ -148,7 +148,7 @@ def test_batched_program_compiles_once_per_configuration():
     # Greedy evaluation is the same program with alpha = epsilon = 0: no second compilation.
     q = jnp.zeros((6, env.n_states, 4))
     sql.evaluate_batch(keys, env, params, q, jnp.array([0.5, 0.5]), 30)
-    fn = sql._batched(env, 30, len(jax.local_devices()))
+    fn = sql._batched(env, 30, len(jax.local_devices()), None)
     assert fn.compiled._cache_size() == 1
     # A single agent: train and evaluate share one compiled program too.
     sql._rollout_compiled.clear_cache()
@@ -247,3 +247,58 @@ def test_initial_q_zeros_and_optimistic_by_hand():
     vec = sql.initial_q(env, "vector", w, "optimistic", params)
     assert vec.shape == (env.n_states, 4, 2)
     np.testing.assert_allclose(vec[3, 2], [-1.0, 124.0])  # hi per objective
+
+
+def _same(a, b, what):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=what)
+
+
+@pytest.mark.parametrize("q_kind", ["scalar", "vector"])
+def test_lanes_give_every_agent_its_own_numbers(q_kind):
+    # 13 agents through 4 lanes (a lane takes the next waiting agent when its own finishes), each
+    # with its own layout, preference and learning rate, against one lane per agent and against
+    # each agent trained alone: bit for bit. Expected values: the same agents run without lanes.
+    env, params = immorl_jax.make("rg", layout="random")
+    n = 13
+    keys = jax.random.split(jax.random.key(7), n)
+    layouts = jax.vmap(lambda k: immorl_jax.envs.initial_layout(env, k, params))(keys)
+    w = jax.random.dirichlet(jax.random.key(8), jnp.ones(2), (n,)).astype(jnp.float32)
+    hp = sql.SQLHyperparams(alpha=jnp.linspace(0.05, 0.4, n), epsilon=0.1, gamma=0.95)
+    q4, s4 = sql.train_batch(keys, env, layouts, w, 40, hp=hp, q_kind=q_kind, lanes=4, devices=1)
+    qn, sn = sql.train_batch(keys, env, layouts, w, 40, hp=hp, q_kind=q_kind, devices=1)
+    _same((q4, s4), (qn, sn), "4 lanes against one lane per agent")
+    for i in (0, 5, 12):
+        layout_i = jax.tree_util.tree_map(lambda x: x[i], layouts)
+        qi, si = sql.train(keys[i], env, layout_i, w[i], 40, hp=sql.SQLHyperparams(hp.alpha[i], 0.1, 0.95), q_kind=q_kind)
+        _same((qi, si), jax.tree_util.tree_map(lambda x: x[i], (q4, s4)), f"agent {i} alone")
+    e3 = sql.evaluate_batch(keys, env, layouts, q4, w, 9, lanes=3, devices=1)
+    en = sql.evaluate_batch(keys, env, layouts, q4, w, 9, devices=1)
+    _same(e3, en, "greedy evaluation, 3 lanes")
+
+
+def test_lane_report_counts_the_schedule_by_hand():
+    # An agent starts at a block boundary and needs ceil(T / BLOCK) blocks for its T steps. With
+    # one lane per agent the batch runs as long as its slowest agent; with one lane, the agents
+    # one after another. The lane-steps follow by hand from each agent's recorded episode lengths.
+    env, params = immorl_jax.make("dst")
+    n = 6
+    keys = jax.random.split(jax.random.key(3), n)
+    w = jnp.array([[0.9, 0.1], [0.1, 0.9], [0.5, 0.5], [0.3, 0.7], [0.7, 0.3], [0.2, 0.8]])
+    _, stats, wide = sql.train_batch(keys, env, params, w, 30, devices=1, report=True)
+    _, _, narrow = sql.train_batch(keys, env, params, w, 30, devices=1, lanes=1, report=True)
+    steps = np.asarray(stats.length, np.int64).sum(axis=1)
+    blocks = -(-steps // sql.BLOCK)
+    assert wide.steps == narrow.steps == steps.sum()
+    assert wide.lane_steps == n * blocks.max() * sql.BLOCK
+    assert narrow.lane_steps == blocks.sum() * sql.BLOCK
+    assert wide.utilisation == pytest.approx(steps.sum() / (n * blocks.max() * sql.BLOCK))
+    assert 0 < wide.utilisation < narrow.utilisation <= 1
+
+
+@pytest.mark.parametrize("lanes", [0, -1, 2.5, True])
+def test_a_bad_lane_count_is_refused_naming_the_field(lanes):
+    env, params = immorl_jax.make("dst")
+    keys = jax.random.split(jax.random.key(0), 2)
+    with pytest.raises(ValueError, match="lanes"):
+        sql.train_batch(keys, env, params, jnp.array([0.5, 0.5]), 5, lanes=lanes)

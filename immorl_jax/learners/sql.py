@@ -2,9 +2,10 @@
 
 One agent, one preference ``w``: epsilon-greedy tabular Q-learning on the scalarized reward
 ``rho = w . r`` (Algorithm 1, line 9), from an initial Q-table (zeros, or a bootstrapped policy
-as RFPB hands over, Algorithm 2 line 20). Everything here is written for one agent; callers
-``vmap`` over seeds, preferences and layouts (``train_batch`` does it for seeds and shards the
-batch over the host's devices).
+as RFPB hands over, Algorithm 2 line 20). The loop is written for a batch of
+agents (one agent is a batch of one); ``train_batch`` shards the batch over the host's devices,
+and ``make_rollout`` gives a per-agent function that callers ``vmap`` over seeds, preferences
+and layouts.
 
 How the loop is built, and why (measured on a 2-core CPU, see ``benchmarks/README.md``):
 
@@ -15,8 +16,14 @@ How the loop is built, and why (measured on a 2-core CPU, see ``benchmarks/READM
   and the env is stepped with ``step_from_uniforms``: a ``jax.random`` call per step, or six
   float draws per step, cost several times more on a CPU;
 - the layout is turned into lookup tables once per rollout (``env.tables``);
-- a finished agent keeps stepping (``vmap`` runs the loop until every agent is done) but its
-  updates are multiplied by zero and its records dropped, so no full-table ``select`` is paid.
+- lanes (issue 20): a batch of more agents than ``LANES`` steps ``LANES`` of them at a time,
+  every agent's table in one ``(agents, states, 4)`` array and each lane holding an index into
+  it; a lane whose agent has finished takes the next waiting agent at the end of a block, so
+  the batch's time follows its agents' mean run length rather than its longest (lane
+  utilisation 0.21 -> 0.58 on RG at 1,000 agents, 2x faster). An agent starts at a block
+  boundary and draws its own stream, so its numbers are those of a lane of its own;
+- a finished agent with no successor keeps stepping until the batch is done, but its updates
+  are multiplied by zero and its records dropped, so no full-table ``select`` is paid.
 
 Greedy actions break ties uniformly at random (a zero Q-table must not always pick "up").
 Termination stops bootstrapping; truncation at ``max_steps`` does not (the state was not
@@ -26,12 +33,14 @@ terminal). ``q_kind="vector"`` keeps a states x actions x objectives table and a
 
 from __future__ import annotations
 
+import fractions
 import functools
 from typing import Optional
 
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from immorl_jax import choices, host, parallel, validation
@@ -169,131 +178,227 @@ def _agent_draws(word: chex.Array, n_actions: int):
 
 
 @struct.dataclass
-class _Carry:
-    """The loop state of one agent."""
+class _Lanes:
+    """The loop state of a batch's lanes: one row per lane, each running one agent at a time."""
 
-    key: chex.PRNGKey
-    q: chex.Array  # (S, 4) or (S, 4, M)
-    state: object  # the env's state dataclass
-    s: chex.Array  # () int32 tabular state
-    episode: chex.Array  # () int32 episodes finished
-    ret: chex.Array  # (M,) return of the running episode
-    length: chex.Array  # () int32 steps of the running episode
-    out_ret: chex.Array  # (n_episodes, M)
-    out_len: chex.Array  # (n_episodes,)
+    agent: chex.Array  # (L,) int32: the agent a lane runs; n (none) once no agent is left
+    key: chex.PRNGKey  # (L,) the running agent's random stream
+    state: object  # (L, ...) the env's state dataclass
+    s: chex.Array  # (L,) int32 tabular state
+    episode: chex.Array  # (L,) int32 episodes the agent has finished
+    ret: chex.Array  # (L, M) return of the running episode
+    length: chex.Array  # (L,) int32 steps of the running episode
 
 
-def _init(key, env: GridEnv, params, q, n_episodes: int) -> _Carry:
+@struct.dataclass
+class _Loop:
+    """The batch's loop state: its lanes, and every agent's table and records."""
+
+    lanes: _Lanes
+    q: chex.Array  # (n, S, 4) or (n, S, 4, M)
+    out_ret: chex.Array  # (n, n_episodes, M)
+    out_len: chex.Array  # (n, n_episodes)
+    waiting: chex.Array  # () int32: the first agent no lane has taken yet
+    blocks: chex.Array  # () int32: blocks run
+
+
+@struct.dataclass
+class _Agents:
+    """A batch's inputs, one row per agent (``params`` and ``tables`` shared when ``shared``)."""
+
+    keys: chex.PRNGKey
+    params: object
+    tables: object
+    w: object
+    hp: SQLHyperparams
+
+
+def _start(key, env: GridEnv, params):
+    """An agent's first state and stream (Algorithm 1, line 3)."""
     obs, state = env.reset(jax.random.fold_in(key, 0), params)
-    m = env.n_objectives
-    return _Carry(
-        key=jax.random.fold_in(key, 1),
-        q=q,
-        state=state,
-        s=env.state_index(obs),
-        episode=jnp.int32(0),
-        ret=jnp.zeros((m,), jnp.float32),
-        length=jnp.int32(0),
-        out_ret=jnp.zeros((n_episodes, m), jnp.float32),
-        out_len=jnp.zeros((n_episodes,), jnp.int32),
-    )
+    return jax.random.fold_in(key, 1), state, env.state_index(obs)
 
 
-def _block(c: _Carry, env: GridEnv, params, tables, w, hp: SQLHyperparams, n_episodes: int):
-    """``BLOCK`` steps of one agent, with one draw of random bits for all of them.
+def _rows(tree, index):
+    """Row ``index`` (an (L,) array, clamped) of every leaf of ``tree``; ``index=None``: all rows."""
+    if index is None:
+        return tree
+    n = jax.tree_util.tree_leaves(tree)[0].shape[0]
+    i = jnp.minimum(index, n - 1)
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
 
-    ``tables`` is ``env.tables(params)``, built once per rollout: the layout does not change
-    during one.
+
+def _lane_inputs(agents: _Agents, index, shared: bool):
+    """Each lane's agent's inputs (params, tables, w, hp); ``in_axes`` for ``vmap`` over lanes."""
+    p, t = (agents.params, agents.tables) if shared else _rows((agents.params, agents.tables), index)
+    return (p, t, _rows(agents.w, index), _rows(agents.hp, index)), (None if shared else 0, None if shared else 0, 0, 0)
+
+
+def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool, refill: bool) -> _Loop:
+    """``BLOCK`` steps of every lane, with one draw of random bits per lane for all of them.
+
+    Written at the batch level: every lane's Q row is gathered from, and its update scattered
+    into, the one ``(n, S, 4)`` table array, indexed by the lane's agent (``refill``) or by the
+    lane itself (one lane per agent). The per-agent arithmetic is the same either way.
     """
+    n = agents.keys.shape[0]
+    lanes = loop.lanes
+    index = lanes.agent if refill else None
+    (p, t, w, hp), axes = _lane_inputs(agents, index, shared)
+    row = (lambda x, s: x[jnp.minimum(lanes.agent, n - 1), s]) if refill else jax.vmap(lambda x, s: x[s])
     n_step_u = env.n_step_uniforms
-    vector_q = c.q.ndim == 3
+    vector_q = loop.q.ndim == 4
 
-    def one_step(c: _Carry, words):
-        active = c.episode < n_episodes
-        u_explore, a_random, u_tie = _agent_draws(words[0], env.n_actions)
-        u_env = _to_unit(words[1 : 1 + n_step_u], 24)
-        u_reset = _to_unit(words[1 + n_step_u :], 24)
+    def act(q_s, w_, hp_, word, u_env, state, p_, t_):
+        u_explore, a_random, u_tie = _agent_draws(word, env.n_actions)
+        a = jnp.where(u_explore < hp_.epsilon, a_random, choose(q_s, w_, u_tie))
+        return (a, u_tie) + tuple(env.step_from_uniforms(u_env, state, a, p_, t_))
 
-        q = c.q
-        q_s = q[c.s]  # one gather serves the action choice and the update
-        a_greedy = choose(q_s, w, u_tie)
-        a = jnp.where(u_explore < hp.epsilon, a_random, a_greedy)
-        obs, nstate, r, terminated, truncated = env.step_from_uniforms(
-            u_env, c.state, a, params, tables
-        )
-        s_next = env.state_index(obs)
-
-        # Algorithm 1, line 10; no bootstrap past a terminal state. A finished agent's
-        # update is multiplied by zero rather than selected away (no table copy).
-        keep = hp.gamma * (1.0 - terminated.astype(jnp.float32))
+    def td_of(q_s, q_n, a, u_tie, w_, hp_, r, terminated):
+        # Algorithm 1, line 10; no bootstrap past a terminal state.
+        keep = hp_.gamma * (1.0 - terminated.astype(jnp.float32))
         if vector_q:
-            a_next = choose(q[s_next], w, u_tie)
-            td = r + keep * q[s_next, a_next] - q_s[a]
-        else:
-            td = jnp.dot(weights_of(w), r) + keep * jnp.max(q[s_next]) - q_s[a]
-        q = q.at[c.s, a].add(hp.alpha * td * active)
+            return r + keep * q_n[choose(q_n, w_, u_tie)] - q_s[a]
+        return jnp.dot(weights_of(w_), r) + keep * jnp.max(q_n) - q_s[a]
 
-        ret = c.ret + r
-        length = c.length + 1
+    def one_step(carry, words):
+        lanes, q = carry
+        active = lanes.episode < n_episodes
+        u_env = _to_unit(words[:, 1 : 1 + n_step_u], 24)
+        u_reset = _to_unit(words[:, 1 + n_step_u :], 24)
+        q_s = row(q, lanes.s)  # one gather serves the action choice and the update
+        a, u_tie, obs, nstate, r, terminated, truncated = jax.vmap(act, in_axes=(0, 0, 0, 0, 0, 0) + axes[:2])(
+            q_s, w, hp, words[:, 0], u_env, lanes.state, p, t
+        )
+        s_next = jax.vmap(env.state_index)(obs)
+        td = jax.vmap(td_of)(q_s, row(q, s_next), a, u_tie, w, hp, r, terminated)
+        # A finished agent's update is multiplied by zero rather than selected away (no table
+        # copy); a lane without an agent (index n) writes nowhere.
+        lead = lambda x: x.reshape(x.shape + (1,) * (td.ndim - 1))  # noqa: E731  (vector tables: per objective)
+        upd = lead(hp.alpha) * td * lead(active)
+        if refill:
+            q = q.at[lanes.agent, lanes.s, a].add(upd, mode="drop")
+        else:
+            q = q.at[jnp.arange(n), lanes.s, a].add(upd)
+        ret = lanes.ret + r
+        length = lanes.length + 1
         done = terminated | truncated
         # Where this step's finished episode goes (out of range, i.e. dropped, if none).
-        slot = jnp.where(done & active, c.episode, n_episodes)
+        slot = jnp.where(done & active, lanes.episode, n_episodes)
         # Auto-reset: the next episode starts from a fresh state.
-        obs_r, state_r = env.reset_from_uniforms(u_reset, params)
-        c = _Carry(
-            key=c.key,
-            q=q,
-            state=jax.tree_util.tree_map(lambda a_, b_: jnp.where(done, a_, b_), state_r, nstate),
-            s=jnp.where(done, env.state_index(obs_r), s_next),
-            episode=c.episode + (done & active).astype(jnp.int32),
-            ret=jnp.where(done, 0.0, ret),
+        obs_r, state_r = jax.vmap(env.reset_from_uniforms, in_axes=(0, axes[0]))(u_reset, p)
+        pick = lambda a_, b_: jnp.where(done.reshape(done.shape + (1,) * (a_.ndim - 1)), a_, b_)  # noqa: E731
+        lanes = lanes.replace(
+            state=jax.tree_util.tree_map(pick, state_r, nstate),
+            s=jnp.where(done, jax.vmap(env.state_index)(obs_r), s_next),
+            episode=lanes.episode + (done & active).astype(jnp.int32),
+            ret=jnp.where(done[:, None], 0.0, ret),
             length=jnp.where(done, 0, length),
-            out_ret=c.out_ret,
-            out_len=c.out_len,
         )
-        return c, (slot, ret, length)
+        return (lanes, q), (slot, ret, length)
 
-    key, sub = jax.random.split(c.key)
-    words = jax.random.bits(sub, (BLOCK, _words_per_step(env)), dtype=jnp.uint32)
-    c, (slot, ret, length) = jax.lax.scan(one_step, c.replace(key=key), words)
-    # The block's finished episodes are written with one scatter rather than one per step.
-    return c.replace(
-        out_ret=c.out_ret.at[slot].set(ret, mode="drop"),
-        out_len=c.out_len.at[slot].set(length, mode="drop"),
+    key, sub = jax.vmap(jax.random.split, out_axes=1)(lanes.key)
+    words = jax.vmap(lambda k: jax.random.bits(k, (BLOCK, _words_per_step(env)), dtype=jnp.uint32))(sub)
+    (lanes, q), (slot, ret, length) = jax.lax.scan(
+        one_step, (lanes.replace(key=key), loop.q), jnp.swapaxes(words, 0, 1)
     )
+    # The block's finished episodes are written with one scatter rather than one per step.
+    who = (lanes.agent if refill else jnp.arange(n))[None, :]
+    loop = loop.replace(
+        lanes=lanes,
+        q=q,
+        out_ret=loop.out_ret.at[who, slot].set(ret, mode="drop"),
+        out_len=loop.out_len.at[who, slot].set(length, mode="drop"),
+        blocks=loop.blocks + 1,
+    )
+    return _refill(loop, env, agents, n_episodes, shared) if refill else loop
 
 
-def _finish(c: _Carry, w):
-    stats = EpisodeStats(vector_return=c.out_ret, scalar_return=c.out_ret @ weights_of(w), length=c.out_len)
-    return c.q, stats
+def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool) -> _Loop:
+    """Lanes whose agent has finished take the next waiting agents, in order, at a block's end.
+
+    An agent starts at a block boundary and draws its own stream block by block, so its steps
+    are those it would take in a lane of its own.
+    """
+    n = agents.keys.shape[0]
+    lanes = loop.lanes
+    free = (lanes.episode >= n_episodes) & (lanes.agent < n)
+    rank = jnp.cumsum(free.astype(jnp.int32)) - 1
+    agent = jnp.where(free, jnp.minimum(loop.waiting + rank, n), lanes.agent)
+    started = free & (agent < n)
+    (p, _, _, _), axes = _lane_inputs(agents, agent, shared)
+    key, state, s = jax.vmap(lambda k, p_: _start(k, env, p_), in_axes=(0, axes[0]))(_rows(agents.keys, agent), p)
+    pick = lambda a_, b_: jnp.where(started.reshape(started.shape + (1,) * (a_.ndim - 1)), a_, b_)  # noqa: E731
+    fresh = lanes.replace(
+        agent=agent, key=key, state=state, s=s, episode=jnp.zeros_like(lanes.episode),
+        ret=jnp.zeros_like(lanes.ret), length=jnp.zeros_like(lanes.length),
+    )
+    lanes = jax.tree_util.tree_map(pick, fresh, lanes.replace(agent=agent))
+    return loop.replace(lanes=lanes, waiting=jnp.minimum(loop.waiting + jnp.sum(free), n))
+
+
+# Lanes per device: a batch of more agents than this runs them through this many lanes, a lane
+# taking the next waiting agent when its own finishes (see ``_rollout_batch``). Measured on a
+# 2-core machine, ``benchmarks/sql_speed.py``.
+LANES = 128
+
+
+def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared: bool = False,
+                   lanes: int | None = None):
+    """S-QL for a batch of agents (``keys``, ``w``, ``q``, ``hp`` with a leading agent axis;
+    ``params`` too unless ``shared``). Returns ``(q, stats, blocks)``.
+
+    The loop over blocks is written at the batch level, with "any lane still running" as its
+    condition, rather than as ``vmap`` of a per-agent loop: a ``vmap``-ed ``while_loop`` selects
+    its whole carry (the Q-tables and per-episode records) between old and new values after
+    every iteration, which cost more than the steps themselves.
+
+    Lanes: with more agents than ``lanes`` (default ``LANES``), ``lanes`` rows step at a time
+    and a lane whose agent has finished its episodes takes the next waiting agent, so the
+    batch's time follows its agents' mean length, not its slowest. Each agent draws its own
+    stream block by block, so its numbers are the same with or without lanes (tested).
+    """
+    n = keys.shape[0]
+    n_lanes = min(n, LANES if lanes is None else lanes)
+    refill = n_lanes < n
+    tables = env.tables(params) if shared else jax.vmap(env.tables)(params)
+    agents = _Agents(keys=keys, params=params, tables=tables, w=w, hp=hp)
+    first = jnp.arange(n_lanes)
+    key, state, s = jax.vmap(lambda k, p_: _start(k, env, p_), in_axes=(0, None if shared else 0))(
+        keys[:n_lanes], params if shared else _rows(params, first)
+    )
+    m = env.n_objectives
+    loop = _Loop(
+        lanes=_Lanes(
+            agent=first.astype(jnp.int32), key=key, state=state, s=s, episode=jnp.zeros((n_lanes,), jnp.int32),
+            ret=jnp.zeros((n_lanes, m), jnp.float32), length=jnp.zeros((n_lanes,), jnp.int32),
+        ),
+        q=q,
+        out_ret=jnp.zeros((n, n_episodes, m), jnp.float32),
+        out_len=jnp.zeros((n, n_episodes), jnp.int32),
+        waiting=jnp.int32(n_lanes),
+        blocks=jnp.int32(0),
+    )
+    loop = jax.lax.while_loop(
+        lambda c: jnp.any((c.lanes.episode < n_episodes) & (c.lanes.agent < n)),
+        lambda c: _block(c, env, agents, n_episodes, shared, refill),
+        loop,
+    )
+    w_vec = weights_of(w)
+    stats = EpisodeStats(
+        vector_return=loop.out_ret, scalar_return=jnp.einsum("nem,nm->ne", loop.out_ret, w_vec), length=loop.out_len
+    )
+    return loop.q, stats, loop.blocks
 
 
 def _rollout(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int):
-    """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0."""
-    tables = env.tables(params)
-    c = jax.lax.while_loop(
-        lambda c: c.episode < n_episodes,
-        lambda c: _block(c, env, params, tables, w, hp, n_episodes),
-        _init(key, env, params, q, n_episodes),
+    """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0 (a batch of one)."""
+    one = lambda x: x[None]  # noqa: E731
+    q, stats, _ = _rollout_batch(
+        one(key), env, params, jax.tree_util.tree_map(one, w), one(q), jax.tree_util.tree_map(one, hp),
+        n_episodes, shared=True,
     )
-    return _finish(c, w)
-
-
-def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int):
-    """``_rollout`` for a batch (every argument with a leading agent axis).
-
-    The loop over blocks is written at the batch level, with "any agent still running" as its
-    condition, rather than as ``vmap`` of the per-agent loop: a ``vmap``-ed ``while_loop``
-    selects its whole carry (the Q-tables and per-episode records) between old and new values
-    after every iteration, which cost more than the steps themselves.
-    """
-    c = jax.vmap(lambda k, p, q_: _init(k, env, p, q_, n_episodes))(keys, params, q)
-    tables = jax.vmap(env.tables)(params)
-    block = jax.vmap(lambda c_, p, t, w_, h: _block(c_, env, p, t, w_, h, n_episodes))
-    c = jax.lax.while_loop(
-        lambda c: jnp.any(c.episode < n_episodes), lambda c: block(c, params, tables, w, hp), c
-    )
-    return jax.vmap(_finish)(c, w)
+    return q[0], jax.tree_util.tree_map(lambda x: x[0], stats)
 
 
 def check_hyperparams(hp: SQLHyperparams) -> None:
@@ -406,11 +511,42 @@ def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Arr
 
 # ------------------------------------------------------------------------ batches of agents
 @functools.lru_cache(maxsize=None)
-def _batched(env: GridEnv, n_episodes: int, devices):
+def _batched(env: GridEnv, n_episodes: int, devices, lanes):
     def batch(keys, params, w, q, hp):
-        return _rollout_batch(keys, env, params, w, q, hp, n_episodes)
+        n = keys.shape[0]  # this device's rows
+        q, stats, blocks = _rollout_batch(keys, env, params, w, q, hp, n_episodes, lanes=lanes)
+        # Per row, its device's (blocks run, lanes, rows): what ``LaneReport`` counts.
+        schedule = jnp.stack([blocks, jnp.int32(min(n, LANES if lanes is None else lanes)), jnp.int32(n)])
+        return q, stats, jnp.broadcast_to(schedule, (n, 3))
 
     return parallel.sharded(batch, devices)
+
+
+@struct.dataclass
+class LaneReport:
+    """How busy a batch's lanes were (``train_batch(..., report=True)``).
+
+    ``utilisation``: the agents' steps over the lane-steps their devices ran, in (0, 1]: 1 when
+    no lane ever waited (a padding row, when the batch does not split evenly over the devices,
+    counts neither way).
+    """
+
+    utilisation: float
+    steps: int  # the agents' env steps
+    lane_steps: float  # lanes x blocks x BLOCK, summed over devices
+
+
+def _report(stats: EpisodeStats, schedule) -> LaneReport:
+    steps = int(np.sum(np.asarray(stats.length), dtype=np.int64))
+    # Each row carries its device's lane-steps over its device's rows: the shares of a
+    # device's rows add up to what it ran (exactly, as fractions).
+    share = sum(fractions.Fraction(int(b) * int(l) * BLOCK, int(r)) for b, l, r in np.asarray(schedule, np.int64))
+    return LaneReport(utilisation=float(steps / share), steps=steps, lane_steps=float(share))
+
+
+def _check_lanes(lanes) -> None:
+    if lanes is not None:
+        validation.check_positive_int("lanes", lanes)
 
 
 def _lead(field: str, x, n: int, unbatched_ndim: int):
@@ -459,6 +595,8 @@ def train_batch(
     devices="all",
     *,
     normalize: bool = False,
+    lanes: Optional[int] = None,
+    report: bool = False,
 ):
     """``train`` for a batch of agents in one compiled program, sharded over ``devices``.
 
@@ -473,28 +611,39 @@ def train_batch(
         q_kind: ``"scalar"`` or ``"vector"`` (when ``q_init`` is ``None``).
         devices: ``"all"`` local devices or a count; results do not depend on it.
         normalize: divide each preference by its sum instead of requiring it to sum to 1.
+        lanes: agents stepped at a time per device (default ``LANES``): a lane whose agent has
+            finished takes the next waiting one. Results do not depend on it; speed does.
+        report: also return a ``LaneReport`` (lane utilisation).
 
     Returns:
-        ``(q, stats)`` with a leading agent axis.
+        ``(q, stats)`` with a leading agent axis (``(q, stats, report)`` with ``report``).
     """
     check_inputs(keys, env, None, batch=True)
     validation.check_choice("q_kind", q_kind, Q_KINDS)
     w = prepare_preference(env, w, normalize)
     check_run(env, w, n_episodes, hp, None, params)
     q = zero_q(env, q_kind) if q_init is None else jnp.asarray(q_init, jnp.float32)
+    _check_lanes(lanes)
+    validation.check_bool("report", report)
     args = _batch_inputs(keys, env, params, w, q, hp)
     check_run(env, args[2], n_episodes, None, args[3][0])
-    return _batched(env, n_episodes, _device_key(devices))(*args)
+    q, stats, schedule = _batched(env, n_episodes, _device_key(devices), lanes)(*args)
+    return (q, stats, _report(stats, schedule)) if report else (q, stats)
 
 
-def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all", *, normalize: bool = False):
-    """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared)."""
+def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all", *, normalize: bool = False,
+                   lanes: Optional[int] = None, report: bool = False):
+    """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared); ``lanes``
+    and ``report`` as in ``train_batch`` (returns ``(stats, report)`` with ``report``)."""
     check_inputs(keys, env, None, batch=True)
     w = prepare_preference(env, w, normalize)
     check_run(env, w, n_episodes, None, None, params)
+    _check_lanes(lanes)
+    validation.check_bool("report", report)
     args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), greedy_hyperparams())
     check_run(env, args[2], n_episodes, None, args[3][0])
-    return _batched(env, n_episodes, _device_key(devices))(*args)[1]
+    _, stats, schedule = _batched(env, n_episodes, _device_key(devices), lanes)(*args)
+    return (stats, _report(stats, schedule)) if report else stats
 
 
 def _device_key(devices):
@@ -524,11 +673,15 @@ def make_rollout(env: GridEnv, n_episodes: int):
         def lead(x, batched):
             return x if batched else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x))
 
-        key, params, w, q, hp = (
+        # A layout shared by the batch stays unbatched: its tables are built once.
+        shared = not any(jax.tree_util.tree_leaves(in_batched[1]))
+        key, w, q, hp = (
             jax.tree_util.tree_map(lead, arg, flags)
-            for arg, flags in zip((key, params, w, q, hp), in_batched)
+            for arg, flags in zip((key, w, q, hp), in_batched[:1] + in_batched[2:])
         )
-        out = _rollout_batch(key, env, params, w, q, hp, n_episodes)
+        if not shared:
+            params = jax.tree_util.tree_map(lead, params, in_batched[1])
+        out = _rollout_batch(key, env, params, w, q, hp, n_episodes, shared=shared)[:2]
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return rollout
