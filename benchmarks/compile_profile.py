@@ -1,0 +1,101 @@
+"""Where the paper's compile time goes: every program of ``immorl-jax reproduce``, from cold.
+
+Runs ``reproduce.paper_jobs`` (``--quick``: the quick preset) one program at a time (the groups
+``jobs.run`` makes: one per env x method, both conditions in one call), in a fresh process with
+no compile cache, and records for each program the wall time inside JAX's three compile
+stages (monitoring events): ``trace_s`` (Python tracing to a jaxpr), ``lower_s`` (jaxpr to
+StableHLO) and ``compile_s`` (XLA), then ``run_s`` (the rest of the call: the run itself, the
+oracle's DP, the summaries). A program evicted and needed again is not: each group runs once.
+
+Usage::
+
+    python benchmarks/compile_profile.py [--quick] [--envs dst,rg,sar] [--methods ...] [--json]
+
+``--json`` prints one JSON object per program, then a total line (``total_s``, ``trace_s``,
+``lower_s``, ``compile_s``, ``run_s``). Run it on a quiet machine (``other_processes_cores``).
+"""
+
+from __future__ import annotations
+
+import immorl_jax
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from immorl_jax.experiments import jobs, reproduce
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402
+
+STAGES = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace_s",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+    "/jax/core/compile/backend_compile_duration": "compile_s",
+}
+
+
+class StageTimer:
+    """Wall time inside each compile stage: one ``CompileTimer`` (which merges nested spans, so
+    no second is counted twice) per stage."""
+
+    def __init__(self):
+        self.timers = {}
+        for event, name in STAGES.items():
+            timer = CompileTimer()
+            timer.EVENTS = (event,)
+            self.timers[name] = timer
+
+    def __enter__(self):
+        for timer in self.timers.values():
+            timer.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        for timer in self.timers.values():
+            timer.__exit__(*exc)
+
+    def seconds(self) -> dict:
+        return {name: timer.seconds for name, timer in self.timers.items()}
+
+
+def main(argv=None) -> int:
+    immorl_jax.use_host_devices()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="the quick preset")
+    p.add_argument("--envs", default=",".join(reproduce.ENVS))
+    p.add_argument("--methods", default=",".join(reproduce.REPRODUCE_METHODS))
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    job_list = reproduce.paper_jobs(quick=args.quick, envs=args.envs.split(","), methods=args.methods.split(","))
+    load = OtherLoad()
+    rows, start_all = [], time.perf_counter()
+    print(f"{'env':<4} {'method':<8} {'configs':>7} {'trace s':>8} {'lower s':>8} {'compile s':>9} {'run s':>7}")
+    for group in jobs.groups(job_list):
+        with StageTimer() as timer:
+            start = time.perf_counter()
+            jobs.run(group)
+            wall = time.perf_counter() - start
+        s = timer.seconds()
+        row = {"env": group[0].env, "method": group[0].config.method, "configs": len(group), **s,
+               "run_s": wall - sum(s.values()), "wall_s": wall}
+        rows.append(row)
+        print(f"{row['env']:<4} {row['method']:<8} {row['configs']:>7} {s['trace_s']:>8.1f} {s['lower_s']:>8.1f} "
+              f"{s['compile_s']:>9.1f} {row['run_s']:>7.1f}", flush=True)
+        if args.json:
+            print(json.dumps(row), flush=True)
+    total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s")}
+    summary = {"bench": "compile_profile", "quick": args.quick, "programs": len(rows), "configs": len(job_list),
+               "total_s": time.perf_counter() - start_all, **total, "other_processes_cores": load.cores(),
+               **machine_info()}
+    print(f"total: {summary['total_s']:.1f} s = trace {total['trace_s']:.1f} + lower {total['lower_s']:.1f} + "
+          f"compile {total['compile_s']:.1f} + run {total['run_s']:.1f}")
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
