@@ -275,6 +275,9 @@ def test_lanes_give_every_agent_its_own_numbers(q_kind):
     e3 = sql.evaluate_batch(keys, env, layouts, q4, w, 9, lanes=3, devices=1)
     en = sql.evaluate_batch(keys, env, layouts, q4, w, 9, devices=1)
     _same(e3, en, "greedy evaluation, 3 lanes")
+    if len(jax.local_devices()) >= 2:  # 7 + 6 rows (one padded) over 2 devices, 2 lanes each
+        q2, s2 = sql.train_batch(keys, env, layouts, w, 40, hp=hp, q_kind=q_kind, lanes=2, devices=2)
+        _same((q2, s2), (qn, sn), "2 lanes on each of 2 devices")
 
 
 def test_lane_report_counts_the_schedule_by_hand():
