@@ -91,9 +91,11 @@ print(json.dumps({"devices": two == one, "sweep": one == alone, "differ": {k: v 
 # IM-MORL and RM-MORL are not bit-identical across device counts (measured with jax 0.10.2 on
 # XLA:CPU): the reward predictor's outputs, its prediction error and intrinsic reward, and the
 # policies' beta differ by float32 rounding (about 1e-7 relative, one unit in the last place),
-# although one device gives the same numbers for any batch size (8 and 18 rows checked), and
-# turning Eigen's threads off (--xla_cpu_multi_thread_eigen=false) does not remove it. We have
-# not found the cause. What holds, and is tested: every other record is equal, bit for bit, and
+# although one device gives the same numbers for the batch sizes checked (8 and 18 rows), and
+# turning Eigen's threads off (--xla_cpu_multi_thread_eigen=false) does not remove it. The
+# causes, found in issue 20 (README's known limit): XLA's SPMD pipeline simplifies some
+# divisions differently (Eq. 4's beta), and YNNPACK's sums depend on the batch size; neither is
+# removed yet, because removing them moves committed numbers. What holds, and is tested: every other record is equal, bit for bit, and
 # these differ by less than 1e-5 relative. (In a long IM-MORL run such a difference reaches the
 # DDPG explorer through the intrinsic reward, so its proposals may drift apart.)
 ROUNDING_ONLY = ("train.prediction", "train.error", "train.intrinsic_reward", "train.beta", "held.beta")
