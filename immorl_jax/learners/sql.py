@@ -219,6 +219,16 @@ def _start(key, env: GridEnv, params):
     return jax.random.fold_in(key, 1), state, env.state_index(obs)
 
 
+def _per_row(x, like):
+    """(L,) ``x`` shaped to broadcast against ``like`` (L, ...)."""
+    return x.reshape(x.shape + (1,) * (like.ndim - 1))
+
+
+def _where_rows(mask, a, b):
+    """``a`` where the (L,) ``mask`` holds, else ``b``, leaf by leaf (rows of any rank)."""
+    return jax.tree_util.tree_map(lambda a_, b_: jnp.where(_per_row(mask, a_), a_, b_), a, b)
+
+
 def _rows(tree, index):
     """Row ``index`` (an (L,) array, clamped) of every leaf of ``tree``; ``index=None``: all rows."""
     if index is None:
@@ -245,7 +255,11 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
     lanes = loop.lanes
     index = lanes.agent if refill else None
     (p, t, w, hp), axes = _lane_inputs(agents, index, shared)
-    row = (lambda x, s: x[jnp.minimum(lanes.agent, n - 1), s]) if refill else jax.vmap(lambda x, s: x[s])
+    if refill:
+        held = jnp.minimum(lanes.agent, n - 1)  # a lane without an agent reads the last one's rows
+        row = lambda x, s: x[held, s]  # noqa: E731
+    else:
+        row = jax.vmap(lambda x, s: x[s])
     n_step_u = env.n_step_uniforms
     vector_q = loop.q.ndim == 4
 
@@ -274,8 +288,7 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         td = jax.vmap(td_of)(q_s, row(q, s_next), a, u_tie, w, hp, r, terminated)
         # A finished agent's update is multiplied by zero rather than selected away (no table
         # copy); a lane without an agent (index n) writes nowhere.
-        lead = lambda x: x.reshape(x.shape + (1,) * (td.ndim - 1))  # noqa: E731  (vector tables: per objective)
-        upd = lead(hp.alpha) * td * lead(active)
+        upd = _per_row(hp.alpha, td) * td * _per_row(active, td)  # vector tables: per objective
         if refill:
             q = q.at[lanes.agent, lanes.s, a].add(upd, mode="drop")
         else:
@@ -287,9 +300,8 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         slot = jnp.where(done & active, lanes.episode, n_episodes)
         # Auto-reset: the next episode starts from a fresh state.
         obs_r, state_r = jax.vmap(env.reset_from_uniforms, in_axes=(0, axes[0]))(u_reset, p)
-        pick = lambda a_, b_: jnp.where(done.reshape(done.shape + (1,) * (a_.ndim - 1)), a_, b_)  # noqa: E731
         lanes = lanes.replace(
-            state=jax.tree_util.tree_map(pick, state_r, nstate),
+            state=_where_rows(done, state_r, nstate),
             s=jnp.where(done, jax.vmap(env.state_index)(obs_r), s_next),
             episode=lanes.episode + (done & active).astype(jnp.int32),
             ret=jnp.where(done[:, None], 0.0, ret),
@@ -328,12 +340,11 @@ def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared:
     started = free & (agent < n)
     (p, _, _, _), axes = _lane_inputs(agents, agent, shared)
     key, state, s = jax.vmap(lambda k, p_: _start(k, env, p_), in_axes=(0, axes[0]))(_rows(agents.keys, agent), p)
-    pick = lambda a_, b_: jnp.where(started.reshape(started.shape + (1,) * (a_.ndim - 1)), a_, b_)  # noqa: E731
     fresh = lanes.replace(
         agent=agent, key=key, state=state, s=s, episode=jnp.zeros_like(lanes.episode),
         ret=jnp.zeros_like(lanes.ret), length=jnp.zeros_like(lanes.length),
     )
-    lanes = jax.tree_util.tree_map(pick, fresh, lanes.replace(agent=agent))
+    lanes = _where_rows(started, fresh, lanes.replace(agent=agent))
     return loop.replace(lanes=lanes, waiting=jnp.minimum(loop.waiting + jnp.sum(free), n))
 
 
@@ -341,6 +352,12 @@ def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared:
 # taking the next waiting agent when its own finishes (see ``_rollout_batch``). Measured on a
 # 2-core machine, ``benchmarks/sql_speed.py``.
 LANES = 128
+
+
+def lane_count(n_agents: int, lanes: Optional[int] = None) -> int:
+    """The lanes a batch of ``n_agents`` (one device's rows) runs: ``lanes`` (default
+    ``LANES``), at most one per agent."""
+    return min(n_agents, LANES if lanes is None else lanes)
 
 
 def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared: bool = False,
@@ -359,7 +376,7 @@ def _rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared
     stream block by block, so its numbers are the same with or without lanes (tested).
     """
     n = keys.shape[0]
-    n_lanes = min(n, LANES if lanes is None else lanes)
+    n_lanes = lane_count(n, lanes)
     refill = n_lanes < n
     tables = env.tables(params) if shared else jax.vmap(env.tables)(params)
     agents = _Agents(keys=keys, params=params, tables=tables, w=w, hp=hp)
@@ -516,7 +533,7 @@ def _batched(env: GridEnv, n_episodes: int, devices, lanes):
         n = keys.shape[0]  # this device's rows
         q, stats, blocks = _rollout_batch(keys, env, params, w, q, hp, n_episodes, lanes=lanes)
         # Per row, its device's (blocks run, lanes, rows): what ``LaneReport`` counts.
-        schedule = jnp.stack([blocks, jnp.int32(min(n, LANES if lanes is None else lanes)), jnp.int32(n)])
+        schedule = jnp.stack([blocks, jnp.int32(lane_count(n, lanes)), jnp.int32(n)])
         return q, stats, jnp.broadcast_to(schedule, (n, 3))
 
     return parallel.sharded(batch, devices)
