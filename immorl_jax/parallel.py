@@ -1,26 +1,35 @@
-"""Running a per-agent function over a batch of agents, sharded over the local devices.
+"""Running a per-agent function over a batch of agents, split over the local devices.
 
 ``sharded_vmap(fn)`` turns ``fn(*args)`` written for one agent into a jitted function over a
-leading batch axis, split across devices with ``jax.shard_map`` (``sharded(fn)`` does the same
-for a function already written over the batch): each device runs its own copy on its slice, with no communication (a per-agent while loop on one
+leading batch axis, split across devices (``sharded(fn)`` does the same for a function already
+written over the batch): the batch is cut into one equal slice per device, and each device runs
+the same one-device program on its slice, with no communication (a per-agent while loop on one
 device never waits for the agents of another). The batch is padded to a multiple of the device
 count and the padding is dropped from the results, so the per-agent results equal those of a
 plain ``jit(vmap(fn))``. On a CPU, ``immorl_jax.use_host_devices()`` gives one device per core
 (``immorl_jax.host``), which is where the speed-up comes from.
+
+Why one-device programs and not ``jax.shard_map``: a program partitioned over several devices
+goes through XLA's SPMD pipeline, which merges equal subexpressions before the algebraic
+simplifier runs, so the simplifier rewrites some divisions differently (Eq. 4's beta came out
+``(sum / n) / max(std, floor)`` on 2 devices and ``sum / (n * max(std, floor))`` on one; the
+reward predictor's outputs differed too). A seed's numbers then depended on the device count by
+float32 rounding (issue 20). Running the one-device executable on every slice makes them
+identical by construction; the price is one XLA compilation per device (they run concurrently,
+one thread per device: measured +21 % cold time against ``shard_map`` on 2 devices, DST IM-MORL,
+``benchmarks/README.md``), while tracing is shared.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Optional, Union
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, PartitionSpec
 
 from immorl_jax import host
-
-AXIS = "agents"
 
 
 def resolve_devices(devices: Union[str, int] = "all"):
@@ -52,7 +61,7 @@ def _pad(tree, n_pad: int):
 
 
 class sharded:  # noqa: N801  (used like a function transform)
-    """``jit(fn)`` of a batch-level ``fn``, its leading agent axis sharded over ``devices``.
+    """``jit(fn)`` of a batch-level ``fn``, its leading agent axis split over ``devices``.
 
     Args:
         fn: a function of batched positional arguments (leading axis = agents) returning
@@ -64,35 +73,50 @@ class sharded:  # noqa: N801  (used like a function transform)
             calls of that size (the last one padded), one compilation for all of them. None:
             one call, whatever the size.
 
-    The compiled program is cached per (device count, argument shapes), like ``jax.jit``.
+    The compiled program is cached per (device, argument shapes), like ``jax.jit``: one trace,
+    and one compilation per device, of the same one-device program.
     """
 
     def __init__(self, fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None):
         self.fn = fn
         self.devices = tuple(resolve_devices(devices))
         self.max_rows = None if max_rows_per_device is None else max_rows_per_device * len(self.devices)
-        mesh = Mesh(np.array(self.devices), (AXIS,))
-        spec = PartitionSpec(AXIS)
-        if len(self.devices) == 1:
-            self.compiled = jax.jit(fn)
-        else:
-            # check_vma=False: the per-agent loops carry unsharded constants (zeros, the env's
-            # start state) into values that become per-device; that is what we want.
-            self.compiled = jax.jit(
-                jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-            )
+        self.compiled = jax.jit(fn)
+        self._traced = set()  # the argument signatures already traced
 
     def __call__(self, *args):
         n = batch_size(args)
         d = len(self.devices)
         if self.max_rows is not None and n > self.max_rows:
             return self._chunked(args, n)
-        n_pad = (-n) % d
-        with host.rng_mode():
-            out = self.compiled(*_pad(args, n_pad))
         if d == 1:
-            return out
-        return jax.tree_util.tree_map(lambda x: _gather(x, n), out)
+            with host.rng_mode():
+                return self.compiled(*args)
+        return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(args, (-n) % d)))
+
+    def _split(self, args):
+        """The padded batch ``args`` run as one equal slice per device; host arrays back."""
+        rows = batch_size(args) // len(self.devices)
+        slices = [jax.tree_util.tree_map(lambda x, a=i * rows: jax.device_put(x[a:a + rows], dev), args)
+                  for i, dev in enumerate(self.devices)]
+        leaves, tree = jax.tree_util.tree_flatten(slices[0])
+        signature = (tree, tuple((leaf.shape, str(leaf.dtype)) for leaf in leaves))
+        if signature not in self._traced:
+            # Trace once, here: the threads below then share the trace and only lower and
+            # compile, one program per device.
+            with host.rng_mode():
+                self.compiled.trace(*slices[0])
+            self._traced.add(signature)
+
+        def run(one):
+            with host.rng_mode():  # a thread-local setting: entered in each thread
+                return jax.tree_util.tree_map(_host, self.compiled(*one))
+
+        # One thread per device, so that the devices' first calls compile concurrently (XLA
+        # releases the GIL); later calls only dispatch.
+        with ThreadPoolExecutor(len(self.devices)) as pool:
+            outs = list(pool.map(run, slices))
+        return jax.tree_util.tree_map(lambda *xs: _concatenate(xs), *outs)
 
     def _chunked(self, args, n: int):
         c = self.max_rows
@@ -100,22 +124,8 @@ class sharded:  # noqa: N801  (used like a function transform)
         for start in range(0, n, c):
             rows = min(c, n - start)
             chunk = jax.tree_util.tree_map(lambda x, a=start, b=start + rows: x[a:b], args)
-            with host.rng_mode():
-                out = self.compiled(*_pad(chunk, c - rows))
-            parts.append(jax.tree_util.tree_map(lambda x, r=rows: _host(x)[:r], out))
+            parts.append(jax.tree_util.tree_map(lambda x, r=rows: x[:r], self._split(_pad(chunk, c - rows))))
         return jax.tree_util.tree_map(lambda *xs: _device(_concatenate(xs)), *parts)
-
-
-def _gather(x, n: int):
-    """The first ``n`` rows of a result sharded over devices, as one array on one device.
-
-    Shards are copied through the host rather than joined by an XLA collective: on XLA:CPU
-    several concurrently dispatched gathers (one per output leaf) can hold every thread of the
-    pool while they wait for a device whose work has no thread left to run on; XLA aborts the
-    process after 40 s (seen once with 15 RG runs). A sharded result handed to the user would
-    set the same trap for their next ``jnp`` call on it.
-    """
-    return _device(_host(x)[:n])
 
 
 class _Keys:

@@ -5,11 +5,11 @@
   compiled again) writes RM-MORL's results in both conditions; they must equal, number for
   number, the results this process computes. The file carries the versions and the hash a
   ``Job`` gives.
-- ``tests/test_jobs.py`` already shows, for TLO in the default suite, that a sweep equals its
-  settings run alone and that 2 host devices give the 1-device numbers (chunked and padded
-  calls included). Behind ``--slow`` the same two checks run for every method: a sweep is
-  bit-identical for all four, and so are 2 devices for OLS and TLO; for IM-MORL and RM-MORL
-  the predictor's numbers and beta differ by float32 rounding (see ``ROUNDING_ONLY``).
+- Every method gives the same numbers, bit for bit, on 1 and 2 host devices (in the default
+  run: 3 seeds of one configuration, 2 + 1 rows; behind ``--slow``: 18 rows of a sweep, which
+  run as chunked and padded calls). ``tests/test_jobs.py`` shows the same for TLO's chunking
+  in the default suite. Behind ``--slow`` a sweep also equals its settings run alone, for
+  every method.
 
 Expected values: the definition of determinism (equal to another run of the same thing); no
 number comes from the code under test alone.
@@ -88,17 +88,10 @@ for a, b in zip(two, one):
 print(json.dumps({"devices": two == one, "sweep": one == alone, "differ": {k: v for k, v in rel.items() if v}}))
 """
 
-# IM-MORL and RM-MORL are not bit-identical across device counts (measured with jax 0.10.2 on
-# XLA:CPU): the reward predictor's outputs, its prediction error and intrinsic reward, and the
-# policies' beta differ by float32 rounding (about 1e-7 relative, one unit in the last place),
-# although one device gives the same numbers for the batch sizes checked (8 and 18 rows), and
-# turning Eigen's threads off (--xla_cpu_multi_thread_eigen=false) does not remove it. The
-# causes, found in issue 20 (README's known limit): XLA's SPMD pipeline simplifies some
-# divisions differently (Eq. 4's beta), and YNNPACK's sums depend on the batch size; neither is
-# removed yet, because removing them moves committed numbers. What holds, and is tested: every other record is equal, bit for bit, and
-# these differ by less than 1e-5 relative. (In a long IM-MORL run such a difference reaches the
-# DDPG explorer through the intrinsic reward, so its proposals may drift apart.)
-ROUNDING_ONLY = ("train.prediction", "train.error", "train.intrinsic_reward", "train.beta", "held.beta")
+# Until issue 20, IM-MORL's and RM-MORL's predictor outputs, errors, intrinsic rewards and beta
+# differed between 1 and 2 devices by float32 rounding: the multi-device program went through
+# XLA's SPMD pipeline, which simplified some divisions differently (``immorl_jax.parallel``).
+# Every device now runs the one-device program on its slice, so every record must be equal.
 
 
 @pytest.mark.slow
@@ -111,18 +104,14 @@ def test_two_devices_and_a_sweep_change_no_number(method):
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["sweep"], "a sweep's rows differ from the settings run alone"
-    if method in ("ols", "tlo"):
-        assert out["devices"] and not out["differ"], out["differ"]
-    else:
-        assert set(out["differ"]) <= set(ROUNDING_ONLY), out["differ"]
-        assert max(out["differ"].values(), default=0.0) < 1e-5, out["differ"]
+    assert out["devices"] and not out["differ"], out["differ"]
 
 
-@pytest.mark.parametrize("method", ["ols", "im-morl"])
+@pytest.mark.parametrize("method", immorl_jax.methods.names())
 def test_two_devices_in_the_default_run(method):
     # The cheap form of the --slow test above, in this process (conftest gives it one device per
-    # core): 3 seeds of one configuration on 2 devices (uneven: 2 + 1 rows) against 1 device.
-    # OLS bit for bit; IM-MORL bit for bit but for the documented float32 rounding fields.
+    # core): 3 seeds of one configuration on 2 devices (uneven: 2 + 1 rows) against 1 device,
+    # bit for bit. The 1-device programs are the pinned grid's (test_pinned_grid, DST).
     import jax
     import numpy as np
 
@@ -134,7 +123,4 @@ def test_two_devices_in_the_default_run(method):
     for part in one:
         for field in one[part]:
             x, y = np.asarray(two[part][field], float), np.asarray(one[part][field], float)
-            if method == "im-morl" and f"{part}.{field}" in ROUNDING_ONLY:
-                np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6, err_msg=f"{part}.{field}")
-            else:
-                np.testing.assert_array_equal(x, y, err_msg=f"{part}.{field}")
+            np.testing.assert_array_equal(x, y, err_msg=f"{part}.{field}")
