@@ -302,7 +302,7 @@ def run(
         out_dir: a results folder: finished jobs found there are loaded, new ones are saved
             there (``store.save``) as soon as their rows are in. None: nothing is written.
         devices: ``"all"`` local devices or a count, in the process that runs a task (results
-            do not depend on it, but IM-MORL's and RM-MORL's float rounding does: README).
+            do not depend on it, bit for bit: ``immorl_jax.parallel``).
         progress: a progress bar over the jobs (on stderr), with elapsed and remaining time.
         on_result: called as ``on_result(job, result, reused)`` for every job, in order done.
         executor: any ``concurrent.futures.Executor`` (a ``ProcessPoolExecutor`` with the
