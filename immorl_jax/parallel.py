@@ -1,23 +1,25 @@
-"""Running a per-agent function over a batch of agents, split over the local devices.
+"""Running a per-agent function over a batch of agents, split over the local cores.
 
 ``sharded_vmap(fn)`` turns ``fn(*args)`` written for one agent into a jitted function over a
-leading batch axis, split across devices (``sharded(fn)`` does the same for a function already
-written over the batch): the batch is cut into one equal slice per device, and each device runs
-the same one-device program on its slice, with no communication (a per-agent while loop on one
-device never waits for the agents of another). The batch is padded to a multiple of the device
-count and the padding is dropped from the results, so the per-agent results equal those of a
-plain ``jit(vmap(fn))``. On a CPU, ``immorl_jax.use_host_devices()`` gives one device per core
-(``immorl_jax.host``), which is where the speed-up comes from.
+leading batch axis, split into slices that run at once (``sharded(fn)`` does the same for a
+function already written over the batch): the batch is cut into one equal slice per device,
+and every slice runs the same compiled one-device program, each called from a thread of its
+own, with no communication (a per-agent while loop in one slice never waits for the agents of
+another). XLA:CPU runs a program on the thread that calls it, so d slices keep d cores busy.
+The batch is padded to a multiple of the slice count and the padding is dropped from the
+results, so the per-agent results equal those of a plain ``jit(vmap(fn))``. On a CPU,
+``immorl_jax.use_host_devices()`` gives one device per core (``immorl_jax.host``), so
+``devices="all"`` is one slice per core.
 
-Why one-device programs and not ``jax.shard_map``: a program partitioned over several devices
-goes through XLA's SPMD pipeline, which merges equal subexpressions before the algebraic
-simplifier runs, so the simplifier rewrites some divisions differently (Eq. 4's beta came out
-``(sum / n) / max(std, floor)`` on 2 devices and ``sum / (n * max(std, floor))`` on one; the
-reward predictor's outputs differed too). A seed's numbers then depended on the device count by
-float32 rounding (issue 20). Running the one-device executable on every slice makes them
-identical by construction; the price is one XLA compilation per device (they run concurrently,
-one thread per device: measured +21 % cold time against ``shard_map`` on 2 devices, DST IM-MORL,
-``benchmarks/README.md``), while tracing is shared.
+Why not ``jax.shard_map`` over the host devices (the code before issue 20): a program
+partitioned over several devices goes through XLA's SPMD pipeline, which merges equal
+subexpressions before the algebraic simplifier runs, so the simplifier rewrote some divisions
+differently (Eq. 4's beta came out ``(sum / n) / max(std, floor)`` on 2 devices and
+``sum / (n * max(std, floor))`` on one; the reward predictor's outputs differed too), and a
+seed's numbers depended on the device count by float32 rounding. One one-device executable
+for every slice makes them identical by construction, and it is compiled once: one program per
+device (the other way to run one-device programs on several devices) cost 21-33 % more cold
+time on 2 devices; this way costs none (``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -65,16 +67,16 @@ class sharded:  # noqa: N801  (used like a function transform)
 
     Args:
         fn: a function of batched positional arguments (leading axis = agents) returning
-            batched outputs, that treats agents independently (each device runs it on its own
-            slice, so anything it reduces over the batch, such as a loop's "any agent still
-            running" condition, is reduced per device).
-        devices: ``"all"`` or a device count.
-        max_rows_per_device: a batch larger than this many rows per device runs as several
+            batched outputs, that treats agents independently (each slice runs on its own, so
+            anything it reduces over the batch, such as a loop's "any agent still running"
+            condition, is reduced per slice).
+        devices: ``"all"`` or a device count: the number of slices run at once.
+        max_rows_per_device: a batch larger than this many rows per slice runs as several
             calls of that size (the last one padded), one compilation for all of them. None:
             one call, whatever the size.
 
-    The compiled program is cached per (device, argument shapes), like ``jax.jit``: one trace,
-    and one compilation per device, of the same one-device program.
+    One program is compiled per argument signature (shapes and dtypes of one slice), and all
+    slices run it: ``compilations`` counts them.
     """
 
     def __init__(self, fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None):
@@ -82,7 +84,24 @@ class sharded:  # noqa: N801  (used like a function transform)
         self.devices = tuple(resolve_devices(devices))
         self.max_rows = None if max_rows_per_device is None else max_rows_per_device * len(self.devices)
         self.compiled = jax.jit(fn)
-        self._traced = set()  # the argument signatures already traced
+        self._executables = {}  # argument signature -> jax.stages.Compiled
+
+    @property
+    def compilations(self) -> int:
+        """How many programs this function has compiled (one per argument signature)."""
+        return len(self._executables)
+
+    def executable(self, *args) -> "jax.stages.Compiled":
+        """The compiled program for arguments shaped like ``args``: traced and compiled on first
+        use (through JAX's persistent compile cache where one is set), then reused."""
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        signature = (tree, tuple(jax.typeof(leaf) for leaf in leaves))
+        exe = self._executables.get(signature)
+        if exe is None:
+            with host.rng_mode():
+                exe = self.compiled.lower(*args).compile()
+            self._executables[signature] = exe
+        return exe
 
     def __call__(self, *args):
         n = batch_size(args)
@@ -90,31 +109,26 @@ class sharded:  # noqa: N801  (used like a function transform)
         if self.max_rows is not None and n > self.max_rows:
             return self._chunked(args, n)
         if d == 1:
-            with host.rng_mode():
-                return self.compiled(*args)
+            return self.executable(*args)(*args)
         return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(args, (-n) % d)))
 
     def _split(self, args):
-        """The padded batch ``args`` run as one equal slice per device; host arrays back."""
-        rows = batch_size(args) // len(self.devices)
-        slices = [jax.tree_util.tree_map(lambda x, a=i * rows: jax.device_put(x[a:a + rows], dev), args)
-                  for i, dev in enumerate(self.devices)]
-        leaves, tree = jax.tree_util.tree_flatten(slices[0])
-        signature = (tree, tuple((leaf.shape, str(leaf.dtype)) for leaf in leaves))
-        if signature not in self._traced:
-            # Trace once, here: the threads below then share the trace and only lower and
-            # compile, one program per device.
-            with host.rng_mode():
-                self.compiled.trace(*slices[0])
-            self._traced.add(signature)
+        """The padded batch ``args`` run as ``len(devices)`` equal slices at once; host arrays
+        back. One executable, on the default device, runs every slice, each dispatched from a
+        thread of its own: XLA:CPU runs a program on the calling thread, so concurrent calls
+        run in parallel, one core each (measured: two 0.22 s while loops took 0.23 s from two
+        threads, 0.44 s from one, and also 0.43 s dispatched to two host devices from one)."""
+        d = len(self.devices)
+        rows = batch_size(args) // d
+        # Device arrays made here, under the caller's config (jax_enable_x64 is thread-local:
+        # a numpy float64 argument must mean in the threads what it meant to the lowering).
+        slices = [jax.tree_util.tree_map(lambda x, a=i * rows: jax.device_put(x[a:a + rows]), args) for i in range(d)]
+        exe = self.executable(*slices[0])
 
         def run(one):
-            with host.rng_mode():  # a thread-local setting: entered in each thread
-                return jax.tree_util.tree_map(_host, self.compiled(*one))
+            return jax.tree_util.tree_map(_host, exe(*one))
 
-        # One thread per device, so that the devices' first calls compile concurrently (XLA
-        # releases the GIL); later calls only dispatch.
-        with ThreadPoolExecutor(len(self.devices)) as pool:
+        with ThreadPoolExecutor(d) as pool:
             outs = list(pool.map(run, slices))
         return jax.tree_util.tree_map(lambda *xs: _concatenate(xs), *outs)
 

@@ -149,7 +149,7 @@ def test_batched_program_compiles_once_per_configuration():
     q = jnp.zeros((6, env.n_states, 4))
     sql.evaluate_batch(keys, env, params, q, jnp.array([0.5, 0.5]), 30)
     fn = sql._batched(env, 30, len(jax.local_devices()), None)
-    assert fn.compiled._cache_size() == len(fn.devices)  # one program, compiled per device
+    assert fn.compilations == 1
     # A single agent: train and evaluate share one compiled program too.
     sql._rollout_compiled.clear_cache()
     q1, _ = sql.train(jax.random.key(0), env, params, jnp.array([0.5, 0.5]), 30)

@@ -75,12 +75,12 @@ def test_the_training_program_compiles_once_per_config(dst, im_run):
     env, params = dst
     cfg, _, _, _ = im_run
     fn = training.program(env, cfg)
-    before = fn.compiled._cache_size()
+    before = fn.compilations
     # New keys and new traced numbers (learning rates, epsilon, noise) reuse the program.
     other = cfg.replace(alpha=0.2, epsilon=0.05, predictor_lr=3e-3, ou_sigma=0.1, tau=0.01)
     training.run_seeds(jax.random.split(jax.random.key(7), N_SEEDS), env, params, other)
     assert training.program(env, other) is fn
-    assert fn.compiled._cache_size() == before == len(fn.devices)  # one program, compiled per device
+    assert fn.compilations == before == 1
 
 
 def test_error_records_follow_the_spec_formula(im_run):
@@ -184,7 +184,7 @@ def test_a_sweep_over_a_traced_number_reuses_the_program(dst, im_run):
     numbers = jax.tree_util.tree_map(lead, program.traced_numbers(cfg))
     numbers = numbers.replace(epsilon=numbers.epsilon.at[0].set(0.3))
     _, swept = fn(keys, jax.tree_util.tree_map(lead, params), numbers)
-    assert fn.compiled._cache_size() == len(fn.devices)  # one program, compiled per device
+    assert fn.compilations == 1
     assert not np.array_equal(np.asarray(swept.scalar_return[0]), rec.scalar_return[0])
     np.testing.assert_array_equal(np.asarray(swept.scalar_return[1:]), rec.scalar_return[1:])
 

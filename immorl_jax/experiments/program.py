@@ -12,8 +12,8 @@ same streams of the run's key (``envs.layouts.initial_layout`` from the key's fi
 ``learners.nonstationary``; ``protocol``), so methods are compared on the same worlds and the
 same questions.
 
-``program`` is ``run_method`` for a batch of seeds in one compiled program, sharded over the
-local devices; the condition is traced (``RunNumbers.nonstationary``), so one compilation per
+``program`` is ``run_method`` for a batch of seeds in one compiled program, split over the
+local cores (``immorl_jax.parallel``); the condition is traced (``RunNumbers.nonstationary``), so one compilation per
 (env, static config) serves both conditions. ``run`` is one seed, ``run_seeds`` a batch; a
 study of many configurations runs through ``experiments.jobs.run``.
 """
@@ -103,11 +103,12 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
         return _run_jit(key, env, params, traced_numbers(config), config.static)
 
 
-# On several host devices, XLA:CPU (jax 0.10) hangs for good, every thread idle, on some of
+# On several host devices, XLA:CPU (jax 0.10) hung for good, every thread idle, on some of
 # these programs past a batch size: SAR's OLS run with 10 or more rows per device, measured on
-# this 2-core machine (8 rows ran; one device never hung). Larger batches on several devices
-# run as calls of 8 rows per device instead, one compilation for all of them; rows are
-# independent, so the numbers do not change.
+# this 2-core machine with the shard_map split of the code before issue 20 (8 rows ran; one
+# device never hung). Larger batches on several devices run as calls of 8 rows per slice
+# instead, one compilation for all of them; rows are independent, so the numbers do not change.
+# (Not measured again with today's split, ``immorl_jax.parallel``, so kept.)
 MAX_ROWS_PER_DEVICE = 8
 
 # The compiled programs a process keeps, most recently used first. XLA:CPU maps each
