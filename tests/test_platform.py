@@ -123,3 +123,55 @@ def test_sharded_vmap_equals_vmap_for_any_batch_size(n):
     for g, w in zip(got, want):
         assert g.shape == w.shape
         assert bool(jnp.all(g == w))
+
+
+def test_every_slice_runs_one_executable_compiled_once():
+    # Batches of 5, 6 and 3 rows on 2 slices pad to slices of 3, 3 and 2 rows: two argument
+    # signatures, two compilations. The slices run at the same time, off the main thread: a
+    # host callback in the program waits at a barrier of 2 (once per slice), which only opens
+    # if both slices are inside the program at once (it would time out one after the other).
+    import threading
+
+    import jax
+    import jax.numpy as jnp
+
+    from immorl_jax import parallel
+
+    if jax.local_device_count() < 2:
+        pytest.skip("needs 2 host devices (a machine with 2 cores)")
+    barrier = threading.Barrier(2, timeout=30)
+    threads = []
+
+    def meet(x):
+        threads.append(threading.current_thread())
+        barrier.wait()
+        return x
+
+    def per_agent(x):
+        y = jax.pure_callback(meet, jax.ShapeDtypeStruct((), jnp.float32), x, vmap_method="expand_dims")
+        return y + 1.0
+
+    fn = parallel.sharded_vmap(per_agent, devices=2)
+    for n in (5, 6):
+        assert fn(jnp.arange(n, dtype=jnp.float32)).tolist() == [i + 1.0 for i in range(n)]
+    assert fn.compilations == 1
+    fn(jnp.zeros(3, jnp.float32))
+    assert fn.compilations == 2
+    assert len(threads) == 6 and threading.main_thread() not in threads
+
+
+def test_a_float64_argument_keeps_its_meaning_in_the_slices():
+    # jax_enable_x64 is a thread-local setting: under it, a numpy float64 batch is float64 in
+    # the program that runs each slice, as in a plain jit(vmap) under the same setting
+    # (the oracle's dynamic programming runs this way).
+    import jax
+    import numpy as np
+
+    from immorl_jax import parallel
+
+    x = np.linspace(0.0, 1.0, 5) / 3.0
+    with jax.enable_x64(True):
+        got = parallel.sharded_vmap(lambda v: v * 1.1)(x)
+        want = jax.jit(jax.vmap(lambda v: v * 1.1))(x)
+    assert got.dtype == want.dtype == np.float64
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
