@@ -109,11 +109,10 @@ def rng_mode():
 
     ``jax_threefry_partitionable=False``: with the partitionable default, each vmapped random
     draw compiled ~7x slower on XLA:CPU (about 2 s against 0.3 s per draw in jax 0.10, measured
-    here), and a training run has dozens of draws. We split the batch over devices ourselves
-    (``immorl_jax.parallel``: each device draws its own agents' numbers), so partitionable
-    draws buy nothing. Used as a context
-    around our entry points only, so the user's own JAX code keeps the global setting, and our
-    random streams do not depend on it.
+    here), and a training run has dozens of draws. We split the batch ourselves
+    (``immorl_jax.parallel``: each slice draws its own agents' numbers), so partitionable draws
+    buy nothing. Used as a context around our entry points only, so the user's own JAX code
+    keeps the global setting, and our random streams do not depend on it.
     """
     import jax
 

@@ -91,7 +91,7 @@ print(json.dumps({"devices": two == one, "sweep": one == alone, "differ": {k: v 
 # Until issue 20, IM-MORL's and RM-MORL's predictor outputs, errors, intrinsic rewards and beta
 # differed between 1 and 2 devices by float32 rounding: the multi-device program went through
 # XLA's SPMD pipeline, which simplified some divisions differently (``immorl_jax.parallel``).
-# Every device now runs the one-device program on its slice, so every record must be equal.
+# Every slice now runs the same one-device program, so every record must be equal.
 
 
 @pytest.mark.slow

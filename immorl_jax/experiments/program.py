@@ -13,8 +13,8 @@ same streams of the run's key (``envs.layouts.initial_layout`` from the key's fi
 same questions.
 
 ``program`` is ``run_method`` for a batch of seeds in one compiled program, split over the
-local cores (``immorl_jax.parallel``); the condition is traced (``RunNumbers.nonstationary``), so one compilation per
-(env, static config) serves both conditions. ``run`` is one seed, ``run_seeds`` a batch; a
+local cores (``immorl_jax.parallel``); the condition is traced (``RunNumbers.nonstationary``),
+so one compilation per (env, static config) serves both conditions. ``run`` is one seed, ``run_seeds`` a batch; a
 study of many configurations runs through ``experiments.jobs.run``.
 """
 
