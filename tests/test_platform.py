@@ -169,7 +169,7 @@ def test_a_float64_argument_keeps_its_meaning_in_the_slices():
 
     from immorl_jax import parallel
 
-    x = np.linspace(0.0, 1.0, 5) / 3.0
+    x = np.linspace(0.0, 1.0, 6) / 3.0  # an even batch: no padding, so numpy slices reach the threads
     with jax.enable_x64(True):
         got = parallel.sharded_vmap(lambda v: v * 1.1)(x)
         want = jax.jit(jax.vmap(lambda v: v * 1.1))(x)
