@@ -37,8 +37,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from oracle_speed import _busy_s, _own_s  # noqa: E402
-from sql_speed import machine_info  # noqa: E402
+from sql_speed import OtherLoad, machine_info  # noqa: E402
 
 
 def program(iters: int):
@@ -87,7 +86,7 @@ def main() -> None:
     def threads():
         list(pool.map(lambda x: f(x).block_until_ready(), on_default))
 
-    busy0, own0, wall0 = _busy_s(), _own_s(), time.perf_counter()
+    load = OtherLoad()
     out = {
         "slices": d,
         "iters": args.iters,
@@ -96,10 +95,8 @@ def main() -> None:
         "devices_one_thread_s": median_time(lambda: one_thread(on_each), args.repeats),
         "threads_s": median_time(threads, args.repeats),
     }
-    wall = time.perf_counter() - wall0
     out["threads_speedup"] = out["serial_s"] / out["threads_s"]
-    if busy0 is not None:
-        out["other_processes_cores"] = max(0.0, (_busy_s() - busy0) - (_own_s() - own0)) / wall
+    out["other_processes_cores"] = load.cores()
     out.update(machine_info())
     print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in out.items()}))
 

@@ -5,7 +5,7 @@ leading batch axis, split into slices that run at once (``sharded(fn)`` does the
 function already written over the batch): the batch is cut into one equal slice per device,
 and every slice runs the same compiled one-device program, each called from a thread of its
 own, with no communication (a per-agent while loop in one slice never waits for the agents of
-another). XLA:CPU runs a program on the thread that calls it, so d slices keep d cores busy.
+another). XLA:CPU runs much of a call on the thread that makes it, so d slices keep d cores busy.
 The batch is padded to a multiple of the slice count and the padding is dropped from the
 results, so the per-agent results equal those of a plain ``jit(vmap(fn))``. On a CPU,
 ``immorl_jax.use_host_devices()`` gives one device per core (``immorl_jax.host``), so
@@ -115,9 +115,9 @@ class sharded:  # noqa: N801  (used like a function transform)
     def _split(self, args):
         """The padded batch ``args`` run as ``len(devices)`` equal slices at once; host arrays
         back. One executable, on the default device, runs every slice, each dispatched from a
-        thread of its own: XLA:CPU runs a program on the calling thread, so concurrent calls
-        run in parallel, one core each (measured: two 0.22 s while loops took 0.23 s from two
-        threads, 0.44 s from one, and also 0.43 s dispatched to two host devices from one)."""
+        thread of its own: XLA:CPU runs much of a call on the calling thread, so concurrent
+        calls run in parallel, one core each, where asynchronous dispatch from one thread
+        overlaps them only partly (``benchmarks/slice_dispatch.py``)."""
         d = len(self.devices)
         rows = batch_size(args) // d
         # Device arrays made here, under the caller's config (jax_enable_x64 is thread-local:

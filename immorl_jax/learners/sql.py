@@ -532,7 +532,7 @@ def _batched(env: GridEnv, n_episodes: int, devices, lanes):
     def batch(keys, params, w, q, hp):
         n = keys.shape[0]  # this device's rows
         q, stats, blocks = _rollout_batch(keys, env, params, w, q, hp, n_episodes, lanes=lanes)
-        # Per row, its device's (blocks run, lanes, rows): what ``LaneReport`` counts.
+        # Per row, its slice's (blocks run, lanes, rows): what ``LaneReport`` counts.
         schedule = jnp.stack([blocks, jnp.int32(lane_count(n, lanes)), jnp.int32(n)])
         return q, stats, jnp.broadcast_to(schedule, (n, 3))
 
