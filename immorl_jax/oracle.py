@@ -217,10 +217,10 @@ def optimal_values(env, params, w) -> np.ndarray:
     # caller with batches of many sizes (one per results file) compiles a few programs, not one
     # per size; the padding is dropped.
     size = max(8, 1 << (n - 1).bit_length())
-    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], size - n, axis=0)]) if size > n else x  # noqa: E731
-    w64 = np.asarray(w, np.float64)
-    w64 = np.concatenate([w64, np.repeat(w64[-1:], size - n, axis=0)])
-    out = _run_x64(_batched(env), jax.tree_util.tree_map(lambda x: pad(jnp.asarray(x)), params), w64)
+    # (on the host: padding device arrays would compile a program per leaf shape)
+    pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - n, axis=0)])  # noqa: E731
+    w64 = pad(np.asarray(w, np.float64))
+    out = _run_x64(_batched(env), jax.tree_util.tree_map(lambda x: pad(np.asarray(x)), params), w64)
     return np.asarray(out, dtype=np.float64)[:n]
 
 

@@ -55,11 +55,10 @@ def batch_size(tree) -> int:
 
 
 def _pad(tree, n_pad: int):
+    """``tree`` (host arrays) with its first row repeated ``n_pad`` more times at the end."""
     if n_pad == 0:
         return tree
-    return jax.tree_util.tree_map(
-        lambda x: jnp.concatenate([x, jnp.repeat(x[:1], n_pad, axis=0)], axis=0), tree
-    )
+    return jax.tree_util.tree_map(lambda x: _concatenate([x, x[np.zeros(n_pad, np.intp)]]), tree)
 
 
 class sharded:  # noqa: N801  (used like a function transform)
@@ -110,19 +109,22 @@ class sharded:  # noqa: N801  (used like a function transform)
             return self._chunked(args, n)
         if d == 1:
             return self.executable(*args)(*args)
-        return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(args, (-n) % d)))
+        # The batch is cut and padded on the host: slicing device arrays here would compile an
+        # XLA program per leaf shape (measured: 70 such compilations in `reproduce --quick`).
+        host_args = to_host(args)
+        return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(host_args, (-n) % d)))
 
     def _split(self, args):
-        """The padded batch ``args`` run as ``len(devices)`` equal slices at once; host arrays
-        back. One executable, on the default device, runs every slice, each dispatched from a
+        """The padded batch ``args`` (host arrays) run as ``len(devices)`` equal slices at once;
+        host arrays back. One executable, on the default device, runs every slice, each dispatched from a
         thread of its own: XLA:CPU runs much of a call on the calling thread, so concurrent
         calls run in parallel, one core each, where asynchronous dispatch from one thread
         overlaps them only partly (``benchmarks/slice_dispatch.py``)."""
         d = len(self.devices)
-        rows = batch_size(args) // d
+        rows = _rows(args) // d
         # Device arrays made here, under the caller's config (jax_enable_x64 is thread-local:
         # a numpy float64 argument must mean in the threads what it meant to the lowering).
-        slices = [jax.tree_util.tree_map(lambda x, a=i * rows: jax.device_put(x[a:a + rows]), args) for i in range(d)]
+        slices = [jax.tree_util.tree_map(lambda x, a=i * rows: _device(x[a:a + rows]), args) for i in range(d)]
         exe = self.executable(*slices[0])
 
         def run(one):
@@ -134,6 +136,7 @@ class sharded:  # noqa: N801  (used like a function transform)
 
     def _chunked(self, args, n: int):
         c = self.max_rows
+        args = to_host(args)
         parts = []
         for start in range(0, n, c):
             rows = min(c, n - start)
@@ -151,6 +154,9 @@ class _Keys:
     def __getitem__(self, index):
         return _Keys(self.data[index], self.impl)
 
+    def __len__(self):
+        return len(self.data)
+
 
 def _concatenate(parts):
     if isinstance(parts[0], _Keys):
@@ -160,16 +166,40 @@ def _concatenate(parts):
 
 def _host(x):
     """``x`` copied to the host: a numpy array (typed PRNG keys as their data and impl)."""
+    if isinstance(x, _Keys):
+        return x
     if jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
         return _Keys(np.asarray(jax.random.key_data(x)), jax.random.key_impl(x))
     return np.asarray(x)
 
 
+def _rows(tree) -> int:
+    """The leading-axis size of the first leaf of ``tree`` (host arrays)."""
+    return len(jax.tree_util.tree_leaves(tree)[0])
+
+
+def to_host(tree):
+    """Every leaf of ``tree`` copied to the host (numpy; typed PRNG keys as their data and
+    impl), for cutting, padding and joining batches without compiling anything."""
+    return jax.tree_util.tree_map(_host, tree)
+
+
+def to_device(tree):
+    """The inverse of ``to_host``: every leaf one array on the default device."""
+    return jax.tree_util.tree_map(_device, tree)
+
+
+def concatenate_host(trees):
+    """Host trees (``to_host``) joined along their leading axis, leaf by leaf."""
+    return jax.tree_util.tree_map(lambda *xs: _concatenate(xs), *trees)
+
+
 def _device(x):
-    """The inverse of ``_host``: one array on the default device."""
+    """The inverse of ``_host``: one array on the default device. ``device_put``, not
+    ``jnp.asarray``: in jax 0.10 the latter compiles a copy program per shape and dtype."""
     if isinstance(x, _Keys):
-        return jax.random.wrap_key_data(jnp.asarray(x.data), impl=x.impl)
-    return jnp.asarray(x)
+        return jax.random.wrap_key_data(jax.device_put(x.data), impl=x.impl)
+    return jax.device_put(x)
 
 
 def sharded_vmap(fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None) -> sharded:

@@ -206,3 +206,23 @@ def test_sweep_sets_one_field_and_checks_it():
         jobs.sweep("dst", "alpah", [0.1])
     with pytest.raises(ValueError, match="values"):
         jobs.sweep("dst", "alpha", [])
+
+
+def test_a_task_compiles_its_programs_only():
+    """Putting a task's rows together (keys, broadcast params, numbers), cutting them into
+    slices and scoring them with the oracle is done on the host: the programs compiled are
+    the run's, the oracle's layouts and DP, and the key split, none per array shape (before,
+    a DST null group of ``reproduce --quick`` compiled 105 programs, 89 of them slices,
+    broadcasts, joins and copies). 11 seeds, a row count no other test uses, so nothing is in
+    JAX's in-process caches already."""
+    from compiles import Compiled
+
+    job = jobs.Job("dst", C.preset("default", method="null", **TINY), seeds=11, key=5)
+    with Compiled() as compiled:
+        jobs.run([job])
+    program.clear_cache()
+    # every program once (the run's, the oracle's two, the key split, the env's bounds), and
+    # nothing that cuts, pads, broadcasts or joins arrays
+    assert len(compiled.names) == len(set(compiled.names)), compiled.names
+    assert not {"jit(dynamic_slice)", "jit(concatenate)", "jit(broadcast_in_dim)", "jit(reshape)"} & set(compiled.names)
+    assert compiled.names.count("jit(one)") == 1

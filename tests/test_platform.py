@@ -9,6 +9,8 @@ import pytest
 
 from immorl_jax import host
 
+from compiles import Compiled  # noqa: E402
+
 PROBE = "import immorl_jax, jax; n = immorl_jax.use_host_devices(); print(n, jax.local_device_count())"
 
 
@@ -175,3 +177,32 @@ def test_a_float64_argument_keeps_its_meaning_in_the_slices():
         want = jax.jit(jax.vmap(lambda v: v * 1.1))(x)
     assert got.dtype == want.dtype == np.float64
     np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_cutting_padding_and_joining_a_batch_compiles_nothing_but_the_program():
+    # Slicing, padding and joining device arrays would compile an XLA program per leaf shape
+    # (jit(dynamic_slice), jit(concatenate), ...: 70 of them in reproduce --quick before this
+    # was done on the host). An odd batch of leaves of three shapes, over 2 slices and in
+    # chunks; shapes no other test uses, so nothing is in JAX's in-process caches already.
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from immorl_jax import parallel
+
+    if jax.local_device_count() < 2:
+        pytest.skip("needs 2 host devices (a machine with 2 cores)")
+
+    def per_agent(key, x, m):
+        return jnp.sum(x) + jax.random.uniform(key) + jnp.sum(m), m.T
+
+    n = 13
+    keys = jax.random.split(jax.random.key(3), n)
+    xs = jnp.arange(n * 7, dtype=jnp.float32).reshape(n, 7)
+    ms = jnp.arange(n * 15, dtype=jnp.int32).reshape(n, 5, 3)
+    for rows in (None, 2):
+        fn = parallel.sharded_vmap(per_agent, devices=2, max_rows_per_device=rows)
+        with Compiled() as compiled:
+            got = fn(keys, xs, ms)
+        assert compiled.names == ["jit(per_agent)"]
+        np.testing.assert_array_equal(np.asarray(got[1]), np.swapaxes(np.asarray(ms), 1, 2))

@@ -28,10 +28,9 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from immorl_jax import envs, validation
+from immorl_jax import envs, parallel, validation
 from immorl_jax.experiments import program, protocol, store
 from immorl_jax.experiments.config import FIELDS, IMMORLConfig, preset
 
@@ -219,17 +218,18 @@ def run_task(task: Task):
         jax.config.update("jax_compilation_cache_dir", task.cache_dir)
     first = task.parts[0].config
     env, params = envs.make(task.env, layout=first.layout)
-    keys = jnp.concatenate([jax.random.split(jax.random.key(int(p.key)), p.seeds)[p.first:p.stop] for p in task.parts])
-    n = keys.shape[0]
-    params_b = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
-    numbers = jax.tree_util.tree_map(
-        lambda *xs: jnp.concatenate(xs),
-        *[jax.tree_util.tree_map(lambda x, k=p.stop - p.first: jnp.broadcast_to(x, (k,)), program.traced_numbers(p.config))
-          for p in task.parts],
-    )
+    # The rows are put together on the host: cutting and joining device arrays would compile
+    # an XLA program per leaf shape.
+    keys = parallel.concatenate_host(
+        [parallel.to_host(jax.random.split(jax.random.key(int(p.key)), p.seeds))[p.first:p.stop] for p in task.parts])
+    n = len(keys)
+    params_b = jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), params)
+    numbers = parallel.concatenate_host(
+        [jax.tree_util.tree_map(lambda x, k=p.stop - p.first: np.broadcast_to(np.asarray(x), (k,)),
+                                program.traced_numbers(p.config)) for p in task.parts])
     fn = program.program(env, first, task.devices)
     start = time.perf_counter()
-    out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, numbers))
+    out = jax.tree_util.tree_map(np.asarray, fn(*parallel.to_device((keys, params_b, numbers))))
     return out, time.perf_counter() - start
 
 

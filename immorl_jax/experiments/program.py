@@ -26,6 +26,7 @@ from typing import NamedTuple, Union
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from immorl_jax import host, methods, parallel, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
@@ -148,8 +149,10 @@ def call_seeds(fn, keys, params, config: IMMORLConfig):
     numbers broadcast to one row per key."""
     validation.check_key("keys", keys, batch=True)
     n = keys.shape[0]
-    lead = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
-    return fn(keys, jax.tree_util.tree_map(lead, params), jax.tree_util.tree_map(lead, traced_numbers(config)))
+    # broadcast on the host (on the device, each leaf's shape would compile a program)
+    lead = lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x))  # noqa: E731
+    return fn(keys, *parallel.to_device((jax.tree_util.tree_map(lead, params),
+                                         jax.tree_util.tree_map(lead, traced_numbers(config)))))
 
 
 def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:

@@ -261,7 +261,7 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     static = _ClockFields(*(getattr(config, f) for f in _ClockFields._fields))
     flag = jnp.float32(config.condition == "non-stationary")
     with host.rng_mode():  # the moves drawn as the run's program drew them
-        layouts = np.asarray(_layouts_program(env, static)(keys, params, jnp.asarray(test.layout), flag))
+        layouts = np.asarray(_layouts_program(env, static)(keys, params, np.asarray(test.layout), flag))
     prefs = np.asarray(test.preference, np.float32)
     s, t, c = layouts.shape[:3]
     flat = layouts.reshape(s * t * c, *layouts.shape[3:])
@@ -274,8 +274,9 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     if todo:
         index = {k: i for i, k in enumerate(keys_of)}
         rows = [index[k] for k in todo]
-        stack = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(rows),) + jnp.shape(x)), params)
-        stack = stack.replace(obj_pos=jnp.asarray(flat[rows]))
+        # built on the host (device broadcasts would compile a program per leaf shape)
+        stack = jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (len(rows),) + np.shape(x)), params)
+        stack = stack.replace(obj_pos=flat[rows])
         values = oracle.optimal_values(env, stack, ws[rows].astype(np.float64))
         _ORACLE_MEMO.update(zip(todo, values.tolist()))
     v = np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64).reshape(s, t, c)
