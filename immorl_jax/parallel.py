@@ -7,7 +7,9 @@ and every slice runs the same compiled one-device program, each called from a th
 own, with no communication (a per-agent while loop in one slice never waits for the agents of
 another). XLA:CPU runs much of a call on the thread that makes it, so d slices keep d cores busy.
 The batch is padded to a multiple of the slice count and the padding is dropped from the
-results, so the per-agent results equal those of a plain ``jit(vmap(fn))``. On a CPU,
+results, so the per-agent results equal those of a plain ``jit(vmap(fn))``. Cutting, padding
+and joining happen on the host (``to_host``, ``concatenate_host``, ``to_device``): done on device
+arrays, every leaf shape would compile an XLA program of its own. On a CPU,
 ``immorl_jax.use_host_devices()`` gives one device per core (``immorl_jax.host``), so
 ``devices="all"`` is one slice per core.
 
