@@ -13,10 +13,15 @@ per-thread busy time, so they can add up to more than the wall time when XLA run
 several threads; ``kernels_s`` against ``wall_s`` says how much of the call is kernels at all
 (the rest: the loops' control, the thunk executor's dispatch).
 
+With ``--program METHOD`` it times nothing: it counts the kernels of ``reproduce --quick``'s
+compiled program for that method on each env (one device, the stationary condition; the same
+program serves both), by the function of ours that traced them. XLA:CPU compiles every kernel
+as an LLVM module of its own, so this is what a program's compile time follows.
+
 Usage::
 
     python benchmarks/step_profile.py [--envs dst,rg,sar] [--agents 1000] [--episodes 200]
-                                      [--top 12] [--json]
+                                      [--top 12] [--program METHOD] [--json]
 
 ``--json`` prints one object per env: ``wall_s``, ``kernels_s``, ``launches`` (kernel
 launches), ``steps`` (agent steps the call took), ``step_iterations`` (iterations of the loop
@@ -41,7 +46,7 @@ from pathlib import Path
 
 DUMP = tempfile.mkdtemp(prefix="immorl_step_profile_")
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_dump_to={DUMP} --xla_dump_hlo_as_text"
-                           " --xla_dump_hlo_module_re=jit_batch").strip()
+                           " --xla_dump_hlo_module_re=jit_batch|jit_one").strip()
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 import numpy as np  # noqa: E402
@@ -50,6 +55,8 @@ import immorl_jax  # noqa: E402
 from immorl_jax.learners import sql  # noqa: E402
 
 REPO = Path(immorl_jax.__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sql_speed import machine_info  # noqa: E402
 
 
 def kernel_times(trace_dir: str):
@@ -76,12 +83,12 @@ TABLE_ROW = re.compile(r'^(\d+) (.*)$')
 FIELD = re.compile(r"(\w+)=(\d+)")
 
 
-def kernel_sources(dump_dir: str):
-    """{instruction name: (file, function, line)} from the optimized HLO of the ``jit_batch``
-    module: an instruction's ``stack_frame_id`` names the innermost frame of the Python code
+def kernel_sources(dump_dir: str, module: str = "jit_batch"):
+    """{instruction name: (file, function, line)} from the optimized HLO of ``module`` (the
+    last one compiled): an instruction's ``stack_frame_id`` names the innermost frame of the Python code
     that traced it (JAX's own frames left out), through the module's tables of frames,
     locations, functions and files."""
-    (path,) = sorted(glob.glob(os.path.join(dump_dir, "*jit_batch*after_optimizations.txt")))[-1:]
+    (path,) = sorted(glob.glob(os.path.join(dump_dir, f"*{module}*after_optimizations.txt")))[-1:]
     tables, section, frame_of = collections.defaultdict(dict), None, {}
     for text in Path(path).read_text().splitlines():
         if text in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
@@ -104,6 +111,44 @@ def kernel_sources(dump_dir: str):
             out[name] = (tables["FileNames"][location["file_name_id"]],
                          tables["FunctionNames"][location["function_name_id"]], location["line"])
     return out
+
+
+NOT_KERNELS = {"parameter", "get-tuple-element", "tuple", "bitcast", "constant", "while", "conditional", "call",
+               "after-all"}
+
+
+def kernel_instructions(dump_dir: str, module: str):
+    """``(name, opcode)`` of the instructions of ``module``'s optimized HLO that XLA:CPU's thunk runtime compiles and
+    runs as kernels of their own: fusions and unfused ops, outside fused computations (loops,
+    branches and tuple plumbing are not kernels)."""
+    (path,) = sorted(glob.glob(os.path.join(dump_dir, f"*{module}*after_optimizations.txt")))[-1:]
+    out, computation = [], None
+    for text in Path(path).read_text().splitlines():
+        if re.match(r"^(%|ENTRY)\S*.*\{$", text):
+            computation = text.split()[0]
+        m = re.match(r"^\s*(?:ROOT\s+)?%([\w.\-]+) = \S+ ([\w\-]+)\(", text)
+        if m and computation and not computation.startswith(("%fused_", "%wrapped_")) and m.group(2) not in NOT_KERNELS:
+            out.append((m.group(1), m.group(2)))
+    return out
+
+
+def program_kernels(env_name: str, method: str) -> dict:
+    """The kernels of ``reproduce --quick``'s program for (env, method), one device, counted
+    by the function of ours that traced them: what its compile time follows."""
+    from immorl_jax.experiments import program, reproduce
+
+    (job,) = [j for j in reproduce.paper_jobs(quick=True, envs=[env_name], methods=[method])
+              if j.config.condition == "stationary"]
+    env, params = immorl_jax.make(job.env, layout=job.config.layout)
+    keys = jax.random.split(jax.random.key(0), job.seeds)
+    jax.block_until_ready(program.run_seeds(keys, env, params, job.config, devices=1))
+    sources = kernel_sources(DUMP, "jit_one")
+    names = kernel_instructions(DUMP, "jit_one")
+    by_function = collections.Counter(
+        "(copies: XLA's, of loop-carried values)" if op == "copy" else
+        label(*sources[n][:2]) if n in sources else "(no stack frame)" for n, op in names)
+    return {"bench": "step_profile", "program": method, "env": env_name, "kernels": len(names),
+            "by_function": dict(by_function.most_common())}
 
 
 def label(path: str, function: str) -> str:
@@ -165,9 +210,20 @@ def main(argv=None) -> int:
     p.add_argument("--agents", type=int, default=1000)
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--top", type=int, default=12)
+    p.add_argument("--program", default=None, metavar="METHOD",
+                   help="instead of timing S-QL: count the kernels of reproduce --quick's program for METHOD")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     for env_name in args.envs.split(","):
+        if args.program:
+            shutil.rmtree(DUMP, ignore_errors=True)
+            r = program_kernels(env_name, args.program)
+            print(f"\n{env_name} {args.program}: {r['kernels']} kernels")
+            for fn, k in r["by_function"].items():
+                print(f"  {k:6d}  {100 * k / r['kernels']:5.1f} %  {fn}")
+            if args.json:
+                print(json.dumps({**r, **machine_info()}))
+            continue
         shutil.rmtree(DUMP, ignore_errors=True)  # the next env's program is the last one dumped
         r = profile(env_name, args.agents, args.episodes, args.top)
         print(f"\n{env_name}: {r['agents']} agents x {r['episodes']} episodes, {r['steps']:,} steps, wall "
@@ -184,7 +240,7 @@ def main(argv=None) -> int:
             print(f"  {100 * e['seconds'] / total:5.1f} %  {e['file']}:{e['line']:<4} {e['function'].split(':')[-1]:<22} "
                   f"{e['source'][:70]}")
         if args.json:
-            print(json.dumps(r))
+            print(json.dumps({**r, **machine_info()}))
     return 0
 
 
