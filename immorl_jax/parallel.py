@@ -112,16 +112,17 @@ class sharded:  # noqa: N801  (used like a function transform)
         if d == 1:
             return self.executable(*args)(*args)
         # The batch is cut and padded on the host: slicing device arrays here would compile an
-        # XLA program per leaf shape (measured: 70 such compilations in `reproduce --quick`).
+        # XLA program per leaf shape (with the callers' broadcasts, about 200 of the 247
+        # compilations of `reproduce --quick` were such; benchmarks/README.md).
         host_args = to_host(args)
         return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(host_args, (-n) % d)))
 
     def _split(self, args):
-        """The padded batch ``args`` (host arrays) run as ``len(devices)`` equal slices at once;
-        host arrays back. One executable, on the default device, runs every slice, each dispatched from a
-        thread of its own: XLA:CPU runs much of a call on the calling thread, so concurrent
-        calls run in parallel, one core each, where asynchronous dispatch from one thread
-        overlaps them only partly (``benchmarks/slice_dispatch.py``)."""
+        """The padded batch ``args`` (host arrays) run as ``len(devices)`` equal slices at
+        once; host arrays back. One executable, on the default device, runs every slice, each
+        dispatched from a thread of its own: XLA:CPU runs much of a call on the calling thread,
+        so concurrent calls run in parallel, one core each, where asynchronous dispatch from
+        one thread overlaps them only partly (``benchmarks/slice_dispatch.py``)."""
         d = len(self.devices)
         rows = _rows(args) // d
         # Device arrays made here, under the caller's config (jax_enable_x64 is thread-local:

@@ -213,8 +213,9 @@ def test_a_task_compiles_its_programs_only():
     slices and scoring them with the oracle is done on the host: the programs compiled are
     the run's, the oracle's layouts and DP, and the key split, none per array shape (before,
     a DST null group of ``reproduce --quick`` compiled 105 programs, 89 of them slices,
-    broadcasts, joins and copies). 11 seeds, a row count no other test uses, so nothing is in
-    JAX's in-process caches already."""
+    broadcasts, joins and copies). 11 seeds, a row count no other test uses, so no small op of
+    these shapes is in JAX's in-process caches already (emptying those caches would not do:
+    the programs ``parallel.sharded`` holds would not compile again, and the env's would)."""
     from compiles import Compiled
 
     job = jobs.Job("dst", C.preset("default", method="null", **TINY), seeds=11, key=5)
