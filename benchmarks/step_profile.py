@@ -23,7 +23,8 @@ Usage::
     python benchmarks/step_profile.py [--envs dst,rg,sar] [--agents 1000] [--episodes 200]
                                       [--top 12] [--program METHOD] [--json]
 
-``--json`` prints one object per env: ``wall_s``, ``kernels_s``, ``launches`` (kernel
+``--json`` prints one object per env: ``wall_s``, ``kernels_s``, ``unmatched_s`` (busy time of
+trace events that are no kernel of the dumped program), ``launches`` (kernel
 launches), ``steps`` (agent steps the call took), ``step_iterations`` (iterations of the loop
 that steps every lane once), ``launches_per_iteration``, ``by_function`` ({function: busy
 seconds}), ``launches_by_function`` ({function: launches per iteration}) and
@@ -70,9 +71,10 @@ def kernel_times(trace_dir: str):
             if line.name == "python" or "PjRt" in line.name:
                 continue
             for event in line.events:
-                if event.name.startswith(("ThunkExecutor", "while", "end: ")):
-                    continue  # an enclosing span (its kernels are counted themselves), or the
-                    # second marker some kernels get ("end: copy.12"), which would count them twice
+                if "::" in event.name or event.name.startswith(("while", "end: ")):
+                    continue  # the executor's and thread pool's own spans ("ThunkExecutor::
+                    # Execute" encloses kernels counted themselves), a loop's span, or the second
+                    # marker some kernels get ("end: copy.12"), which would count them twice
                 seconds[event.name] += event.duration_ns * 1e-9
                 launches[event.name] += 1
     return {k: (seconds[k], launches[k]) for k in seconds}
@@ -179,6 +181,7 @@ def profile(env_name: str, agents: int, episodes: int, top: int) -> dict:
     lane_steps = lanes.lane_steps / sql.lane_count(agents)  # iterations of the step loop
     times = kernel_times(trace_dir)
     sources = kernel_sources(DUMP)
+    known = {name for name, _ in kernel_instructions(DUMP, "jit_batch")}
     by_function, launches = collections.Counter(), collections.Counter()
     by_line = collections.defaultdict(lambda: [0.0, 0])
     for name, (sec, n) in times.items():
@@ -194,6 +197,9 @@ def profile(env_name: str, agents: int, episodes: int, top: int) -> dict:
     return {
         "bench": "step_profile", "env": env_name, "agents": agents, "episodes": episodes,
         "wall_s": wall, "kernels_s": sum(t for t, _ in times.values()),
+        # busy time of trace events that name no kernel of the dumped program: the trace and
+        # the HLO must speak of the same kernels, or the attribution is of something else
+        "unmatched_s": sum(t for name, (t, _) in times.items() if name not in known),
         "launches": sum(n for _, n in times.values()), "kernels": len(times),
         "steps": lanes.steps, "lane_utilisation": lanes.utilisation, "step_iterations": lane_steps,
         "launches_per_iteration": sum(n for _, n in times.values()) / lane_steps,

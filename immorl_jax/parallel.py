@@ -49,8 +49,9 @@ def resolve_devices(devices: Union[str, int] = "all"):
 
 
 def batch_size(tree) -> int:
-    """The common leading-axis size of every leaf of ``tree``."""
-    sizes = {jnp.shape(leaf)[0] for leaf in jax.tree_util.tree_leaves(tree)}
+    """The common leading-axis size of every leaf of ``tree`` (device arrays, or host arrays
+    from ``to_host``)."""
+    sizes = {len(leaf) if isinstance(leaf, _Keys) else np.shape(leaf)[0] for leaf in jax.tree_util.tree_leaves(tree)}
     if len(sizes) != 1:
         raise ValueError(f"batched arguments must share one leading (agent) axis size, got {sorted(sizes)}")
     return sizes.pop()
@@ -76,6 +77,8 @@ class sharded:  # noqa: N801  (used like a function transform)
             calls of that size (the last one padded), one compilation for all of them. None:
             one call, whatever the size.
 
+    The batched arguments may be device arrays or host arrays (``to_host``, ``broadcast_host``,
+    ``concatenate_host``): a batch built on the host goes to the devices once, slice by slice.
     One program is compiled per argument signature (shapes and dtypes of one slice), and all
     slices run it: ``compilations`` counts them.
     """
@@ -110,11 +113,12 @@ class sharded:  # noqa: N801  (used like a function transform)
         if self.max_rows is not None and n > self.max_rows:
             return self._chunked(args, n)
         if d == 1:
+            args = to_device(args)  # a no-op for device arrays
             return self.executable(*args)(*args)
         # The batch is cut and padded on the host: slicing device arrays here would compile an
         # XLA program per leaf shape (with the callers' broadcasts, about 200 of the 247
         # compilations of `reproduce --quick` were such; benchmarks/README.md).
-        host_args = to_host(args)
+        host_args = to_host(args)  # a no-op for host arrays
         return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(host_args, (-n) % d)))
 
     def _split(self, args):
@@ -124,7 +128,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         so concurrent calls run in parallel, one core each, where asynchronous dispatch from
         one thread overlaps them only partly (``benchmarks/slice_dispatch.py``)."""
         d = len(self.devices)
-        rows = _rows(args) // d
+        rows = batch_size(args) // d
         # Device arrays made here, under the caller's config (jax_enable_x64 is thread-local:
         # a numpy float64 argument must mean in the threads what it meant to the lowering).
         slices = [jax.tree_util.tree_map(lambda x, a=i * rows: _device(x[a:a + rows]), args) for i in range(d)]
@@ -176,11 +180,6 @@ def _host(x):
     return np.asarray(x)
 
 
-def _rows(tree) -> int:
-    """The leading-axis size of the first leaf of ``tree`` (host arrays)."""
-    return len(jax.tree_util.tree_leaves(tree)[0])
-
-
 def to_host(tree):
     """Every leaf of ``tree`` copied to the host (numpy; typed PRNG keys as their data and
     impl), for cutting, padding and joining batches without compiling anything."""
@@ -190,6 +189,12 @@ def to_host(tree):
 def to_device(tree):
     """The inverse of ``to_host``: every leaf one array on the default device."""
     return jax.tree_util.tree_map(_device, tree)
+
+
+def broadcast_host(tree, n: int):
+    """Every leaf of ``tree`` repeated along a new leading axis of ``n`` rows, on the host (a
+    read-only numpy view: nothing is copied or compiled)."""
+    return jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), tree)
 
 
 def concatenate_host(trees):

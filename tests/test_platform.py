@@ -181,8 +181,8 @@ def test_a_float64_argument_keeps_its_meaning_in_the_slices():
 
 def test_cutting_padding_and_joining_a_batch_compiles_nothing_but_the_program():
     # Slicing, padding and joining device arrays would compile an XLA program per leaf shape
-    # (jit(dynamic_slice), jit(concatenate), ...: 70 of them in reproduce --quick before this
-    # was done on the host). An odd batch of leaves of three shapes, over 2 slices and in
+    # (jit(dynamic_slice), jit(concatenate), ...: with the callers' broadcasts, about 200 of
+    # the 247 compilations of reproduce --quick before this was done on the host). An odd batch of leaves of three shapes, over 2 slices and in
     # chunks; shapes no other test uses, so nothing is in JAX's in-process caches already.
     import jax
     import jax.numpy as jnp

@@ -1,6 +1,7 @@
 """``benchmarks/step_profile.py`` traces XLA's kernels back to our source lines: a small run
-must find the S-QL step's own lines (the Q update, the row gather, the env step) and account for
-every launch it counted, or its attribution table in ``benchmarks/README.md`` means nothing."""
+must find the S-QL step's own lines (the Q update, the row gather, the env step), and the kernels
+its trace names must be the dumped program's, or its attribution table in
+``benchmarks/README.md`` means nothing."""
 
 import json
 import subprocess
@@ -15,8 +16,10 @@ def test_a_small_profile_names_the_step_lines():
                           "--json"], capture_output=True, text=True, check=True)
     (record,) = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
     assert record["launches"] > 0 and record["step_iterations"] > 0
-    # every kernel's busy time lands in exactly one function row
-    assert abs(sum(record["by_function"].values()) - record["kernels_s"]) < 1e-9
+    # the trace's kernels are the dumped program's: were its events named otherwise (thunk
+    # names, another module's kernels), most of the time would be unmatched and the attribution
+    # below meaningless (at this size the lane report's own small program is about 4 %)
+    assert record["unmatched_s"] < 0.25 * record["kernels_s"], record["unmatched_s"]
     functions = set(record["by_function"])
     for expected in ("immorl_jax/learners/sql.py:_block.<locals>.one_step",
                      "immorl_jax/envs/base.py:GridEnv.step_from_uniforms",

@@ -222,14 +222,12 @@ def run_task(task: Task):
     # an XLA program per leaf shape.
     keys = parallel.concatenate_host(
         [parallel.to_host(jax.random.split(jax.random.key(int(p.key)), p.seeds))[p.first:p.stop] for p in task.parts])
-    n = len(keys)
-    params_b = jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), params)
+    params_b = parallel.broadcast_host(params, len(keys))
     numbers = parallel.concatenate_host(
-        [jax.tree_util.tree_map(lambda x, k=p.stop - p.first: np.broadcast_to(np.asarray(x), (k,)),
-                                program.traced_numbers(p.config)) for p in task.parts])
+        [parallel.broadcast_host(program.traced_numbers(p.config), p.stop - p.first) for p in task.parts])
     fn = program.program(env, first, task.devices)
     start = time.perf_counter()
-    out = jax.tree_util.tree_map(np.asarray, fn(*parallel.to_device((keys, params_b, numbers))))
+    out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, numbers))
     return out, time.perf_counter() - start
 
 

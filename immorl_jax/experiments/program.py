@@ -26,7 +26,6 @@ from typing import NamedTuple, Union
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from immorl_jax import host, methods, parallel, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
@@ -145,14 +144,12 @@ def clear_cache() -> None:
 
 
 def call_seeds(fn, keys, params, config: IMMORLConfig):
-    """Calls a batch program ``fn(keys, params, numbers)`` with ``params`` and ``config``'s traced
-    numbers broadcast to one row per key."""
+    """Calls a batch program ``fn(keys, params, numbers)`` (a ``parallel.sharded``, which takes
+    host arrays) with ``params`` and ``config``'s traced numbers broadcast to one row per key."""
     validation.check_key("keys", keys, batch=True)
     n = keys.shape[0]
     # broadcast on the host (on the device, each leaf's shape would compile a program)
-    lead = lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x))  # noqa: E731
-    return fn(keys, *parallel.to_device((jax.tree_util.tree_map(lead, params),
-                                         jax.tree_util.tree_map(lead, traced_numbers(config)))))
+    return fn(keys, parallel.broadcast_host(params, n), parallel.broadcast_host(traced_numbers(config), n))
 
 
 def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:

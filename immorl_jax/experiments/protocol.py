@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from immorl_jax import choices, metrics
+from immorl_jax import choices, metrics, parallel
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import TEST_PREFERENCE_DRAWS
 from immorl_jax.explorers.preferences import uniform_preference
@@ -275,8 +275,7 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
         index = {k: i for i, k in enumerate(keys_of)}
         rows = [index[k] for k in todo]
         # built on the host (device broadcasts would compile a program per leaf shape)
-        stack = jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (len(rows),) + np.shape(x)), params)
-        stack = stack.replace(obj_pos=flat[rows])
+        stack = parallel.broadcast_host(params, len(rows)).replace(obj_pos=flat[rows])
         values = oracle.optimal_values(env, stack, ws[rows].astype(np.float64))
         _ORACLE_MEMO.update(zip(todo, values.tolist()))
     v = np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64).reshape(s, t, c)
