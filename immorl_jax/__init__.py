@@ -5,7 +5,8 @@ Q-learning (paper Algorithm 1), ``immorl_jax.rfpb`` the region bank (Algorithm 2
 ``immorl_jax.explorers`` the predictor and DDPG (section 4.2), ``immorl_jax.experiments`` the
 IM-MORL / RM-MORL run, the test protocol, Experiment 1 (``immorl_jax.experiments.experiment1``)
 and Experiment 2 (``immorl_jax.experiments.experiment2``), ``immorl_jax.baselines`` OLS and
-TLO, ``immorl_jax.metrics`` the paper's metrics. Subpackages load on first use.
+TLO, ``immorl_jax.preferences`` the uniform preference draws they share, ``immorl_jax.metrics``
+the paper's metrics. Subpackages load on first use.
 
 Devices: importing ``immorl_jax`` changes no JAX or XLA setting. On a CPU, call
 ``immorl_jax.use_host_devices()`` first, before any JAX computation (a notebook's first cell),

@@ -1,9 +1,9 @@
 """Host devices: one XLA CPU device per core, so batched runs can shard over cores.
 
 On a CPU, XLA splits each of our many tiny ops over all cores, and the thread hand-offs cost
-more than the op (1,000 S-QL agents ran 3.4x slower that way on 2 cores). One CPU device per
-core, with the seed axis sharded over them (``immorl_jax.parallel``), keeps every core busy on
-its own agents instead (1.9x faster than one device). XLA reads its flags once, when the CPU
+more than the op does. One CPU device per core, with the seed axis sharded over them
+(``immorl_jax.parallel``), keeps every core busy on its own agents instead, with no hand-offs
+(the timings are in ``benchmarks/README.md``). XLA reads its flags once, when the CPU
 backend starts, so the device count must be asked for before any JAX computation:
 ``immorl_jax.use_host_devices()`` adds ``--xla_force_host_platform_device_count`` to
 ``XLA_FLAGS``. ``import immorl_jax`` changes nothing by itself; the command line, the
@@ -108,8 +108,8 @@ def rng_mode():
     """The PRNG mode every compiled ``immorl_jax`` program traces and runs under.
 
     ``jax_threefry_partitionable=False``: with the partitionable default, each vmapped random
-    draw compiled ~7x slower on XLA:CPU (about 2 s against 0.3 s per draw in jax 0.10, measured
-    here), and a training run has dozens of draws. We split the batch ourselves
+    draw compiles several times slower on XLA:CPU, and a training run has dozens of draws
+    (the timings are in ``benchmarks/README.md``). We split the batch ourselves
     (``immorl_jax.parallel``: each slice draws its own agents' numbers), so partitionable draws
     buy nothing. Used as a context around our entry points only, so the user's own JAX code
     keeps the global setting, and our random streams do not depend on it.

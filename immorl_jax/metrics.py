@@ -55,7 +55,8 @@ def prediction_error(error: np.ndarray, warmup: np.ndarray) -> np.ndarray:
 
 
 def welch_t_test(a: Sequence[float], b: Sequence[float]) -> float:
-    """Two-sided p-value of Welch's unequal-variance t-test between samples ``a`` and ``b``."""
+    """Two-sided p-value of Welch's unequal-variance t-test between samples ``a`` and ``b``:
+    the test the paper reports (section 6), used only beside its numbers (SPEC 7)."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     if a.ndim != 1 or b.ndim != 1 or a.size < 2 or b.size < 2:
         raise ValueError(f"welch_t_test needs two 1-D samples of >= 2 values, got sizes {a.size} and {b.size}")
@@ -140,7 +141,8 @@ def sum_of_medians(scalar_returns: np.ndarray) -> np.ndarray:
 
 
 def hypervolume_raw(points, ref) -> float:
-    """Exact hypervolume of ``points`` (n, M), maximising every objective, above ``ref`` (M,).
+    """Exact hypervolume of ``points`` (n, M), maximising every objective, above ``ref`` (M,)
+    (SPEC 7's hypervolume before scaling; SPEC 9's moocore reference).
 
     moocore's implementation (points not strictly better than ``ref`` add nothing).
     """
@@ -155,7 +157,8 @@ def hypervolume_raw(points, ref) -> float:
 
 
 def scale_to_bounds(points, objective_bounds: Tuple[Sequence[float], Sequence[float]]) -> np.ndarray:
-    """Each objective mapped to [0, 1] by ``(lo, hi)`` (``env.objective_bounds(params)``), clipped."""
+    """Each objective mapped to [0, 1] by ``(lo, hi)`` (``env.objective_bounds(params)``),
+    clipped: SPEC 7's scaling of the hypervolume's points."""
     try:
         lo, hi = (validation.as_float_array("objective_bounds", b) for b in objective_bounds)
     except (TypeError, ValueError):
@@ -176,7 +179,8 @@ def hypervolume(points, objective_bounds) -> float:
 
 
 def simplex_grid(n_objectives: int, divisions: int) -> np.ndarray:
-    """Every weight vector with entries in {0, 1/d, ..., 1} summing to 1: (C(d+M-1, M-1), M)."""
+    """Every weight vector with entries in {0, 1/d, ..., 1} summing to 1: (C(d+M-1, M-1), M).
+    The uniform weight grid ``expected_utility`` is taken over (SPEC 7's utility measures)."""
     if validation.check_positive_int("n_objectives", n_objectives) < 2:
         raise ValueError(f"n_objectives must be an integer >= 2, got {n_objectives!r}")
     validation.check_positive_int("divisions", divisions)
@@ -186,7 +190,8 @@ def simplex_grid(n_objectives: int, divisions: int) -> np.ndarray:
 
 
 def expected_utility(points, weights) -> float:
-    """Mean over ``weights`` (k, M) of max over ``points`` (n, M) of ``w . v``.
+    """Mean over ``weights`` (k, M) of max over ``points`` (n, M) of ``w . v`` (the expected
+    utility beside SPEC 7's utility loss; not a paper metric).
 
     The morl-baselines definition (it uses raw, unscaled values), over the grid the caller
     passes (e.g. ``simplex_grid(M, 10)``).

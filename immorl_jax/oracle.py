@@ -3,8 +3,7 @@
 For a preference ``w`` on the simplex and a layout (an env's ``params``) the oracle is the best
 *expected undiscounted scalarized return* ``E[sum_t w . r_t]`` that a policy can reach within
 the episode cap ``env.max_steps`` (an episode is truncated at ``t = max_steps``, as
-``GridEnv.step_from_uniforms`` does). It is the reference of every normalized score,
-``(method - null) / (oracle - null)``.
+``GridEnv.step_from_uniforms`` does). It is the reference of every normalized score (SPEC 7).
 
 The DP runs on the model each env builds of itself, ``env.dp_model(params)`` (a
 ``immorl_jax.envs.dp.DPModel``): DP states ``s``, the four moves ``a``, outcomes ``k`` with
@@ -36,8 +35,8 @@ policy can fall short of it; on DST's and RG's canonical maps it does not).
 
 Precision: rewards are the env's float32, probabilities and the backup float64 (the programs
 are traced and run under ``jax.enable_x64``, a setting scoped to the call), so the values carry
-no float32 accumulation error: a DST value is its closed form to about 1e-13, where a float32
-backup was off by up to 6e-5 after 19 steps.
+no float32 accumulation error: a DST value is its closed form to float64 rounding, where a
+float32 backup drifts from it step by step.
 """
 
 from __future__ import annotations
@@ -62,7 +61,8 @@ _TRACES: collections.Counter = collections.Counter()
 
 @struct.dataclass
 class DPPolicy:
-    """The DP's time-indexed solution for one layout and preference (``optimal_policy``).
+    """The DP's time-indexed solution for one layout and preference (``optimal_policy``;
+    SPEC 7's oracle).
 
     Numpy arrays. ``q[t, s, a]`` is the best expected scalarized return from DP state ``s``
     after ``t`` steps when the next move is ``a``; ``action[t, s]`` is its argmax (the lowest action among
@@ -116,8 +116,8 @@ def _batched(env):
     def batch(params, w):  # the rows of one device
         _TRACES[env] += 1
         # One pair after the other: a vmap streams every pair's model through each of the
-        # max_steps steps, past a CPU's caches (measured on 2 cores, 150 SAR pairs sharded
-        # over 2 devices: 3.6 ms a pair mapped, 7.2 ms vmapped).
+        # max_steps steps, past a CPU's caches, where one pair's model stays in them
+        # (benchmarks/README.md, ``oracle_speed.py``).
         return jax.lax.map(lambda pw: _value(env, *pw), (params, w))
 
     return parallel.sharded(batch)
@@ -186,7 +186,8 @@ def optimal_value(env, params, w) -> float:
 
 
 def optimal_values(env, params, w) -> np.ndarray:
-    """``optimal_value`` for a batch of (layout, preference) pairs in one compiled program.
+    """``optimal_value`` (SPEC 7's oracle) for a batch of (layout, preference) pairs in one
+    compiled program.
 
     One compiled program per env and padded batch size (the next power of two, at least 8):
     other layouts or preferences of a batch of the same padded size run it again without
@@ -225,7 +226,8 @@ def optimal_values(env, params, w) -> np.ndarray:
 
 
 def optimal_policy(env, params, w) -> DPPolicy:
-    """The DP's time-indexed Q values and greedy actions for one layout and preference.
+    """The DP's time-indexed Q values and greedy actions for one layout and preference (the
+    policy behind SPEC 7's oracle).
 
     For inspection and for following the optimal policy in the real env: after ``t`` steps in
     DP state ``s``, take ``action[t, s]``. For SAR the DP state needs the victims whose cells

@@ -13,15 +13,14 @@ arrays, every leaf shape would compile an XLA program of its own. On a CPU,
 ``immorl_jax.use_host_devices()`` gives one device per core (``immorl_jax.host``), so
 ``devices="all"`` is one slice per core.
 
-Why not ``jax.shard_map`` over the host devices (the code before issue 20): a program
-partitioned over several devices goes through XLA's SPMD pipeline, which merges equal
-subexpressions before the algebraic simplifier runs, so the simplifier rewrote some divisions
-differently (Eq. 4's beta came out ``(sum / n) / max(std, floor)`` on 2 devices and
-``sum / (n * max(std, floor))`` on one; the reward predictor's outputs differed too), and a
-seed's numbers depended on the device count by float32 rounding. One one-device executable
-for every slice makes them identical by construction, and it is compiled once: one program per
-device (the other way to run one-device programs on several devices) cost 21-33 % more cold
-time on 2 devices; this way costs none (``benchmarks/README.md``).
+Why not ``jax.shard_map`` over the host devices: a program partitioned over several devices
+goes through XLA's SPMD pipeline, which merges equal subexpressions before the algebraic
+simplifier runs, so the simplifier can rewrite some divisions differently (Eq. 4's beta as
+``(sum / n) / max(std, floor)`` on several devices and ``sum / (n * max(std, floor))`` on one;
+the reward predictor's outputs too), and a seed's numbers would depend on the device count by
+float32 rounding. One one-device executable for every slice makes them identical by
+construction, and it is compiled once, where one program per device (the other way to run
+one-device programs on several devices) compiles once per device (``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -116,8 +115,8 @@ class sharded:  # noqa: N801  (used like a function transform)
             args = to_device(args)  # a no-op for device arrays
             return self.executable(*args)(*args)
         # The batch is cut and padded on the host: slicing device arrays here would compile an
-        # XLA program per leaf shape (with the callers' broadcasts, about 200 of the 247
-        # compilations of `reproduce --quick` were such; benchmarks/README.md).
+        # XLA program per leaf shape (with the callers' broadcasts, most of a run's compilations
+        # would be such; benchmarks/README.md).
         host_args = to_host(args)  # a no-op for host arrays
         return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(host_args, (-n) % d)))
 

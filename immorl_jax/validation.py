@@ -151,7 +151,7 @@ def check_preference(field: str, w, n_objectives: int, *, normalize: bool = Fals
     """Checks a preference (or a batch of them, on the last axis) lies on the simplex.
 
     A preference must have ``n_objectives`` entries, be finite, be >= 0 and sum to 1 within
-    ``PREFERENCE_TOLERANCE`` (paper section 3: linear scalarization over normalised weights).
+    ``PREFERENCE_TOLERANCE`` (paper Definition 2.3: the weights of a preference sum to one).
     With ``normalize=True`` any finite, non-negative ``w`` with a positive sum is accepted and
     divided by its sum instead (``[1, 3]`` becomes ``[0.25, 0.75]``).
 

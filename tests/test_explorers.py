@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from immorl_jax.explorers import ddpg, networks, predictor, replay
-from immorl_jax.explorers.preferences import uniform_preference
+from immorl_jax.preferences import uniform_preference
 
 # One jitted copy of each function, shared by every test (each compile costs ~0.3-2 s).
 # fit(key, state, data, n_regions, n_steps, dropout_rate, kind)

@@ -20,6 +20,9 @@ from immorl_jax.learners import sql
 
 @struct.dataclass
 class CoverageSet:
+    """A coverage set of policies (paper Definition 2.6) with fixed capacity: tables, vector
+    values measured by greedy rollouts (SPEC 6), training weights, filled-slot mask."""
+
     q: chex.Array  # (K, S, A) or (K, S, A, M) the policies' tables
     value: chex.Array  # (K, M) float32 each policy's vector value (mean greedy return)
     weight: chex.Array  # (K, M) float32 the weight each policy was learned for
@@ -27,7 +30,8 @@ class CoverageSet:
 
 
 def empty(capacity: int, q_shape: Tuple[int, ...], n_objectives: int) -> CoverageSet:
-    """A set of ``capacity`` empty slots for tables of ``q_shape`` and ``n_objectives`` values."""
+    """A coverage set (SPEC 6) of ``capacity`` empty slots for tables of ``q_shape`` and
+    ``n_objectives`` values."""
     validation.check_positive_int("capacity", capacity)
     validation.check_positive_int("n_objectives", n_objectives)
     for d in tuple(q_shape):
@@ -41,13 +45,15 @@ def empty(capacity: int, q_shape: Tuple[int, ...], n_objectives: int) -> Coverag
 
 
 def scalarized(cs: CoverageSet, w: chex.Array) -> chex.Array:
-    """(K,) ``w . value`` of every slot, -inf where empty."""
+    """(K,) ``w . value`` of every slot, -inf where empty: the policy values under linear
+    scalarization (paper Definition 2.4), by which SPEC 7's start policy is chosen."""
     validation.check_preference("w", w, cs.value.shape[-1])
     return jnp.where(cs.mask, cs.value @ w, -jnp.inf)
 
 
 def surface(cs: CoverageSet, w: chex.Array) -> chex.Array:
-    """``V_S(w) = max_i w . v_i`` over the filled slots (-inf for an empty set)."""
+    """``V_S(w) = max_i w . v_i`` over the filled slots (-inf for an empty set): the
+    scalarized-value surface that OLS's corner weights lie on (SPEC 6)."""
     return jnp.max(scalarized(cs, w))
 
 

@@ -23,8 +23,8 @@ The loop (Roijers et al. 2014, Algorithm 1, with a fixed budget of ``n_iter`` so
 Decisions: the queue is recomputed from the current set at each step (equivalent to updating
 Roijers' queue, with bounds that use every solved weight so far); a new policy that finds the
 set full after pruning is not added (``full`` in the records). When the queue empties before
-the budget does (measured: after 2 of 10 calls in DST and RG), what the remaining calls do is
-``remainder``:
+the budget does (on a front of few policies it can empty after the first few calls), what the
+remaining calls do is ``remainder``:
 
 - ``"stop"`` (Roijers et al.: OLS has converged): they run but change nothing, so the run's
   clock (and the non-stationary moves) goes on, and their episodes are not used;
@@ -63,7 +63,8 @@ REMAINDERS = ("stop", "refine")  # what the calls left after the queue empties d
 
 
 def corner_weights(values) -> np.ndarray:
-    """The corner weights of the upper surface of ``w -> max_i w . values[i]`` on the simplex.
+    """The corner weights of the upper surface of ``w -> max_i w . values[i]`` on the simplex
+    (SPEC 6's OLS corner weights).
 
     Args:
         values: (n, M) value vectors (n >= 1, M >= 2), e.g. the coverage set's policy values.
@@ -122,7 +123,8 @@ def _solve_all(a: chex.Array, b: chex.Array) -> Tuple[chex.Array, chex.Array]:
 
 
 def corners(values: chex.Array, mask: chex.Array) -> Tuple[chex.Array, chex.Array]:
-    """The candidate corner weights of the surface of the masked ``values`` (K, M), in JAX.
+    """The candidate corner weights of the surface of the masked ``values`` (K, M), in JAX
+    (SPEC 6).
 
     The same intersections as ``corner_weights`` with fixed shapes: every M-subset of the K
     value planes and M simplex faces with at least one value plane. Returns ``(w, valid)``:
@@ -153,7 +155,8 @@ def corners(values: chex.Array, mask: chex.Array) -> Tuple[chex.Array, chex.Arra
 def improvement_bound(
     w: chex.Array, solved_w: chex.Array, solved_value: chex.Array, solved_mask: chex.Array
 ) -> chex.Array:
-    """The optimistic value at each weight of ``w`` (C, M) given the solved weights (N, M).
+    """The optimistic value at each weight of ``w`` (C, M) given the solved weights (N, M):
+    SPEC 6's optimistic improvement bound, before the set's value is subtracted.
 
     ``max_v w . v`` subject to ``w_i . v <= solved_value[i]`` for every solved ``w_i``: the
     best any undiscovered policy could do at ``w`` without beating the set where the solver
@@ -173,6 +176,9 @@ def improvement_bound(
 
 @struct.dataclass
 class OLSState:
+    """OLS's loop state (SPEC 6): its coverage set, the weights solved so far, and whether the
+    queue has emptied."""
+
     cs: CoverageSet
     solved_w: chex.Array  # (N, M) the weights handed to the solver so far
     solved_mask: chex.Array  # (N,) bool
@@ -181,7 +187,7 @@ class OLSState:
 
 @struct.dataclass
 class OLSRecords:
-    """One row per solver call (leading axis: the ``n_iter`` calls)."""
+    """One row per OLS solver call (SPEC 6; leading axis: the ``n_iter`` calls)."""
 
     weight: chex.Array  # (N, M) the popped weight
     priority: chex.Array  # (N,) its improvement bound (inf for the extrema)
@@ -195,7 +201,8 @@ class OLSRecords:
 
 
 def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
-    """The weight OLS solves at call ``it``: ``(w, priority, go)`` (``go``: the queue is not empty)."""
+    """The weight OLS solves at call ``it`` (SPEC 6: one-hot weights first, then the corner of
+    highest priority): ``(w, priority, go)`` (``go``: the queue is not empty)."""
     m = state.solved_w.shape[1]
     extremum = it < m
     cw, valid = corners(state.cs.value, state.cs.mask)
@@ -214,7 +221,8 @@ def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
 
 
 def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array, chex.Array, chex.Array]:
-    """Adds the policy found at ``w`` if it improves ``V_S(w)`` by more than ``epsilon``.
+    """Adds the policy found at ``w`` if it improves ``V_S(w)`` by more than ``epsilon``
+    (SPEC 6).
 
     Then prunes every vector that is on the surface at no corner, or Pareto-dominated by
     another (Roijers et al.: vectors optimal for no weight leave the set). Returns
@@ -247,7 +255,7 @@ def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array,
 
 
 def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, remainder: str = "stop"):
-    """OLS for ``n_iter`` solver calls (one traced ``scan``).
+    """OLS (SPEC 6) for ``n_iter`` solver calls (one traced ``scan``).
 
     Args:
         solve: ``solve(key, it, w, cs, carry, refine) -> (q, value, carry, info)``: the

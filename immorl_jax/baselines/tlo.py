@@ -21,14 +21,14 @@ import chex
 
 from immorl_jax.baselines import coverage_set
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.learners import tlo as tlo_learner
+from immorl_jax.preferences import uniform_preference
 
 
 @struct.dataclass
 class TLORecords:
-    """One row per training preference (leading axis: ``tlo_preferences``)."""
+    """One row per training preference of TLO (SPEC 6; leading axis: ``tlo_preferences``)."""
 
     weight: chex.Array  # (P, M) the training preference
     value: chex.Array  # (P, M) its policy's vector value (greedy TLO rollouts)
@@ -38,7 +38,7 @@ class TLORecords:
 
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, *,
           n_preferences: int, episodes: int, eval_episodes: int, q_init: str = "zeros"):
-    """TLO training, one seed, traced: ``n_preferences`` uniform preferences, ``episodes``
+    """TLO training (SPEC 6), one seed, traced: ``n_preferences`` uniform preferences, ``episodes``
     episodes of the run's clock each from a fresh ``q_init`` vector table, each policy's value
     from ``eval_episodes`` greedy TLO rollouts. Returns ``(cs, params, records)``."""
     sql.check_inputs(key, env, params, hp)

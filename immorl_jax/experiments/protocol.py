@@ -40,9 +40,9 @@ from flax import struct
 from immorl_jax import choices, metrics, parallel
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import TEST_PREFERENCE_DRAWS
-from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.learners.nonstationary import Clock, layout_at, segment
+from immorl_jax.preferences import uniform_preference
 
 # Streams folded out of a run's key (as learners.nonstationary.MOVES_STREAM), so that every
 # method of a run sees the same test preferences.
@@ -53,7 +53,8 @@ ZERO_SHOT_STREAM = 0x7A65726F  # "zero"
 
 def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int, draw: str = "per-run",
                      seed: int = 0) -> chex.Array:
-    """(n, M) uniform test preferences: with ``draw="fixed"`` the one set drawn from ``seed``
+    """(n, M) uniform test preferences (paper section 5.1.2, SPEC 7): with ``draw="fixed"``
+    the one set drawn from ``seed``
     (the same for every run), with ``"per-run"`` the set of this run's key (the same for every
     method of the run). ``draw`` may be a traced index into ``TEST_PREFERENCE_DRAWS`` (inside a
     compiled run: ``immorl_jax.choices``): both sets are drawn and one selected."""
@@ -68,7 +69,7 @@ def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int, draw: str
 
 
 def fixed_test_preferences(n_objectives: int, n: int = 10, seed: int = 2018) -> np.ndarray:
-    """The fixed set of test preferences (``test_preference_draw="fixed"``), as numpy: the
+    """The fixed set of test preferences (SPEC 7, ``test_preference_draw="fixed"``), as numpy: the
     numbers every run's program draws (under the library's PRNG mode, ``host.rng_mode``)."""
     from immorl_jax import host
 
@@ -78,7 +79,8 @@ def fixed_test_preferences(n_objectives: int, n: int = 10, seed: int = 2018) -> 
 
 @struct.dataclass
 class TestRecords:
-    """The test phase of one run (leading axis: test preferences; seeds in front when batched)."""
+    """The test phase of one run (SPEC 7; leading axis: test preferences; seeds in front when
+    batched)."""
 
     preference: chex.Array  # (T, M) the test preferences
     source: chex.Array  # (T,) int32 the starting policy (bank region or coverage-set slot; -1 fresh)
@@ -151,7 +153,7 @@ EARLY_EPISODES = 25  # adaptation's early measure: the mean of a preference's fi
 
 
 class RunTest(NamedTuple):
-    """One run's test phase as a metric reads it (numpy, float64)."""
+    """One run's test phase as a SPEC 7 metric reads it (numpy, float64)."""
 
     returns: np.ndarray  # (T, E) scalarized return of every test episode
     points: np.ndarray  # (T, M) mean vector return per test preference
@@ -162,15 +164,16 @@ class RunTest(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class TestMetric:
-    """A metric of the test phase: ``fn(run: RunTest) -> float`` for one run; ``label`` is how
-    tables print it."""
+    """A metric of the test phase (SPEC 7): ``fn(run: RunTest) -> float`` for one run;
+    ``label`` is how tables print it."""
 
     label: str
     fn: Callable[[RunTest], float]
 
 
 def early_adaptation(returns: np.ndarray) -> np.ndarray:
-    """(T,) the mean scalarized return of each preference's first ``EARLY_EPISODES`` episodes."""
+    """(T,) the mean scalarized return of each preference's first ``EARLY_EPISODES`` episodes:
+    SPEC 7's early measure of adaptation."""
     return np.mean(returns[..., :EARLY_EPISODES], axis=-1)
 
 
@@ -190,7 +193,8 @@ METRICS = tuple(TEST_METRICS)
 
 
 def score(test: TestRecords, objective_bounds, n_objectives: int) -> Dict[str, np.ndarray]:
-    """The test phase's metrics per run from ``TestRecords`` (numpy, leading seed axis).
+    """The test phase's metrics per run from ``TestRecords`` (numpy, leading seed axis): the
+    measures of paper Tables 5-8 and SPEC 7.
 
     ``objective_bounds`` is ``env.objective_bounds(params)`` for the run's rewards. Returns each
     of ``TEST_METRICS`` as a (seeds,) array and, per test preference ((seeds, T)),

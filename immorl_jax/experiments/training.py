@@ -52,7 +52,8 @@ def _run_jit(key, env, params, numbers, static):
 
 
 def run(key: chex.PRNGKey, env: GridEnv, params, config: Optional[IMMORLConfig] = None):
-    """One IM-MORL or RM-MORL training run (one seed), compiled once per (env, static config).
+    """One IM-MORL or RM-MORL training run (paper section 4, SPEC 5; one seed), compiled once
+    per (env, static config).
 
     Args:
         key: the run's PRNG key (its layout, networks, proposals and S-QL all derive from it).
@@ -86,7 +87,8 @@ def clear_cache() -> None:
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
-    """The compiled batch program ``f(keys, params, numbers)`` behind ``run_seeds``.
+    """The compiled batch program ``f(keys, params, numbers)`` behind ``run_seeds`` (SPEC 1:
+    every seed in one program).
 
     Every argument has a leading seed axis; ``numbers`` is a ``RunNumbers`` of (n,) arrays, so
     one compilation also serves a sweep over any traced number.
@@ -102,7 +104,8 @@ def run_seeds(
     config: Optional[IMMORLConfig] = None,
     devices: Union[str, int] = "all",
 ) -> Tuple[RunState, ProposalRecords]:
-    """``run`` for many seeds in one compiled program, sharded over ``devices``.
+    """``run`` for many seeds in one compiled program, sharded over ``devices`` (SPEC 1;
+    Experiment 1's runs, paper section 5.1.1).
 
     Args:
         keys: (n,) typed PRNG keys, one per seed.

@@ -7,9 +7,9 @@ Target networks follow by soft updates (Eq. 8-9, ``optax.incremental_update``); 
 Ornstein-Uhlenbeck noise (Eq. 10, dt = 1, mu = 0) to the action before the simplex map.
 Table 3 gives the numbers (tau 0.001, gamma 0.99, actor lr 1e-4, critic lr 1e-3, Adam, OU
 theta 0.15 sigma 0.2); the paper does not give the hidden layers, we use two of 32 (a config
-field): the state is a one-hot of at most 16 regions and the action 2-3 numbers, and vmapped
-over 15 seeds a 64-64 update cost twice as much on a CPU (2.0 against 1.0 ms, measured).
-All numbers are traced (``DDPGHyperparams``), the widths static.
+field): the state is a one-hot of at most 16 regions and the action 2-3 numbers, so two
+layers of 32 are ample, and wider ones only make every update dearer on a CPU
+(``benchmarks/README.md``). All numbers are traced (``DDPGHyperparams``), the widths static.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ SIMPLEX_FLOOR = 1e-6  # an all-zero action maps to the uniform preference
 
 
 class Actor(nn.Module):
-    """mu(s): hidden ReLU layers, then a sigmoid so actions lie in [0, 1]^M."""
+    """The actor mu(s) of paper section 4.2 (Eq. 7): hidden ReLU layers, then a sigmoid so
+    actions lie in [0, 1]^M."""
 
     hidden: Sequence[int]
     action_dim: int
@@ -45,7 +46,8 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Q(s, a): the state and action concatenated, hidden ReLU layers, one linear output."""
+    """The critic Q(s, a) of paper section 4.2 (Eq. 6): the state and action concatenated,
+    hidden ReLU layers, one linear output."""
 
     hidden: Sequence[int]
 
@@ -71,6 +73,9 @@ class DDPGHyperparams:
 
 @struct.dataclass
 class DDPGState:
+    """The explorer's networks, their target copies (Eq. 8-9), their Adam states (Table 3) and
+    the OU noise (Eq. 10)."""
+
     actor: chex.ArrayTree
     critic: chex.ArrayTree
     actor_target: chex.ArrayTree
@@ -82,7 +87,8 @@ class DDPGState:
 
 @struct.dataclass
 class DDPG:
-    """Static shape of the explorer (hashable; pass as a static argument or close over it)."""
+    """Static shape of the explorer (SPEC 5: one-hot region in, M numbers out; hashable, pass
+    as a static argument or close over it)."""
 
     state_dim: int = struct.field(pytree_node=False)
     action_dim: int = struct.field(pytree_node=False)
@@ -122,7 +128,8 @@ def check(spec: DDPG, hp: DDPGHyperparams) -> None:
 
 
 def init(key: chex.PRNGKey, spec: DDPG, hp: DDPGHyperparams) -> DDPGState:
-    """Fresh actor and critic, targets equal to them (Lillicrap et al. 2016, Algorithm 1)."""
+    """Fresh actor and critic, targets equal to them (paper section 4.2, Table 3; Lillicrap et
+    al. 2016, Algorithm 1)."""
     validation.check_key("key", key)
     check(spec, hp)
     k_actor, k_critic = jax.random.split(key)
@@ -142,7 +149,8 @@ def ou_step(key: chex.PRNGKey, x: chex.Array, theta: chex.Array, sigma: chex.Arr
 
 
 def to_simplex(a: chex.Array) -> chex.Array:
-    """Maps an action in [0, 1]^M (clipped first) onto the simplex by normalising its sum.
+    """Maps an action in [0, 1]^M (clipped first) onto the simplex by normalising its sum
+    (SPEC 5: M numbers mapped onto the simplex).
 
     Every preference is reachable (``to_simplex(w) == w`` for ``w`` on the simplex), and an
     all-zero action gives the uniform preference.
@@ -154,7 +162,8 @@ def to_simplex(a: chex.Array) -> chex.Array:
 
 
 def act(key: chex.PRNGKey, spec: DDPG, state: DDPGState, s: chex.Array, hp: DDPGHyperparams):
-    """The exploring action: ``mu(s)`` plus the advanced OU noise, folded into [0, 1]^M.
+    """The exploring action: ``mu(s)`` plus the advanced OU noise (Eq. 10), folded into
+    [0, 1]^M (SPEC 5: the noise is added before the simplex map).
 
     Returns:
         ``(action, state)`` with the noise process advanced.
@@ -165,11 +174,13 @@ def act(key: chex.PRNGKey, spec: DDPG, state: DDPGState, s: chex.Array, hp: DDPG
 
 
 def reflect(x: chex.Array) -> chex.Array:
-    """Folds ``x`` into [0, 1] by reflecting at both ends (period 2).
+    """Folds ``x`` into [0, 1] by reflecting at both ends (period 2), for ``act``'s noisy
+    action (SPEC 5).
 
     Clipping the noisy action instead would put a point mass on the bounds, and through
-    ``to_simplex`` on the simplex's faces and corners: with Table 3's noise about a fifth of
-    the proposals landed exactly on a one-objective corner.
+    ``to_simplex`` on the simplex's faces and corners: with Table 3's noise a sizeable share of
+    the proposals would land exactly on a one-objective corner. The noise is still added before
+    the simplex map (SPEC 5).
     """
     y = jnp.mod(x, 2.0)
     return jnp.where(y > 1.0, 2.0 - y, y)

@@ -1,11 +1,12 @@
 """Initialising the explorers' small flax networks with one random draw.
 
 Flax's ``Module.init`` draws every kernel with its own ``jax.random`` call; inside a program
-``vmap``-ed over seeds each call compiled in ~0.2 s on XLA:CPU, and the predictor, actor and
-critic together have ~25 (measured: a vmapped predictor init alone compiled in 1.8 s). Here the
-parameter tree's structure comes from ``jax.eval_shape`` (no computation), and every kernel is
-cut from one truncated-normal draw, scaled as flax's default ``lecun_normal`` (variance
-1 / fan_in); biases are zeros, as flax's default. Same distribution, one draw.
+``vmap``-ed over seeds each such call adds its own compile time on XLA:CPU, and the predictor,
+actor and critic together make a couple of dozen of them (the timings are in
+``benchmarks/README.md``). Here the parameter tree's structure comes from ``jax.eval_shape`` (no
+computation), and every kernel is cut from one truncated-normal draw, scaled as flax's default
+``lecun_normal`` (variance 1 / fan_in); biases are zeros, as flax's default. Same distribution,
+one draw.
 """
 
 from __future__ import annotations

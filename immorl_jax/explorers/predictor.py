@@ -54,8 +54,8 @@ def dropout_masks(key: chex.PRNGKey, batch_shape, dropout_rate: chex.Array):
     """Keep-masks for the ReLU layers (each unit kept with probability 1 - ``dropout_rate``).
 
     All layers' masks come from one ``jax.random.bits`` draw, two 16-bit uniforms per word
-    (the rate resolved to 2**-16): per-layer ``bernoulli`` draws made the random numbers
-    two thirds of a training step's time on a CPU (0.17 of 0.25 ms, measured).
+    (the rate resolved to 2**-16): with per-layer ``bernoulli`` draws the random numbers took
+    most of a training step's time on a CPU. Table 2's dropout (0.3 in the paper).
     """
     units = sum(HIDDEN)
     words = jax.random.bits(key, tuple(batch_shape) + ((units + 1) // 2,), jnp.uint32)
@@ -67,7 +67,8 @@ def dropout_masks(key: chex.PRNGKey, batch_shape, dropout_rate: chex.Array):
 
 @struct.dataclass
 class Dataset:
-    """Fixed-capacity training set of (region, scaled return) samples; rows >= ``count`` unused."""
+    """Fixed-capacity training set of (region, scaled return) samples (SPEC 5); rows >=
+    ``count`` unused."""
 
     region: chex.Array  # (C,) int32
     target: chex.Array  # (C,) float32 in [0, 1]
@@ -79,7 +80,7 @@ class Dataset:
 
 
 def empty_dataset(capacity: int) -> Dataset:
-    """A dataset of ``capacity`` unused rows."""
+    """A dataset (SPEC 5: fixed capacity, masked) of ``capacity`` unused rows."""
     validation.check_positive_int("capacity", capacity)
     return Dataset(
         region=jnp.zeros((capacity,), jnp.int32),
@@ -89,7 +90,8 @@ def empty_dataset(capacity: int) -> Dataset:
 
 
 def add_sample(data: Dataset, region: chex.Array, target: chex.Array) -> Dataset:
-    """Appends one sample (dropped, not wrapped, once the set is full)."""
+    """Appends one sample, a proposal's (region, scaled return) (paper section 4.2, SPEC 5);
+    dropped, not wrapped, once the set is full."""
     i = data.count
     return Dataset(
         region=data.region.at[i].set(region, mode="drop"),
@@ -100,17 +102,22 @@ def add_sample(data: Dataset, region: chex.Array, target: chex.Array) -> Dataset
 
 @struct.dataclass
 class PredictorState:
+    """Table 2's network parameters and its Adam state."""
+
     params: chex.ArrayTree
     opt_state: chex.ArrayTree
 
 
 def optimizer() -> optax.GradientTransformation:
+    """Table 2's Adam; the learning rate is set in ``init`` (SPEC 5: the paper's 0.09 is the
+    ``paper`` preset)."""
     # The learning rate lives in the optimizer state (traced), so runs can vmap over it.
     return optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
 
 
 def init(key: chex.PRNGKey, n_regions: int, learning_rate: chex.Array) -> PredictorState:
-    """A freshly initialised predictor over ``n_regions`` one-hot inputs, Adam at ``learning_rate``."""
+    """A freshly initialised predictor (Table 2) over ``n_regions`` one-hot inputs, Adam at
+    ``learning_rate``."""
     validation.check_key("key", key)
     validation.check_positive_int("n_regions", n_regions)
     validation.check_number("learning_rate", learning_rate, low=0.0, high=1.0, low_open=True)
@@ -121,14 +128,16 @@ def init(key: chex.PRNGKey, n_regions: int, learning_rate: chex.Array) -> Predic
 
 
 def predict(params: chex.ArrayTree, regions: chex.Array, n_regions: int) -> chex.Array:
-    """Deterministic predictions (no dropout) in [0, 1] for int ``regions`` of any shape."""
+    """Deterministic predictions (no dropout) in [0, 1] for int ``regions`` of any shape: the
+    predicted scaled return of a region (paper section 4.2, SPEC 5)."""
     x = jax.nn.one_hot(regions, n_regions)
     return jax.nn.sigmoid(RewardPredictor().apply(params, x))
 
 
 @struct.dataclass
 class RegionStats:
-    """The dataset summarised per region: all a full-batch loss needs (inputs are one-hot)."""
+    """The dataset summarised per region: all a full-batch loss needs (inputs are one-hot;
+    SPEC 5's training)."""
 
     count: chex.Array  # (R,) samples of each region
     mean: chex.Array  # (R,) their mean target (0 where none)
@@ -137,6 +146,7 @@ class RegionStats:
 
 
 def region_stats(data: Dataset, n_regions: int) -> RegionStats:
+    """``data``'s filled rows summarised per region (``RegionStats``), for SPEC 5's training."""
     m = data.mask.astype(jnp.float32)
     count = jax.ops.segment_sum(m, data.region, n_regions)
     mean = jax.ops.segment_sum(m * data.target, data.region, n_regions) / jnp.maximum(count, 1.0)
@@ -148,8 +158,8 @@ def _loss_from_stats(params, stats: RegionStats, key, dropout_rate, kind: str) -
     # The dataset has only R distinct inputs (one-hot regions), and both losses are, per
     # region, its sample count times the loss at the region's mean target (BCE is linear in
     # the target; MSE adds the within-region spread, a constant). So the net runs on R rows
-    # instead of C (vmapped over 15 seeds, 6.5x faster a step, measured), with the same value
-    # and gradient. With dropout, a region's samples share the step's mask.
+    # instead of C, a step several times cheaper, with the same value and gradient. With
+    # dropout, a region's samples share the step's mask.
     n_regions = stats.count.shape[0]
     masks = None if key is None else dropout_masks(key, (n_regions,), dropout_rate)
     logits = RewardPredictor().apply(params, jnp.eye(n_regions, dtype=jnp.float32), dropout_rate, masks)
@@ -163,7 +173,8 @@ def _loss_from_stats(params, stats: RegionStats, key, dropout_rate, kind: str) -
 
 
 def loss(params, data: Dataset, n_regions: int, key, dropout_rate, kind: str = "bce") -> chex.Array:
-    """Mean loss over the filled rows of ``data``: BCE on the sigmoid output, or MSE on it.
+    """Mean loss over the filled rows of ``data``: BCE on the sigmoid output (Table 2's "cross
+    entropy", SPEC 5), or MSE on it.
 
     ``key`` draws the dropout masks (``None``: no dropout).
     """
@@ -192,7 +203,8 @@ def fit(
     dropout_rate: chex.Array,
     kind: str = "bce",
 ) -> Tuple[PredictorState, chex.Array]:
-    """``n_steps`` (static) full-batch Adam steps on ``data``; a fresh dropout key per step.
+    """``n_steps`` (static) full-batch Adam steps on ``data`` (SPEC 5); a fresh dropout key
+    per step.
 
     Returns:
         ``(state, losses)`` with ``losses`` the (n_steps,) training losses.
@@ -221,9 +233,9 @@ def fit_steps(
     """``fit`` with a traced step count (0 allowed): one compiled loop serves every count.
 
     The training run trains for 0 steps during the warm-up, ``predictor_fit_steps`` at its end
-    and ``predictor_steps_per_sample`` afterwards; one loop instead of a branch per count halves
-    the predictor's share of the compile time. Step ``i`` draws its dropout from
-    ``fold_in(key, i)``.
+    and ``predictor_steps_per_sample`` afterwards (SPEC 5); one loop instead of a branch per
+    count compiles the training step once, not once per count. Step ``i`` draws its dropout
+    from ``fold_in(key, i)``.
     """
     validation.check_key("key", key)
     if validation.is_concrete(n_steps):

@@ -17,6 +17,9 @@ from immorl_jax import validation
 
 @struct.dataclass
 class Transition:
+    """One explorer step (SPEC 5): the region it acted from, its action, the intrinsic reward
+    and the region it reached."""
+
     state: chex.Array  # (..., R) one-hot region of the previous proposal
     action: chex.Array  # (..., M) the explorer's action in [0, 1]^M (before the simplex map)
     reward: chex.Array  # (...,) intrinsic reward (Eq. 11)
@@ -25,13 +28,16 @@ class Transition:
 
 @struct.dataclass
 class ReplayBuffer:
+    """DDPG's replay buffer of ``Transition`` s (paper section 4.2, SPEC 5)."""
+
     data: Transition  # leading axis: capacity
     ptr: chex.Array  # () int32 next row to write
     size: chex.Array  # () int32 rows filled (<= capacity)
 
 
 def empty(capacity: int, state_dim: int, action_dim: int) -> ReplayBuffer:
-    """A buffer of ``capacity`` rows of (state_dim, action_dim) transitions, none filled."""
+    """A replay buffer (SPEC 5) of ``capacity`` rows of (state_dim, action_dim) transitions,
+    none filled."""
     for name, value in (("capacity", capacity), ("state_dim", state_dim), ("action_dim", action_dim)):
         validation.check_positive_int(name, value)
     z = lambda *s: jnp.zeros((capacity,) + s, jnp.float32)  # noqa: E731
@@ -43,13 +49,16 @@ def empty(capacity: int, state_dim: int, action_dim: int) -> ReplayBuffer:
 
 
 def add(buf: ReplayBuffer, t: Transition) -> ReplayBuffer:
+    """``buf`` with ``t`` written at ``ptr`` (SPEC 5's replay buffer), over the oldest row once
+    full."""
     capacity = buf.data.reward.shape[0]
     data = jax.tree_util.tree_map(lambda d, x: d.at[buf.ptr].set(x), buf.data, t)
     return ReplayBuffer(data=data, ptr=(buf.ptr + 1) % capacity, size=jnp.minimum(buf.size + 1, capacity))
 
 
 def sample(key: chex.PRNGKey, buf: ReplayBuffer, batch_size: int) -> Transition:
-    """``batch_size`` transitions drawn uniformly with replacement from the filled rows.
+    """``batch_size`` transitions drawn uniformly with replacement from the filled rows: the
+    N transitions of Eq. 6-7's minibatch.
 
     An empty buffer returns row 0 (zeros); callers gate updates on ``buf.size > 0``.
     """

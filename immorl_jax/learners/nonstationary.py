@@ -33,7 +33,8 @@ MOVES_STREAM = 0x6D6F7665  # "move": folded out of the run's key
 
 @struct.dataclass
 class Clock:
-    """The non-stationary condition of one run: where its relocation stream and flag live."""
+    """The non-stationary condition of one run (paper section 5.1.2, SPEC 2): where its
+    relocation stream and flag live."""
 
     move_key: chex.PRNGKey  # the run's relocation stream (fold_in(run key, MOVES_STREAM))
     nonstationary: chex.Array  # () float32, 1.0 when objects move
@@ -42,7 +43,8 @@ class Clock:
 
 
 def clock(run_key: chex.PRNGKey, nonstationary, static) -> Clock:
-    """The run's ``Clock`` from its key, the traced condition flag and the static config."""
+    """The run's ``Clock`` (SPEC 2's relocation every ``relocate_every`` episodes) from its
+    key, the traced condition flag and the static config."""
     return Clock(
         move_key=jax.random.fold_in(run_key, MOVES_STREAM),
         nonstationary=jnp.asarray(nonstationary, jnp.float32),
@@ -72,19 +74,21 @@ def _maybe_move(env: GridEnv, clk: Clock, params, episode: chex.Array):
 
 def layout_at(env: GridEnv, clk: Clock, params, episode) -> object:
     """The layout run episode ``episode`` is played on when ``params`` was in force before it:
-    the move due before it made, if one is (the same draw ``segment`` makes there)."""
+    the move due before it made, if one is (the same draw ``segment`` makes there). SPEC 7's
+    "layout in force" of a zero-shot measure."""
     return _maybe_move(env, clk, params, jnp.asarray(episode, jnp.int32))[0]
 
 
 def chunk_size(clk: Clock, n_episodes: int) -> int:
-    """The episodes ``segment`` runs between two possible moves: ``gcd(n_episodes, every)``."""
+    """The episodes ``segment`` runs between two possible moves (SPEC 2):
+    ``gcd(n_episodes, every)``."""
     return math.gcd(n_episodes, clk.every)
 
 
 def chunk_layouts(env: GridEnv, clk: Clock, params, first_episode, n_episodes: int) -> chex.Array:
     """(n_episodes // chunk_size, n_objects, 2) int32: the object cells of every chunk of a
     ``segment`` from ``first_episode`` with ``params`` in force before it, as ``segment`` meets
-    them (the same moves, no learning). The oracle's layouts in force (``protocol``)."""
+    them (the same moves, no learning). The oracle's layouts in force (SPEC 7, ``protocol``)."""
     size = chunk_size(clk, n_episodes)
     first_episode = jnp.asarray(first_episode, jnp.int32)
 
@@ -96,7 +100,8 @@ def chunk_layouts(env: GridEnv, clk: Clock, params, first_episode, n_episodes: i
 
 
 def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams, first_episode, n_episodes: int):
-    """S-QL (Algorithm 1) for ``n_episodes`` starting at run episode ``first_episode``.
+    """S-QL (Algorithm 1) for ``n_episodes`` starting at run episode ``first_episode``, objects
+    moving as paper section 5.1.2 says (SPEC 2).
 
     ``w`` is a weight vector or a ``learners.tlo.TLOPreference``. The episodes run in chunks
     of ``gcd(n_episodes, clk.every)``, the layout possibly moving before each chunk; callers
@@ -128,8 +133,8 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
 def advance(env: GridEnv, clk: Clock, params, first_episode: int, n_episodes: int):
     """The layout after run episodes ``first_episode .. first_episode + n_episodes - 1`` pass with
     no learning: every move due in that stretch is made, in order, as ``segment`` makes it
-    (the same draws, so the same layouts). For a method that trains nothing (``methods.null``)
-    and must still meet the layouts the other methods' training left.
+    (the same draws, so the same layouts; SPEC 2). For a method that trains nothing
+    (``methods.null``) and must still meet the layouts the other methods' training left.
 
     Returns:
         ``(params, moved)``: the layout after the stretch and the (K,) int32 objects moved at

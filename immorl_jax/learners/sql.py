@@ -7,7 +7,7 @@ agents (one agent is a batch of one); ``train_batch`` shards the batch over the 
 and ``make_rollout`` gives a per-agent function that callers ``vmap`` over seeds, preferences
 and layouts.
 
-How the loop is built, and why (measured on a 2-core CPU, see ``benchmarks/README.md``):
+How the loop is built, and why (the timings behind each choice are in ``benchmarks/README.md``):
 
 - one step-level ``while_loop`` with auto-reset rather than a loop of episodes: under ``vmap``
   an episode loop waits each episode for the slowest agent, a step loop does not;
@@ -16,11 +16,11 @@ How the loop is built, and why (measured on a 2-core CPU, see ``benchmarks/READM
   and the env is stepped with ``step_from_uniforms``: a ``jax.random`` call per step, or six
   float draws per step, cost several times more on a CPU;
 - the layout is turned into lookup tables once per rollout (``env.tables``);
-- lanes (issue 20): a batch of more agents than ``LANES`` steps ``LANES`` of them at a time,
-  every agent's table in one ``(agents, states, 4)`` array and each lane holding an index into
-  it; a lane whose agent has finished takes the next waiting agent at the end of a block, so
-  the batch's time follows its agents' mean run length rather than its longest (lane
-  utilisation 0.21 -> 0.58 on RG at 1,000 agents, 2x faster). An agent starts at a block
+- lanes: a batch of more agents than ``LANES`` steps ``LANES`` of them at a time, every
+  agent's table in one ``(agents, states, 4)`` array and each lane holding an index into it; a
+  lane whose agent has finished takes the next waiting agent at the end of a block, so the
+  batch's time follows its agents' mean run length rather than its longest (on RG, where run
+  lengths vary widely, lanes otherwise sit idle most of the time). An agent starts at a block
   boundary and draws its own stream, so its numbers are those of a lane of its own;
 - a finished agent with no successor keeps stepping until the batch is done, but its updates
   are multiplied by zero and its records dropped, so no full-table ``select`` is paid.
@@ -66,7 +66,8 @@ class SQLHyperparams:
 
 @struct.dataclass
 class EpisodeStats:
-    """Per-episode records of one agent (leading axis: episodes)."""
+    """Per-episode records of one agent (leading axis: episodes): the vector and scalarized
+    returns S-QL reports per episode (SPEC 3)."""
 
     vector_return: chex.Array  # (n_episodes, M) float32 undiscounted vector return
     scalar_return: chex.Array  # (n_episodes,) float32 ``w . vector_return``
@@ -80,7 +81,7 @@ def zero_q(env: GridEnv, q_kind: str = "scalar") -> chex.Array:
 
 
 def initial_q(env: GridEnv, q_kind: str, w, mode: str = "zeros", params=None) -> chex.Array:
-    """The "arbitrary" initial Q of Algorithm 1 for preference ``w``.
+    """The "arbitrary" initial Q of Algorithm 1 (line 2) for preference ``w`` (SPEC 3).
 
     ``"zeros"``, or ``"optimistic"``: every entry at the best return the env's objective
     bounds under ``params`` allow (``env.objective_bounds(params)``), ``w . hi`` for a scalar
@@ -103,12 +104,14 @@ def initial_q(env: GridEnv, q_kind: str, w, mode: str = "zeros", params=None) ->
 
 
 def action_values(q_s: chex.Array, w: chex.Array) -> chex.Array:
-    """(A,) scalarized action values of one state's Q row (scalar or vector table)."""
+    """(A,) scalarized action values of one state's Q row (scalar or vector table): a vector
+    table is scalarized by ``w`` (SPEC 3, ``q_kind="vector"``)."""
     return q_s if q_s.ndim == 1 else q_s @ w
 
 
 def greedy_action(values: chex.Array, u: chex.Array) -> chex.Array:
-    """argmax of ``values`` (A,), ties broken uniformly by one uniform ``u`` in [0, 1)."""
+    """argmax of ``values`` (A,), ties broken uniformly by one uniform ``u`` in [0, 1): the
+    greedy part of Algorithm 1's policy derived from Q (line 7)."""
     best = (values == jnp.max(values)).astype(jnp.int32)
     # Running count of tied actions, written out over the (static, small) action count: a
     # fusable elementwise chain where jnp.cumsum lowers to a separate reduce-window op in
@@ -124,7 +127,8 @@ def greedy_action(values: chex.Array, u: chex.Array) -> chex.Array:
 
 
 def choose(q_s: chex.Array, w, u: chex.Array) -> chex.Array:
-    """The greedy action of one state's Q row under preference ``w``, ties broken by ``u``.
+    """The greedy action of one state's Q row under preference ``w``, ties broken by ``u``
+    (Algorithm 1, line 7; TLO's rule, SPEC 6).
 
     ``w`` is a weight vector (linear scalarization, Algorithm 1), or a preference object with
     its own action rule and ``weights`` (``learners.tlo.TLOPreference``: TLO's thresholded
@@ -349,8 +353,8 @@ def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared:
 
 
 # Lanes per device: a batch of more agents than this runs them through this many lanes, a lane
-# taking the next waiting agent when its own finishes (see ``_rollout_batch``). Measured on a
-# 2-core machine, ``benchmarks/sql_speed.py``.
+# taking the next waiting agent when its own finishes (see ``_rollout_batch``). The value is
+# chosen by ``benchmarks/sql_speed.py``.
 LANES = 128
 
 
@@ -458,6 +462,8 @@ def _rollout_compiled(key, env, params, w, q, hp, n_episodes):
 
 
 def rollout(key, env, params, w, q, hp, n_episodes):
+    """One agent's S-QL loop (Algorithm 1), jitted, unchecked: ``train``'s and ``evaluate``'s
+    body. Returns ``(q, stats)``."""
     with host.rng_mode():  # the same random streams as the batched programs
         return _rollout_compiled(key, env, params, w, q, hp, n_episodes)
 
@@ -469,8 +475,9 @@ def as_float32(hp: SQLHyperparams) -> SQLHyperparams:
 
 
 def greedy_hyperparams(hp: SQLHyperparams = SQLHyperparams()) -> SQLHyperparams:
-    """``hp`` with learning and exploration off (traced zeros): evaluation is the same program
-    as training, so training and evaluating a configuration share one compilation."""
+    """``hp`` with learning and exploration off (traced zeros), for the greedy rollouts that
+    measure a policy's value (SPEC 6, SPEC 7's zero-shot): evaluation is the same program as
+    training, so training and evaluating a configuration share one compilation."""
     hp = as_float32(hp)
     return hp.replace(alpha=jnp.zeros_like(hp.alpha), epsilon=jnp.zeros_like(hp.epsilon))
 
@@ -595,7 +602,7 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
 
 def prepare_preference(env: GridEnv, w, normalize: bool):
     """``w`` divided by its sum with ``normalize`` (checked first), else ``w`` as given (the
-    caller's ``check_run`` then requires it to sum to 1)."""
+    caller's ``check_run`` then requires it to sum to 1, paper Definition 2.3)."""
     validation.check_bool("normalize", normalize)
     return validation.check_preference("w", w, env.n_objectives, normalize=normalize) if normalize else w
 
@@ -615,7 +622,8 @@ def train_batch(
     lanes: Optional[int] = None,
     report: bool = False,
 ):
-    """``train`` for a batch of agents in one compiled program, sharded over ``devices``.
+    """``train`` (Algorithm 1) for a batch of agents in one compiled program, sharded over
+    ``devices`` (SPEC 1).
 
     Args:
         keys: (n,) PRNG keys, one per agent (seed).
@@ -650,8 +658,9 @@ def train_batch(
 
 def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="all", *, normalize: bool = False,
                    lanes: Optional[int] = None, report: bool = False):
-    """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared); ``lanes``
-    and ``report`` as in ``train_batch`` (returns ``(stats, report)`` with ``report``)."""
+    """``evaluate`` for a batch of agents (``q`` with a leading agent axis, or shared): greedy
+    rollouts measuring policy values (SPEC 6). ``lanes`` and ``report`` as in ``train_batch``
+    (returns ``(stats, report)`` with ``report``)."""
     check_inputs(keys, env, None, batch=True)
     w = prepare_preference(env, w, normalize)
     check_run(env, w, n_episodes, None, None, params)
@@ -671,7 +680,8 @@ def _device_key(devices):
 # ------------------------------------------------------------------------ inside larger programs
 @functools.lru_cache(maxsize=None)
 def make_rollout(env: GridEnv, n_episodes: int):
-    """``rollout(key, params, w, q, hp) -> (q, stats)`` for use inside a traced program.
+    """``rollout(key, params, w, q, hp) -> (q, stats)``, S-QL (Algorithm 1) for use inside a
+    traced program.
 
     The unchecked, unjitted S-QL loop of one agent (``train``'s body, evaluation with
     ``greedy_hyperparams``), for callers that run S-QL as one stage of a bigger traced

@@ -17,11 +17,11 @@ The learner is vector Q-learning (S-QL's loop with a states x actions x objectiv
 with a ``TLOPreference`` (``preference(w, env.objective_bounds(params))``), which ``vmap``s to S-QL's
 batch-level loop. A ``TLOPreference`` carries the rule into that loop.
 
-Known behaviour (measured on DST, 2,500 episodes): from a zero table every preference settles
-on the nearest treasure, as S-QL does; with an optimistic treasure value TLO finds the
-threshold-optimal policy when the time threshold does not bind, but when it does (w_time >=
-0.85) it still settles on the nearest treasure: the thresholded time values of exploring
-actions fall below the threshold early and those actions are not chosen again.
+Known behaviour on DST: from a zero table every preference settles on the nearest treasure,
+as S-QL does; with an optimistic treasure value TLO finds the threshold-optimal policy when the
+time threshold does not bind, but when it does (a large time weight) it still settles on the
+nearest treasure: the thresholded time values of exploring actions fall below the threshold
+early and those actions are not chosen again.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from immorl_jax.learners.sql import greedy_action
 
 
 def ranking(w: chex.Array, objective_bounds) -> Tuple[chex.Array, chex.Array]:
-    """The objective order and thresholds of preference ``w`` (M,).
+    """The objective order and thresholds of preference ``w`` (M,) (SPEC 6).
 
     Returns:
         ``(order, thresholds)``: (M,) int32 objectives by decreasing weight (a stable sort, so
@@ -53,14 +53,16 @@ def ranking(w: chex.Array, objective_bounds) -> Tuple[chex.Array, chex.Array]:
 
 
 def sort_keys(q_s: chex.Array, order: chex.Array, thresholds: chex.Array) -> chex.Array:
-    """(A, 2M - 1) keys of each action, most significant first (see the module docstring)."""
+    """(A, 2M - 1) keys of each action, most significant first: SPEC 6's action order (see the
+    module docstring)."""
     ranked = q_s[:, order]  # (A, M) values of the objectives in rank order
     capped = jnp.minimum(ranked[:, :-1], thresholds[:-1])
     return jnp.concatenate([capped, ranked[:, -1:], ranked[:, :-1]], axis=1)
 
 
 def best_actions(q_s: chex.Array, order: chex.Array, thresholds: chex.Array) -> chex.Array:
-    """(A,) bool: the actions no other action beats in the TLO order (ties stay together)."""
+    """(A,) bool: the actions no other action beats in the TLO order (SPEC 6; ties stay
+    together)."""
     chex.assert_rank(q_s, 2)
     keys = sort_keys(q_s, order, thresholds)
     alive = jnp.ones(q_s.shape[0], bool)
@@ -71,14 +73,15 @@ def best_actions(q_s: chex.Array, order: chex.Array, thresholds: chex.Array) -> 
 
 
 def greedy_tlo_action(q_s: chex.Array, order: chex.Array, thresholds: chex.Array, u: chex.Array) -> chex.Array:
-    """The TLO-greedy action of a state's (A, M) vector values; ties broken by uniform ``u``."""
+    """The TLO-greedy action of a state's (A, M) vector values (SPEC 6); ties broken by
+    uniform ``u``."""
     best = best_actions(q_s, order, thresholds)
     return greedy_action(jnp.where(best, 0.0, -1.0), u)
 
 
 @struct.dataclass
 class TLOPreference:
-    """A preference acted on with TLO's order (the ``w`` that S-QL's loop is handed)."""
+    """A preference acted on with TLO's order (SPEC 6; the ``w`` that S-QL's loop is handed)."""
 
     weights: chex.Array  # (M,) the preference (its scalarized returns are still recorded)
     order: chex.Array  # (M,) int32 objectives by decreasing weight
@@ -105,7 +108,8 @@ def _prepare(key, env, params, w, n_episodes, hp, normalize):
 
 def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQLHyperparams(), q_init=None,
           *, normalize: bool = False):
-    """TLO Q-learning for one agent: a vector Q-table, acting and bootstrapping by TLO's order.
+    """TLO Q-learning for one agent (SPEC 6): a vector Q-table, acting and bootstrapping by
+    TLO's order.
 
     ``normalize=True`` divides ``w`` by its sum instead of requiring it to sum to 1.
 
@@ -122,7 +126,8 @@ def train(key, env, params, w, n_episodes: int, hp: sql.SQLHyperparams = sql.SQL
 
 
 def evaluate(key, env, params, q, w, n_episodes: int, *, normalize: bool = False):
-    """Greedy TLO rollouts of a fixed vector table (no exploration, no update)."""
+    """Greedy TLO rollouts of a fixed vector table (no exploration, no update): the policy
+    value of SPEC 6."""
     w, pref = _prepare(key, env, params, w, n_episodes, None, normalize)
     sql.check_run(env, w, n_episodes, None, q)
     return sql.rollout(key, env, params, pref, jnp.asarray(q, jnp.float32), sql.greedy_hyperparams(), n_episodes)[1]

@@ -174,6 +174,9 @@ def _robustness_section(out_dir: str, study: dict, draw: bool) -> List[str]:
 def render(out_dir: str, *, draw: bool = True) -> str:
     """Writes ``out_dir/report.md`` (and, with matplotlib and ``draw``, its figures); returns its path.
 
+    The report sets our paper Tables 4-8 beside the paper's numbers (SPEC 8), with the verdicts
+    of SPEC 7.
+
     Raises:
         ValueError: ``out_dir`` holds no results manifest.
     """

@@ -129,8 +129,9 @@ def hypervolume_bars(runs, condition: str, path: str) -> str:
 
 
 def coverage_sets(runs, condition: str, path: str) -> str:
-    """Each method's test-phase points (mean vector return per test preference, every run) in
-    objective space: its first two objectives (the third, where there is one, as marker size)."""
+    """Each method's test-phase points (mean vector return per test preference, every run; the
+    points of SPEC 7's hypervolume) in objective space: its first two objectives (the third,
+    where there is one, as marker size)."""
     envs = _envs(runs, condition)
     fig, axes = _grid(len(envs), width=4.4, height=3.8)
     for ax, env in zip(axes, envs):
@@ -167,8 +168,9 @@ def ablation_bars(results: Sequence[dict], title: str, path: str) -> str:
 
 
 def normalized_scores(runs, path: str) -> str:
-    """Every method's normalized scores (mean ± std over runs), one panel per (condition,
-    score), envs side by side: 0 is the null method (no training), 1 the oracle."""
+    """Every method's normalized scores (mean ± std over runs; SPEC 7's zero-shot and
+    adaptation), one panel per (condition, score), envs side by side: 0 is the null method (no
+    training), 1 the oracle."""
     from immorl_jax.experiments.compare import SCORE_LABELS
 
     conditions = [c for c in ("stationary", "non-stationary") if any(k[2] == c for k in runs)]
@@ -201,7 +203,8 @@ def normalized_scores(runs, path: str) -> str:
 
 
 def robustness_heatmap(data: dict, path: str) -> str:
-    """The robustness study (``experiments.robustness.summary``'s ``data``): one row per setting,
+    """The robustness study (``experiments.robustness.summary``'s ``data``; SPEC 7's verdicts
+    under each open decision): one row per setting,
     one column per claim and env; green where the claim holds, red where it fails, grey where
     its runs are missing. The mark in a cell is the sign of the decisive paired difference."""
     plt = _plt()

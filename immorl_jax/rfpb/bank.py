@@ -27,13 +27,14 @@ from immorl_jax.rfpb.membership import FuzzySets
 ROBUSTNESS_METRICS = ("mean/std", "mean-std", "mean")
 STD_FLOOR = 1e-6  # SPEC 4: a deterministic policy (std 0) must not divide by zero
 # beta's returns (SPEC 4): "scaled" to [0, 1] by the preference's return bounds, or "raw"
-# (the literal Eq. 4). On raw returns beta is negative whenever the mean is (98 % of SAR's
-# proposals), where mean / std ranks the noisier policy higher, and a 1e-6 floor let a
-# deterministic policy's beta pass 1e3, so that nothing displaced it (97 % of RG's slots).
+# (the literal Eq. 4). On raw returns beta is negative whenever the mean is (most of SAR's
+# proposals), where mean / std ranks the noisier policy higher, and a 1e-6 floor lets a
+# deterministic policy's beta grow so large that nothing displaces it.
 RETURN_SCALES = ("scaled", "raw")
 # The std floor of beta on scaled returns: a std below 5 % of the return range counts as 5 %
 # (beta <= 20), so a nearly deterministic policy ranks by its mean among its peers instead of
-# by a near-zero std. Measured (benchmarks/README.md, "The region bank's replacements").
+# by a near-zero std. The measurements behind it: benchmarks/README.md, "The region bank's
+# replacements".
 SCALED_STD_FLOOR = 0.05
 
 
@@ -47,7 +48,8 @@ class RegionBank:
 
 
 def empty_bank(n_regions: int, q_shape: Tuple[int, ...]) -> RegionBank:
-    """A repository with no policies: zero tables, zero beta, nothing occupied."""
+    """A repository Pi with no policies (Algorithm 2, before any preference): zero tables,
+    zero beta, nothing occupied."""
     n_regions = validation.check_positive_int("n_regions", n_regions)
     return RegionBank(
         q=jnp.zeros((n_regions,) + tuple(q_shape), jnp.float32),
@@ -58,7 +60,8 @@ def empty_bank(n_regions: int, q_shape: Tuple[int, ...]) -> RegionBank:
 
 @dataclasses.dataclass(frozen=True)
 class RFPB:
-    """Static RFPB config: objectives, fuzzy sets and robustness metric (hashable, jit-static).
+    """Static RFPB config (Algorithm 2, SPEC 4): objectives, fuzzy sets and robustness metric
+    (hashable, jit-static).
 
     The region table, centroids and adjacency are derived once here (Table 1, Eq. 5) and kept as
     tuples so the config stays hashable; the ``*_array`` properties give them as numpy arrays.
@@ -91,7 +94,7 @@ class RFPB:
 
     @property
     def centroid_array(self) -> np.ndarray:
-        """(R, M) float64 centroids (the labels' ``b`` values)."""
+        """(R, M) float64 centroids (the labels' ``b`` values, paper section 4.1)."""
         return membership.centroids(self.table_array, self.sets)
 
     @property
@@ -100,8 +103,9 @@ class RFPB:
         return np.asarray(self.adjacency, np.int32)
 
     def region_of(self, w: chex.Array, *, normalize: bool = False) -> chex.Array:
-        """() int32 region index of preference ``w`` (M,); eager check of concrete input
-        (``normalize=True``: ``w`` is divided by its sum instead of required to sum to 1)."""
+        """() int32 region index of preference ``w`` (M,) (Algorithm 2, line 1); eager check of
+        concrete input (``normalize=True``: ``w`` is divided by its sum instead of required to
+        sum to 1)."""
         validation.check_bool("normalize", normalize)
         w = jnp.asarray(validation.check_preference("w", w, self.n_objectives, normalize=normalize), jnp.float32)
         return membership.region_of(w, self.region_table, self.sets)
@@ -167,8 +171,9 @@ def bootstrap(cfg: RFPB, bank: RegionBank, w: chex.Array) -> Tuple[chex.Array, c
 
 
 def replaces(cfg: RFPB, bank: RegionBank, w_prev: chex.Array, beta_prev: chex.Array) -> chex.Array:
-    """() bool: ``commit`` would displace a stored policy (its region is occupied and
-    ``beta_prev`` is strictly higher): the count that shows the bank's ordering at work."""
+    """() bool: ``commit`` would displace a stored policy (Algorithm 2, line 11: its region is
+    occupied and ``beta_prev`` is strictly higher): the count that shows the bank's ordering at
+    work."""
     j = membership.region_of(w_prev, cfg.region_table, cfg.sets)
     return bank.occupied[j] & (jnp.asarray(beta_prev, jnp.float32) > bank.beta[j])
 

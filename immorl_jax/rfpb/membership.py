@@ -71,11 +71,13 @@ class FuzzySets:
         return np.asarray(self.abc, np.float64)
 
     def memberships(self, w) -> np.ndarray:
-        """(M, 3) float64 memberships of each weight of ``w`` (M,) (or (..., M, 3) for a batch)."""
+        """(M, 3) float64 memberships of each weight of ``w`` (M,) (or (..., M, 3) for a batch),
+        by Table 1's triangles and shoulders (SPEC 4)."""
         return _membership_rows(np.asarray(w, np.float64), self.abc, np)
 
     def labels(self, w) -> np.ndarray:
-        """(M,) int labels (0 low, 1 medium, 2 high): argmax membership, first max on ties."""
+        """(M,) int labels (0 low, 1 medium, 2 high): argmax membership, first max on ties
+        (paper section 4.1, SPEC 4)."""
         return np.argmax(self.memberships(w), axis=-1)
 
 
@@ -104,7 +106,8 @@ _Interval = Tuple[Fraction, Fraction, bool, bool]
 
 
 def label_intervals(sets: FuzzySets) -> List[List[_Interval]]:
-    """For each label, the exact intervals of [0, 1] where it is the argmax label.
+    """For each label, the exact intervals of [0, 1] where it is the argmax label (SPEC 4's
+    labels, from which the regions are computed).
 
     Between consecutive corners all memberships are linear, so their order can only change where
     two lines cross; between consecutive such points the label is constant (read at the
@@ -183,7 +186,8 @@ def adjacent(region_table, sets: FuzzySets = FuzzySets()) -> np.ndarray:
 
 
 def region_of(w: chex.Array, region_table, sets: FuzzySets = FuzzySets()) -> chex.Array:
-    """() int32 index of ``w``'s region in ``region_table`` (pure JAX; jit/vmap over ``w``).
+    """() int32 index of ``w``'s region in ``region_table`` (Algorithm 2's FuzzyMembership,
+    lines 1 and 10; pure JAX; jit/vmap over ``w``).
 
     Labels by argmax membership (first max on ties), then the label tuple is matched against the
     static table. A ``w`` off the simplex can give a tuple outside the table (eager callers reject
