@@ -13,8 +13,8 @@ least loaded worker).
 - ``simulated``: the makespan of per-program times over W workers, and its floor, the longest
   program: for the quick grid, the cold times measured here (compile included); for the full
   grid, the per-program times the committed ``docs/results`` runs recorded (that run had a
-  warm compile cache, so they are nearly all run time: add a program's compile, about 8 s, per
-  worker that has not compiled it).
+  warm compile cache, so they are nearly all run time: add a program's compile time per worker
+  that has not compiled it).
 
     python benchmarks/cluster_speed.py [--seeds 15] [--json]
 """
@@ -25,11 +25,10 @@ import argparse
 import heapq
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import CompileTimer, machine_info
 
 
 def makespan(times, workers: int) -> float:
@@ -61,7 +60,6 @@ def main() -> None:
     import distributed
 
     from immorl_jax.experiments import jobs, reproduce, store
-    from sql_speed import CompileTimer, machine_info
 
     grid = reproduce.paper_jobs(quick=True, seeds=args.seeds, key=0)
     out = {"machine": machine_info(), "configs": len(grid), "programs": len(jobs.groups(grid))}

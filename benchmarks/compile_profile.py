@@ -23,12 +23,10 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 from immorl_jax.experiments import jobs, reproduce
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402
+from _common import CompileTimer, OtherLoad, machine_info
 
 STAGES = {
     "/jax/core/compile/jaxpr_trace_duration": "trace_s",
@@ -65,8 +63,8 @@ def main(argv=None) -> int:
     immorl_jax.use_host_devices()
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="the quick preset")
-    p.add_argument("--envs", default=",".join(reproduce.ENVS))
-    p.add_argument("--methods", default=",".join(reproduce.REPRODUCE_METHODS))
+    p.add_argument("--envs", default=",".join(reproduce.default_envs()))
+    p.add_argument("--methods", default=",".join(reproduce.default_methods()))
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     job_list = reproduce.paper_jobs(quick=args.quick, envs=args.envs.split(","), methods=args.methods.split(","))

@@ -32,39 +32,31 @@ import argparse
 import json
 import statistics
 import sys
-import time
-from pathlib import Path
 
 import jax
-import numpy as np
 
 from immorl_jax import envs
 from immorl_jax.experiments import IMMORLConfig, training
 from immorl_jax.experiments.exp1 import predicting_methods
 
+from _common import (
+    CompileTimer, OtherLoad, add_grid_options, check_grid, machine_info, machine_line, timed, warn_if_shared,
+)
+
 METHODS = predicting_methods()  # IM-MORL and RM-MORL
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402
-
-
-def _timed(fn):
-    start = time.perf_counter()
-    jax.block_until_ready(fn())
-    return time.perf_counter() - start
 
 
 def measure(env_name: str, method: str, args) -> dict:
-    env, params = envs.make(env_name)
     cfg = IMMORLConfig(method=method, n_episodes=args.episodes)
+    env, params = envs.make(env_name, layout=cfg.layout)  # the layout is part of the env
     load = OtherLoad()
 
     def keys(i):
         return jax.random.split(jax.random.key(1000 + i), args.seeds)
 
     with CompileTimer() as ct:
-        first = _timed(lambda: training.run_seeds(keys(0), env, params, cfg)[1])
-    vmapped = [_timed(lambda i=i: training.run_seeds(keys(i + 1), env, params, cfg)[1]) for i in range(args.repeats)]
+        first = timed(lambda: training.run_seeds(keys(0), env, params, cfg)[1])
+    vmapped = [timed(lambda i=i: training.run_seeds(keys(i + 1), env, params, cfg)[1]) for i in range(args.repeats)]
     rec = {
         "env": env_name,
         "method": method,
@@ -84,8 +76,8 @@ def measure(env_name: str, method: str, args) -> dict:
             return [training.run(kk, env, params, cfg)[1] for kk in k]
 
         with CompileTimer() as ct_loop:
-            _timed(lambda: loop(keys(0)[:1]))
-        loops = [_timed(lambda i=i: loop(keys(i + 1))) for i in range(args.repeats)]
+            timed(lambda: loop(keys(0)[:1]))
+        loops = [timed(lambda i=i: loop(keys(i + 1))) for i in range(args.repeats)]
         rec.update(loop_compile_s=ct_loop.seconds, loop_s=statistics.median(loops))
         rec["speedup"] = rec["loop_s"] / rec["vmapped_s"]
     rec["other_processes_cores"] = load.cores()
@@ -95,22 +87,16 @@ def measure(env_name: str, method: str, args) -> dict:
 def main(argv=None) -> int:
     immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--envs", default="sar,dst,rg")
-    p.add_argument("--methods", default=",".join(METHODS))
-    p.add_argument("--seeds", type=int, default=15)
+    add_grid_options(p, METHODS)
     p.add_argument("--episodes", type=int, default=2500)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--skip-loop", action="store_true", help="only the vmapped program")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    for name in args.envs.split(","):
-        envs.make(name)  # an unknown name fails before any work
-    for m in args.methods.split(","):
-        if m not in METHODS:
-            p.error(f"--methods: {m!r} is not one of {', '.join(METHODS)}")
+    check_grid(p, args, METHODS)
 
     info = machine_info()
-    print(f"# {info['cpu']}, {info['cores']} cores, {info['devices']} XLA devices, jax {info['jax']}")
+    print(machine_line(info))
     head = f"{'env':<4} {'method':<8} {'seeds':>5} {'compile s':>10} {'vmapped s':>10} {'loop s':>8} {'speed-up':>9}"
     print(head)
     records = []
@@ -121,8 +107,7 @@ def main(argv=None) -> int:
             loop = "-" if r["loop_s"] is None else f"{r['loop_s']:.2f}"
             sp = "-" if r["speedup"] is None else f"{r['speedup']:.1f}x"
             print(f"{name:<4} {m:<8} {r['seeds']:>5} {r['compile_s']:>10.1f} {r['vmapped_s']:>10.2f} {loop:>8} {sp:>9}", flush=True)
-            if (r["other_processes_cores"] or 0) > 0.2:
-                print(f"#   warning: other processes kept {r['other_processes_cores']:.2f} cores busy", flush=True)
+            warn_if_shared(r["other_processes_cores"])
     total = sum(r["vmapped_s"] for r in records)
     print(f"# Experiment 1 run time, all rows above (vmapped, compile excluded): {total:.1f} s")
     if args.json:

@@ -36,39 +36,34 @@ import immorl_jax
 import argparse
 import json
 import sys
-import time
-from pathlib import Path
 
 import jax
 
 from immorl_jax import envs
 from immorl_jax import methods as registry
 from immorl_jax.experiments import preset, program
-from immorl_jax.experiments.exp2 import METHODS
+from immorl_jax.experiments.exp2 import default_methods
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402
+from _common import (
+    CompileTimer, OtherLoad, add_grid_options, check_grid, check_loop_seeds, machine_info, machine_line, timed,
+    warn_if_shared,
+)
 
+METHODS = default_methods()
 CONDITIONS = ("stationary", "non-stationary")
 
 
-def _timed(fn):
-    start = time.perf_counter()
-    jax.block_until_ready(fn())
-    return time.perf_counter() - start
-
-
 def measure(env_name: str, method: str, args) -> dict:
-    env, params = envs.make(env_name)
     cfgs = {c: preset("default", method=method, condition=c) for c in CONDITIONS}
+    env, params = envs.make(env_name, layout=cfgs["stationary"].layout)  # the layout is part of the env
     load = OtherLoad()
 
     def keys(i, n=args.seeds):
         return jax.random.split(jax.random.key(1000 + i), n)
 
     with CompileTimer() as ct:
-        cold = _timed(lambda: program.run_seeds(keys(0), env, params, cfgs["stationary"]))
-    warm = {c: _timed(lambda c=c: program.run_seeds(keys(1), env, params, cfgs[c])) for c in CONDITIONS}
+        cold = timed(lambda: program.run_seeds(keys(0), env, params, cfgs["stationary"]))
+    warm = {c: timed(lambda c=c: program.run_seeds(keys(1), env, params, cfgs[c])) for c in CONDITIONS}
     rec = {
         "env": env_name, "method": method, "seeds": args.seeds, "devices": len(jax.local_devices()),
         "compile_s": ct.seconds, "cold_s": cold,
@@ -84,8 +79,8 @@ def measure(env_name: str, method: str, args) -> dict:
             return [program.run(kk, env, params, cfgs[c]) for kk in keys(2, k)]
 
         with CompileTimer() as ct_loop:
-            _timed(lambda: program.run(keys(0, 1)[0], env, params, cfgs["stationary"]))
-        loops = {c: _timed(lambda c=c: loop(c)) * args.seeds / k for c in CONDITIONS}
+            timed(lambda: program.run(keys(0, 1)[0], env, params, cfgs["stationary"]))
+        loops = {c: timed(lambda c=c: loop(c)) * args.seeds / k for c in CONDITIONS}
         rec.update(loop_compile_s=ct_loop.seconds, loop_s=sum(loops.values()), loop_seeds=k,
                    **{f"loop_{c}_s": loops[c] for c in CONDITIONS})
         rec["speedup"] = rec["loop_s"] / rec["vmapped_s"]
@@ -96,24 +91,16 @@ def measure(env_name: str, method: str, args) -> dict:
 def main(argv=None) -> int:
     immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--envs", default="sar,dst,rg")
-    p.add_argument("--methods", default=",".join(METHODS))
-    p.add_argument("--seeds", type=int, default=15)
+    add_grid_options(p, METHODS)
     p.add_argument("--loop-seeds", type=int, default=None, help="seeds the loop times (default: --seeds)")
     p.add_argument("--skip-loop", action="store_true", help="only the vmapped programs")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    args.loop_seeds = args.loop_seeds or args.seeds
-    if not 1 <= args.loop_seeds <= args.seeds:
-        p.error("--loop-seeds must lie between 1 and --seeds")
-    for name in args.envs.split(","):
-        envs.make(name)  # an unknown name fails before any work
-    for m in args.methods.split(","):
-        if m not in registry.names():
-            p.error(f"--methods: {m!r} is not one of {', '.join(registry.names())}")
+    check_loop_seeds(p, args)
+    check_grid(p, args, registry.names())
 
     info = machine_info()
-    print(f"# {info['cpu']}, {info['cores']} cores, {info['devices']} XLA devices, jax {info['jax']}")
+    print(machine_line(info))
     head = (f"{'env':<4} {'method':<8} {'seeds':>5} {'compile s':>10} {'cold s':>7} {'vmapped s':>10} "
             f"{'loop s':>8} {'speed-up':>9}")
     print(head)
@@ -126,8 +113,7 @@ def main(argv=None) -> int:
             sp = "-" if r["speedup"] is None else f"{r['speedup']:.1f}x"
             print(f"{name:<4} {m:<8} {r['seeds']:>5} {r['compile_s']:>10.1f} {r['cold_s']:>7.1f} "
                   f"{r['vmapped_s']:>10.2f} {loop:>8} {sp:>9}", flush=True)
-            if (r["other_processes_cores"] or 0) > 0.2:
-                print(f"#   warning: other processes kept {r['other_processes_cores']:.2f} cores busy", flush=True)
+            warn_if_shared(r["other_processes_cores"])
     total = {key: sum(r[key] for r in rows) for key in ("total_s", "compile_s", "vmapped_s")}
     has_loop = not args.skip_loop
     total["loop_s"] = sum(r["loop_s"] for r in rows) if has_loop else None

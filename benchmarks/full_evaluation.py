@@ -34,7 +34,6 @@ import json
 import resource
 import sys
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -43,14 +42,7 @@ from immorl_jax import envs
 from immorl_jax.experiments import jobs, preset, program, reproduce, training
 from immorl_jax.learners import sql
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402
-
-
-def _timed(fn):
-    start = time.perf_counter()
-    jax.block_until_ready(fn())
-    return time.perf_counter() - start
+from _common import CompileTimer, OtherLoad, check_loop_seeds, machine_info, timed
 
 
 def paper(args) -> dict:
@@ -67,13 +59,13 @@ def paper(args) -> dict:
         k = args.loop_seeds
         loop_s = loop_compile = 0.0
         for group in jobs.groups(job_list):
-            env, params = envs.make(group[0].env)
+            env, params = envs.make(group[0].env, layout=group[0].config.layout)
             with CompileTimer() as c:
-                _timed(lambda: program.run(jax.random.key(0), env, params, group[0].config))
+                timed(lambda: program.run(jax.random.key(0), env, params, group[0].config))
             loop_compile += c.seconds
             for j in group:
                 keys = jax.random.split(jax.random.key(j.key), j.seeds)[:k]
-                loop_s += _timed(lambda: [program.run(kk, env, params, j.config) for kk in keys]) * j.seeds / k
+                loop_s += timed(lambda: [program.run(kk, env, params, j.config) for kk in keys]) * j.seeds / k
         out.update(loop_s=loop_s, loop_compile_s=loop_compile, loop_seeds=k, speedup=loop_s / out["run_s"],
                    loop_extrapolated=k < args.seeds)
     out["other_processes_cores"] = load.cores()
@@ -85,9 +77,9 @@ def _peak_mib() -> float:
 
 
 def scaling_row(kind: str, n: int, devices, args) -> dict:
-    env, params = envs.make("dst")
     keys = jax.random.split(jax.random.key(n), n)
     if kind == "sql":
+        env, params = envs.make("dst")
         episodes = 2500
         w = jnp.full((n, 2), 0.5)
 
@@ -95,14 +87,15 @@ def scaling_row(kind: str, n: int, devices, args) -> dict:
             return sql.train_batch(keys, env, params, w, episodes, devices=devices)
     else:
         cfg = preset("quick")
+        env, params = envs.make("dst", layout=cfg.layout)  # the layout is part of the env
         episodes = cfg.n_episodes
 
         def call():
             return training.run_seeds(keys, env, params, cfg, devices)
     load = OtherLoad()
     with CompileTimer() as ct:
-        cold = _timed(call)
-    warm = min(_timed(call) for _ in range(args.repeats))
+        cold = timed(call)
+    warm = min(timed(call) for _ in range(args.repeats))
     return {"kind": kind, "agents": n, "devices": len(jax.local_devices()) if devices == "all" else devices,
             "episodes": episodes, "compile_s": ct.seconds, "cold_s": cold, "run_s": warm,
             "agent_episodes_per_s": n * episodes / warm, "peak_rss_mib": _peak_mib(),
@@ -140,9 +133,7 @@ def main(argv=None) -> int:
     p.add_argument("--plot", default=None, help="PNG for the scaling plot")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    args.loop_seeds = args.loop_seeds or args.seeds
-    if not 1 <= args.loop_seeds <= args.seeds:
-        p.error("--loop-seeds must lie between 1 and --seeds")
+    check_loop_seeds(p, args)
     info = machine_info()
     print(f"# {info['cpu']}, {info['cores']} cores, {info['devices']} XLA devices ({info['device_kind']}), jax {info['jax']}")
     summary = {}

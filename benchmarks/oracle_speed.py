@@ -21,20 +21,7 @@ import os
 import statistics
 import time
 
-
-def _busy_s():
-    """CPU seconds the whole machine has been busy (Linux /proc/stat; else None)."""
-    try:
-        with open("/proc/stat") as f:
-            ticks = [int(x) for x in f.readline().split()[1:]]
-    except (OSError, ValueError):
-        return None
-    return (sum(ticks[:8]) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")
-
-
-def _own_s() -> float:
-    t = os.times()
-    return t.user + t.system
+from _common import OtherLoad
 
 
 def main() -> None:
@@ -64,7 +51,7 @@ def main() -> None:
                 layouts = draw(jax.random.split(sub, batch))
                 prefs = rng.dirichlet(np.ones(env.n_objectives), size=batch)
                 inputs.append((jax.block_until_ready(jax.tree_util.tree_map(jnp.asarray, layouts)), prefs))
-            wall0, busy0, own0 = time.perf_counter(), _busy_s(), _own_s()
+            load = OtherLoad()
             t0 = time.perf_counter()
             oracle.optimal_values(env, *inputs[0])
             first = time.perf_counter() - t0
@@ -74,9 +61,7 @@ def main() -> None:
                 oracle.optimal_values(env, layouts, prefs)
                 runs.append(time.perf_counter() - t0)
             run_s = statistics.median(runs)
-            busy = _busy_s()
-            other = None if busy is None or busy0 is None else max(
-                0.0, ((busy - busy0) - (_own_s() - own0)) / (time.perf_counter() - wall0))
+            other = load.cores()
             print(json.dumps({"env": name, "batch": batch, "compile_s": round(first - run_s, 2),
                               "run_s": round(run_s, 4), "per_layout_ms": round(1000 * run_s / batch, 2),
                               "repeats": len(runs), "devices": jax.device_count(), "cores": os.cpu_count(),

@@ -26,12 +26,10 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 from immorl_jax.experiments import jobs, robustness
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import CompileTimer, OtherLoad, machine_info  # noqa: E402
+from _common import CompileTimer, OtherLoad, machine_info
 
 
 def programs_if_static(job_list) -> int:

@@ -1,4 +1,4 @@
-"""Why ``immorl_jax.parallel`` runs one executable from one thread per slice (issue 20).
+"""Why ``immorl_jax.parallel`` runs one executable from one thread per slice.
 
 A batch split into d slices keeps d cores busy only if the slices' programs run at once. This
 measures, for one compiled program (a while loop of elementwise work, like a per-agent
@@ -24,10 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import immorl_jax
 
@@ -36,8 +34,7 @@ immorl_jax.use_host_devices()  # before any JAX work: one XLA CPU device per cor
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import OtherLoad, machine_info  # noqa: E402
+from _common import OtherLoad, machine_info  # noqa: E402
 
 
 def program(iters: int):

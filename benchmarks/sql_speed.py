@@ -30,13 +30,11 @@ a first call on a tiny input (numba compiles once per env, for every size). A ru
 ``--repeats`` timed calls at most, fewer once an implementation has spent ``--budget-s`` on the
 (env, agents) cell; the table gives the median and how many runs it is of.
 
-The CPython references (``numpy``, ``mo-gymnasium``) are slow (tens of thousands of steps per
-second): at each (env, agents) cell they run only when their estimated time, their steps per
+The CPython references (``numpy``, ``mo-gymnasium``) are slow (one step at a time in the
+interpreter): at each (env, agents) cell they run only when their estimated time, their steps per
 second at a smaller size of the same env times JAX's step count here, is within
 ``--max-reference-s``; at the smallest size they always run. A reference not run shows "-" in the
 table and null in the JSON, with the reason printed; nothing is extrapolated into the results.
-With the defaults on a 2-core machine this runs them on DST at 15 and 150 agents, on RG at 15
-and SAR (numpy only) at 15; a full run takes about 9 minutes there.
 
 Every timing assumes the machine is ours: the JAX run and ``numba-par`` use all cores. The
 script measures how many cores other processes kept busy during each cell and warns when it is
@@ -57,27 +55,23 @@ import immorl_jax
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
-from pathlib import Path
 from typing import Dict, List, Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import monitoring
 
 from immorl_jax.learners import sql
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _reference_numpy as refnp  # noqa: E402
+import _reference_numpy as refnp
+from _common import CompileTimer, OtherLoad, is_shared, machine_info
 
 try:
-    import _reference_numba as refnb  # noqa: E402
+    import _reference_numba as refnb
 except ImportError:  # numba not installed: its rows show "-"
     refnb = None
 
@@ -141,45 +135,6 @@ def reference_seeds(n_agents: int, seed: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- timing helpers
-class CompileTimer:
-    """Wall time inside JAX's trace / lower / compile events (the union of their spans)."""
-
-    EVENTS = (
-        "/jax/core/compile/jaxpr_trace_duration",
-        "/jax/core/compile/jaxpr_to_mlir_module_duration",
-        "/jax/core/compile/backend_compile_duration",
-    )
-
-    def __init__(self):
-        self.spans = []
-
-    def _listen(self, event, start, end, **kwargs):
-        if event in self.EVENTS:
-            self.spans.append((start, end))
-
-    def __enter__(self):
-        monitoring.register_event_time_span_listener(self._listen)
-        return self
-
-    def __exit__(self, *exc):
-        monitoring.unregister_event_time_span_listener(self._listen)
-
-    @property
-    def seconds(self) -> float:
-        # Spans nest (a jitted helper traced inside a bigger trace), so merge them.
-        total, cur_start, cur_end = 0.0, None, None
-        for start, end in sorted(self.spans):
-            if cur_end is None or start > cur_end:
-                if cur_end is not None:
-                    total += cur_end - cur_start
-                cur_start, cur_end = start, end
-            else:
-                cur_end = max(cur_end, end)
-        if cur_end is not None:
-            total += cur_end - cur_start
-        return total
-
-
 def repeat(fn, repeats: int, budget_s: float, spent: float = 0.0) -> List[float]:
     """Times ``fn()`` once, then again while another run fits in ``budget_s``, up to ``repeats``."""
     runs: List[float] = []
@@ -273,77 +228,7 @@ def measure_slow(impl, env_name, w, n_train, n_eval, args, estimate_s) -> Measur
     return _from_reference(impl, lambda: fn(env_name, w, n_train, n_eval, seeds, HP), n_train, args)
 
 
-class OtherLoad:
-    """Cores that OTHER processes kept busy, on average, since ``start()`` (Linux; else None).
-
-    All timings here assume the machine is ours: the JAX run and ``numba-par`` use every core, so
-    a process beside them slows them most. Busy CPU time from /proc/stat minus this process's own.
-    """
-
-    def __init__(self):
-        self.start()
-
-    @staticmethod
-    def _busy_s() -> Optional[float]:
-        try:
-            with open("/proc/stat") as f:
-                ticks = [int(x) for x in f.readline().split()[1:]]
-        except (OSError, ValueError):
-            return None
-        idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # idle + iowait
-        return (sum(ticks[:8]) - idle) / os.sysconf("SC_CLK_TCK")
-
-    @staticmethod
-    def _own_s() -> float:
-        t = os.times()
-        return t.user + t.system
-
-    def start(self):
-        self.t0, self.busy0, self.own0 = time.perf_counter(), self._busy_s(), self._own_s()
-
-    def cores(self) -> Optional[float]:
-        busy = self._busy_s()
-        if busy is None or self.busy0 is None:
-            return None
-        other = (busy - self.busy0) - (self._own_s() - self.own0)
-        return max(0.0, other / max(time.perf_counter() - self.t0, 1e-9))
-
-
 # --------------------------------------------------------------------------- report
-def machine_info() -> Dict[str, object]:
-    cpu = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-
-    def version(dist):
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return None
-
-    return {
-        "cpu": cpu,
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "devices": len(jax.local_devices()),
-        "device_kind": jax.local_devices()[0].device_kind,
-        "numba_threads": refnb.numba.get_num_threads() if refnb is not None else None,
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "jaxlib": version("jaxlib"),
-        "numpy": np.__version__,
-        "numba": version("numba"),
-        "mo_gymnasium": version("mo-gymnasium"),
-        "gymnasium": version("gymnasium"),
-        "immorl_jax": immorl_jax.__version__,
-    }
-
-
 def _fmt(x, spec):
     return "-" if x is None else format(x, spec)
 
@@ -511,7 +396,7 @@ def main(argv=None) -> int:
             results = measure_cell(env_name, n_agents, args, compile_times, slow_last)
             other_cores = other.cores()
             notes += [f"{env_name} {n_agents} {m.impl}: {m.note}" for m in results.values() if m.note]
-            if other_cores is not None and other_cores > 0.2:
+            if is_shared(other_cores):
                 shared.append(f"{env_name} {n_agents}: {other_cores:.2f}")
             table.extend(table_rows(env_name, n_agents, results))
             rec = json_record(env_name, n_agents, args.train_episodes, args.eval_episodes, results, info)

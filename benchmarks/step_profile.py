@@ -1,5 +1,5 @@
 """Where an S-QL step's time goes: XLA:CPU's kernels of ``sql.train_batch``, timed and traced
-back to the lines of our source that made them (issue 20, item 2).
+back to the lines of our source that made them.
 
 For each env, one warm call of ``sql.train_batch`` (``--agents`` agents, ``--episodes`` episodes
 each, one device, the library's default lanes) runs under ``jax.profiler.trace``. XLA:CPU
@@ -45,6 +45,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _common import machine_info
+
 DUMP = tempfile.mkdtemp(prefix="immorl_step_profile_")
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_dump_to={DUMP} --xla_dump_hlo_as_text"
                            " --xla_dump_hlo_module_re=jit_batch|jit_one").strip()
@@ -56,8 +58,6 @@ import immorl_jax  # noqa: E402
 from immorl_jax.learners import sql  # noqa: E402
 
 REPO = Path(immorl_jax.__file__).resolve().parent.parent
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import machine_info  # noqa: E402
 
 
 def kernel_times(trace_dir: str):

@@ -24,7 +24,6 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import mo_gymnasium as mo_gym
@@ -32,8 +31,7 @@ import numpy as np
 
 from immorl_jax.interop import GridWorldVectorEnv
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sql_speed import OtherLoad, machine_info  # noqa: E402
+from _common import OtherLoad, machine_info, machine_line, warn_if_shared
 
 MO_IDS = {"dst": "deep-sea-treasure-v0", "rg": "resource-gathering-v0"}
 
@@ -91,8 +89,7 @@ def main(argv=None) -> int:
             p.error(f"--envs: {name!r} is not one of {', '.join(MO_IDS)} (MO-Gymnasium has no SAR)")
     copies = [int(c) for c in args.copies.split(",")]
     info = machine_info()
-    print(f"# {info['cpu']}, {info['cores']} cores, {info['devices']} XLA devices, jax {info['jax']}, "
-          f"gymnasium {gym.__version__}, mo-gymnasium {mo_gym.__version__}")
+    print(machine_line(info) + f", gymnasium {gym.__version__}, mo-gymnasium {mo_gym.__version__}")
     print(f"{'env':<4} {'copies':>6} {'ours steps/s':>14} {'MO-Gym steps/s':>15} {'speed-up':>9} {'ours compile s':>15}")
     rows = []
     for name in names:
@@ -101,8 +98,7 @@ def main(argv=None) -> int:
             rows.append(r)
             print(f"{name:<4} {n:>6} {r['ours_steps_per_s']:>14,.0f} {r['mo_gymnasium_steps_per_s']:>15,.0f} "
                   f"{r['speedup']:>8.1f}x {r['ours_compile_s']:>15.2f}", flush=True)
-            if (r["other_processes_cores"] or 0) > 0.2:
-                print(f"#   warning: other processes kept {r['other_processes_cores']:.2f} cores busy", flush=True)
+            warn_if_shared(r["other_processes_cores"])
     if args.json:
         for r in rows:
             print(json.dumps({**r, "machine": info}))

@@ -13,9 +13,6 @@ same envs (``benchmarks/_reference_numpy.py``) and its numba compilation
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,8 +20,7 @@ import pytest
 
 import immorl_jax
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import _reference_numpy as ref  # noqa: E402
+import _reference_numpy as ref  # from benchmarks/, on pytest's pythonpath (pyproject.toml)
 
 N_STEPS = 6000
 
