@@ -151,8 +151,8 @@ def test_results_do_not_depend_on_the_device_count(dst, rm_run):
     _, one = training.run_seeds(keys, env, params, cfg, devices=1)
     np.testing.assert_array_equal(rec.region, np.asarray(one.region))
     np.testing.assert_allclose(rec.scalar_return, np.asarray(one.scalar_return), rtol=1e-6)
-    # the predictor's numbers differ by float32 rounding between device counts (README's
-    # known limit); an error in percent near 0.05 % moves by ~1e-5 of a percent
+    # a tolerance, not equality: an error in percent near 0.05 % may move by ~1e-5 of a percent
+    # with float32 rounding
     np.testing.assert_allclose(rec.error, np.asarray(one.error), rtol=1e-5, atol=1e-4)
 
 

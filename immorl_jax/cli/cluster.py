@@ -4,7 +4,7 @@
   thread each) for the length of the command;
 - ``--cluster tcp://HOST:PORT`` connects to a running scheduler (``dask scheduler`` on one
   host, ``dask worker tcp://HOST:PORT`` on each of the others; or ``dask-jobqueue`` on SLURM /
-  PBS, see the README).
+  PBS, see docs/scale.md).
 
 The command hands ``jobs.run`` the client's ``concurrent.futures`` executor: every compiled
 program's rows go to the workers as tasks, the results come back here and are written here,

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import glob
 import hashlib
 import io
@@ -31,16 +30,13 @@ import sys
 from typing import Dict, List, Optional
 
 SCHEMA = 4  # bumped when a result's content changes meaning, so old files are not reused
-# 2: the hash covers the fields the method reads, not every field; 4: results carry "episodes"
 
 
 def config_hash(env: str, seeds: int, key: int, config) -> str:
     """A 12-hex-digit hash of what determines a configuration's numbers: the env, seeds, key
     and the config fields its method reads (``IMMORLConfig.used_fields``), so configs that
     differ only in another method's fields are one run, one file."""
-    fields = dataclasses.asdict(config)
-    spec = {"schema": SCHEMA, "env": env, "seeds": int(seeds), "key": int(key),
-            "config": {f: fields[f] for f in config.used_fields()}}
+    spec = {"schema": SCHEMA, "env": env, "seeds": int(seeds), "key": int(key), "config": config.as_dict()}
     text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -98,7 +94,7 @@ def _remove_stale_temps(path: str) -> None:
     so cleaning at the next write of the same path removes its leftovers without scanning the
     folder. Only dead writers' files go: a live one (a second sweep on the same folder) may be
     mid-write. The test sees this host's processes only: a writer on another host sharing the
-    folder (the README gives each host its own) could lose its temporary, and its rename then
+    folder (docs/scale.md gives each host its own) could lose its temporary, and its rename then
     fails loudly, leaving nothing half-written. A pid reused since the crash keeps the file.
     """
     if os.name != "posix":  # os.kill(pid, 0) tests a pid on POSIX only (on Windows it signals)

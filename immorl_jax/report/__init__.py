@@ -17,7 +17,7 @@ from immorl_jax.report import figures, tables
 REPORT = "report.md"
 DIFFERENCES = (
     "Our numbers need not match the paper's: its layouts, reward scales and several "
-    "hyperparameters are unpublished (SPEC 8 and the decisions table of the README), so the "
+    "hyperparameters are unpublished (SPEC 8 and docs/decisions.md), so the "
     "comparison that matters is the ordering of the methods within a table, and whether the "
     "paper's claim about it survives our runs."
 )
