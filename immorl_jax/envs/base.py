@@ -45,7 +45,7 @@ MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int32)
 
 
 def parse_ascii(rows: Tuple[str, ...]) -> np.ndarray:
-    """Turns an ASCII map (row 0 first) into a (rows, cols) array of single characters."""
+    """Turns an ASCII map (row 0 first) into a (rows, cols) array of single characters (STYLE 1)."""
     width = {len(r) for r in rows}
     if len(width) != 1:
         raise ValueError(f"ASCII map rows must all have the same width, got widths {sorted(width)}")
@@ -59,12 +59,12 @@ def cells_of(grid: np.ndarray, char: str) -> np.ndarray:
 
 @struct.dataclass
 class GridTables:
-    """A layout as lookups (``env.tables(params)``), built from ``params`` by the move rules.
+    """A layout as lookups (``env.tables(params)``), built from ``params`` by the move rules (SPEC 2).
 
     ``next_cell[cell * 4 + action]`` is the cell a move leads to (the same cell at an edge or
     in front of a blocked cell); ``slot[cell]`` is the object on a cell, ``n_objects`` for
-    none. One gather each instead of comparing the agent with every object: the lookups made
-    S-QL's batched loop about twice as fast on a CPU (``benchmarks/README.md``).
+    none. One gather each instead of comparing the agent with every object, which is cheaper
+    in S-QL's batched loop (the timings are in ``benchmarks/README.md``).
     """
 
     next_cell: chex.Array  # (n_cells * 4,) int32
@@ -73,10 +73,42 @@ class GridTables:
 
 @dataclasses.dataclass(frozen=True)
 class GridEnv(abc.ABC):
-    """Base class: the move/blocking mechanics and the public ``reset``/``step``.
+    """Base class: the move/blocking mechanics and the public ``reset``/``step`` (SPEC 2).
 
-    Subclasses set the class constants below and implement ``_outcome`` (what happens on
-    arriving at a cell), ``_initial_state``, ``obs`` and ``state_index``.
+    A new env is a frozen dataclass subclass (``rows``, ``cols`` and any other static field) and
+    a builder ``build(**overrides) -> (env, params)`` registered by name
+    (``immorl_jax.envs.register``). What a subclass provides:
+
+    - class constants: ``name`` (its registered name), ``params_type`` (its params struct),
+      ``objective_names`` (one per reward entry, in order), ``n_step_uniforms`` /
+      ``n_reset_uniforms`` (the uniform draws a step / a reset uses), ``goal_slots`` (objects
+      every layout draw keeps reachable from the start: random layouts and relocation need no
+      other hook), ``blocking_slots`` (objects that block moves), ``stop_slots`` (objects that
+      end the episode, so no path may pass through them), ``oracle_exact`` and
+      ``oracle_bound_reason`` (below);
+    - the params, a ``flax.struct`` dataclass of arrays with at least ``obj_pos`` ((n, 2)
+      int32 object cells, one row per object slot), ``terrain`` ((rows, cols) bool cells that
+      never move and block) and ``start`` ((2,) int32 start cell): the move tables, layouts,
+      relocation, renders and ``check_params`` read these;
+    - the state, a ``flax.struct`` dataclass with at least ``pos`` ((2,) int32), ``t`` (()
+      int32 steps taken), ``terminated`` and ``truncated`` (() bool), every leaf int32 or bool
+      (the vector adapter packs states into int32);
+    - the hooks: ``initial_state(u, params)`` (the start state from the reset uniforms),
+      ``outcome(u, state, pos, slot, t, params) -> (state, reward, terminated)`` (what arriving
+      at a cell does: ``step_from_uniforms`` has already applied the move and sets ``t`` and
+      the end flags itself), ``obs(state)`` (an int32 vector ``[row, col, 0/1 flags...]``),
+      ``state_index(obs)`` (the tabular index, 0 .. ``n_states - 1``), ``n_states`` and
+      ``objective_bounds(params)`` (bounds of every episode return, every layout: they scale
+      hypervolume, the optimistic initial Q, TLO's thresholds and the predictor's targets);
+    - optionally ``dp_model(params) -> immorl_jax.envs.dp.DPModel``, the env's own finite
+      model, for the oracle (``immorl_jax.oracle``) and so the normalized scores; an env without
+      one runs every method and metric, and its results carry no oracle and no scores.
+
+    ``oracle_exact``: whether the oracle's value (the optimum over every policy, the step
+    count's included, on the ``dp_model``) is what a tabular learner on ``state_index`` can
+    reach (DST, RG), or only an upper bound of it (SAR: the learner sees neither the step
+    count nor the victims found dead). The report marks a bound, with
+    ``oracle_bound_reason``.
 
     Attributes:
         rows, cols: grid size (static; sets shapes).
@@ -106,6 +138,10 @@ class GridEnv(abc.ABC):
     blocking_slots: ClassVar[Tuple[int, ...]] = ()
     # Slots that end the episode when entered, so no path to another goal may pass through them.
     stop_slots: ClassVar[Tuple[int, ...]] = ()
+    # Whether the oracle's value is a tabular learner's optimum (True) or only a bound of it,
+    # and why it is a bound (the report prints it: "oracle (a bound: <reason>)").
+    oracle_exact: ClassVar[bool] = True
+    oracle_bound_reason: ClassVar[str] = ""
 
     LAYOUTS: ClassVar[Tuple[str, ...]] = ("canonical", "random")
 
@@ -116,11 +152,12 @@ class GridEnv(abc.ABC):
     # ----------------------------------------------------------------- static description
     @property
     def n_objectives(self) -> int:
+        """M, the reward vector's length: one entry per objective, in the paper's order (SPEC 2)."""
         return len(self.objective_names)
 
     @property
     def n_actions(self) -> int:
-        """Actions (the Q-table's second axis); every grid world here has the four moves."""
+        """Actions (the Q-table's second axis); every grid world here has the four moves (SPEC 2)."""
         return N_ACTIONS
 
     @property
@@ -130,7 +167,7 @@ class GridEnv(abc.ABC):
     @property
     @abc.abstractmethod
     def n_states(self) -> int:
-        """Number of tabular states (the Q-table's first axis)."""
+        """Number of tabular states (the Q-table's first axis; SPEC 2)."""
 
     @abc.abstractmethod
     def objective_bounds(self, params) -> Tuple[chex.Array, chex.Array]:
@@ -157,7 +194,7 @@ class GridEnv(abc.ABC):
         The reward predictor scales its targets into [0, 1] with these (SPEC 5): the worst and
         best return the objective bounds allow under the preference, so that the targets of
         different preferences spread over [0, 1] instead of crowding into the narrow band that
-        the preference-free ``return_bounds`` leave them (DST: all within 0.44-0.46).
+        the preference-free ``return_bounds`` leave them.
         """
         lo, hi = self.objective_bounds(params)
         return jnp.dot(w, lo), jnp.dot(w, hi)
@@ -186,12 +223,12 @@ class GridEnv(abc.ABC):
                 validation.check_finite(f"params.{f.name}", value)
 
     def reset(self, key: chex.PRNGKey, params):
-        """Starts an episode. Returns ``(obs, state)``."""
+        """Starts an episode (SPEC 2's API). Returns ``(obs, state)``."""
         u = jax.random.uniform(key, (max(self.n_reset_uniforms, 1),))
         return self.reset_from_uniforms(u, params)
 
     def step(self, key: chex.PRNGKey, state, action, params):
-        """One move. Returns ``(obs, state, reward, terminated, truncated)``.
+        """One move (SPEC 2's API). Returns ``(obs, state, reward, terminated, truncated)``.
 
         A concrete out-of-range action raises ``ValueError``; inside traced code an
         out-of-range action moves nowhere (it still costs the step), as XLA cannot raise.
@@ -202,11 +239,12 @@ class GridEnv(abc.ABC):
 
     def reset_from_uniforms(self, u: chex.Array, params):
         """``reset`` with its randomness given as ``n_reset_uniforms`` numbers in [0, 1)."""
-        state = self._initial_state(u, params)
+        state = self.initial_state(u, params)
         return self.obs(state), state
 
     def step_from_uniforms(self, u: chex.Array, state, action, params, tables=None):
-        """``step`` with its randomness given as ``n_step_uniforms`` numbers in [0, 1).
+        """``step`` with its randomness given as ``n_step_uniforms`` numbers in [0, 1): the move
+        rules and the ``max_steps`` truncation of SPEC 2.
 
         ``tables`` is ``self.tables(params)``; pass it when stepping many times with the same
         params (a learner's loop) so the lookups are built once, not every step.
@@ -220,7 +258,7 @@ class GridEnv(abc.ABC):
         new_cell = jnp.where(valid, nxt, cell)
         pos = jnp.stack([new_cell // self.cols, new_cell % self.cols]).astype(jnp.int32)
         t = state.t + 1
-        moved, reward, terminated = self._outcome(u, state, pos, tables.slot[new_cell], t, params)
+        moved, reward, terminated = self.outcome(u, state, pos, tables.slot[new_cell], t, params)
         # As Gymnasium's TimeLimit: the step that reaches max_steps is truncated even when it
         # also terminates (learners bootstrap on ~terminated, so this changes no update).
         truncated = t >= self.max_steps
@@ -238,7 +276,7 @@ class GridEnv(abc.ABC):
         )
 
     def tables(self, params) -> "GridTables":
-        """The layout as two lookups, so a step is two gathers (see ``GridTables``)."""
+        """The layout as two lookups, so a step is two gathers (see ``GridTables``; SPEC 2)."""
         n_obj = params.obj_pos.shape[0]
         blocked = self.blocked_grid(params)
         rows, cols = jnp.divmod(jnp.arange(self.n_cells, dtype=jnp.int32), self.cols)
@@ -262,22 +300,28 @@ class GridEnv(abc.ABC):
 
     # ----------------------------------------------------------------- helpers for subclasses
     def blocked_grid(self, params) -> chex.Array:
-        """(rows, cols) bool map of the cells an agent cannot enter."""
+        """(rows, cols) bool map of the cells an agent cannot enter (SPEC 2: a move into one stays put)."""
         grid = params.terrain
         if self.blocking_slots:
             pos = params.obj_pos[jnp.asarray(self.blocking_slots)]
             grid = grid.at[pos[:, 0], pos[:, 1]].set(True)
         return grid
 
+    # ----------------------------------------------------------------- hooks of a subclass
     @abc.abstractmethod
-    def _initial_state(self, u, params):
-        """The start state, given the reset uniforms."""
+    def initial_state(self, u, params):
+        """The start state, given the ``n_reset_uniforms`` reset uniforms ``u`` (at least one
+        number, unused when the env draws none)."""
 
     @abc.abstractmethod
-    def _outcome(self, u, state, pos, slot, t, params):
-        """Arriving at ``pos`` (holding object ``slot``, or n_objects for none) on step ``t``.
+    def outcome(self, u, state, pos, slot, t, params):
+        """Arriving at ``pos`` (the cell holding object ``slot``, or ``n_objects`` for none) on
+        step ``t`` (the count after this step), with the step's uniforms ``u``.
 
-        Returns ``(state, reward, terminated)``.
+        Returns ``(state, reward, terminated)``: the state after arriving (``pos`` set, and
+        whatever the arrival changes; ``step_from_uniforms`` sets ``t`` and the end flags), the
+        (M,) float32 reward vector and whether the episode ends here: each env's reward and end
+        rules of SPEC 2.
         """
 
     @abc.abstractmethod
@@ -286,7 +330,7 @@ class GridEnv(abc.ABC):
 
     @abc.abstractmethod
     def state_index(self, obs: chex.Array) -> chex.Array:
-        """The tabular index (0..n_states-1) of an observation."""
+        """The tabular index (0..n_states-1) of an observation (SPEC 2)."""
 
 
 def check_inputs(env, key=None, params=None, *, batch: bool = False, params_batch: Optional[bool] = False) -> None:

@@ -26,7 +26,7 @@ from immorl_jax.envs.base import N_ACTIONS
 
 @struct.dataclass
 class DPModel:
-    """A finite MDP for the oracle's finite-horizon dynamic programming.
+    """A finite MDP for the oracle's finite-horizon dynamic programming (SPEC 7).
 
     The expected reward and continuation of action ``a`` in state ``s`` after ``t`` steps are
     ``sum_k p_t(s, a, k) [r(s, a, k) + (1 - ends(s, a, k)) V_{t+1}(next_state(s, a, k))]`` with
@@ -44,19 +44,20 @@ class DPModel:
 
     @property
     def n_states(self) -> int:
+        """S, the number of DP states (the oracle's, SPEC 7)."""
         return self.next_state.shape[0]
 
 
 def probability_dtype():
     """The float type of ``prob_table``: JAX's widest float, float64 under ``jax.enable_x64``
     (the oracle builds models under it) and float32 otherwise. float32 probabilities need not
-    sum to 1 (RG's ``0.1f`` and ``1 - 0.1f`` fall 2e-8 short, which lost 6e-7 of RG's value
-    over 100 steps); float64 ones do to 1e-16."""
+    sum to 1 (RG's ``0.1f`` and ``1 - 0.1f`` fall 2e-8 short, an error the DP compounds over
+    every step of the horizon); float64 ones do to 1e-16."""
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
 def step_outcomes(env, params, states, uniforms: chex.Array, index_of):
-    """Every outcome of every action from constructed states, by the env's own step.
+    """Every outcome of every action from constructed states, by the env's own step (SPEC 7's oracle).
 
     Args:
         env, params: the env and its layout.

@@ -31,6 +31,8 @@ ROWS = 11
 
 @struct.dataclass
 class DSTParams:
+    """DST's layout and rewards as arrays (paper section 5.2.2; SPEC 2)."""
+
     obj_pos: chex.Array  # (10, 2) int32 treasure cells (row, col)
     values: chex.Array  # (10,) float32 treasure values, by slot
     terrain: chex.Array  # (11, cols) bool rock
@@ -40,6 +42,8 @@ class DSTParams:
 
 @struct.dataclass
 class DSTState:
+    """DST's state: the submarine's cell, the step count and the end flags (paper section 5.2.2)."""
+
     pos: chex.Array  # (2,) int32
     t: chex.Array  # () int32 steps taken
     terminated: chex.Array  # () bool
@@ -48,7 +52,7 @@ class DSTState:
 
 @dataclasses.dataclass(frozen=True)
 class DeepSeaTreasure(GridEnv):
-    """Deep Sea Treasure.
+    """Deep Sea Treasure (paper section 5.2.2; SPEC 2).
 
     - observation: int32 ``[row, col]`` (as MO-Gymnasium's); tabular index ``row * cols + col``.
     - action: 0 up, 1 down, 2 left, 3 right.
@@ -64,18 +68,20 @@ class DeepSeaTreasure(GridEnv):
 
     @property
     def n_states(self) -> int:
+        """One tabular state per cell (paper section 5.2.2: the state is ``(X, Y)``)."""
         return self.n_cells
 
     def objective_bounds(self, params):
         """time: between one step and ``max_steps`` steps of ``time_penalty`` (an episode has at
-        least one step); treasure: from none (0) to the largest value."""
+        least one step); treasure: from none (0) to the largest value (SPEC 2's rewards)."""
         tp = jnp.asarray(params.time_penalty, jnp.float32)
         longest = jnp.float32(self.max_steps) * tp
         lo = jnp.stack([jnp.minimum(tp, longest), jnp.float32(0.0)])
         hi = jnp.stack([jnp.maximum(tp, longest), jnp.max(params.values).astype(jnp.float32)])
         return lo, hi
 
-    def _initial_state(self, u, params):
+    def initial_state(self, u, params):
+        """The submarine at ``params.start``, (0, 0) on the canonical map (SPEC 2)."""
         return DSTState(
             pos=params.start,
             t=jnp.int32(0),
@@ -83,7 +89,8 @@ class DeepSeaTreasure(GridEnv):
             truncated=jnp.bool_(False),
         )
 
-    def _outcome(self, u, state, pos, slot, t, params):
+    def outcome(self, u, state, pos, slot, t, params):
+        """Every step costs ``time_penalty``; any treasure pays its value and ends the episode (SPEC 2)."""
         n_obj = params.values.shape[0]
         found = slot < n_obj
         treasure = jnp.where(found, params.values[jnp.minimum(slot, n_obj - 1)], 0.0)
@@ -91,9 +98,11 @@ class DeepSeaTreasure(GridEnv):
         return state.replace(pos=pos), reward, found
 
     def obs(self, state):
+        """``[row, col]`` (paper section 5.2.2)."""
         return state.pos
 
     def state_index(self, obs):
+        """``row * cols + col``, the tabular index (SPEC 2)."""
         return obs[0] * self.cols + obs[1]
 
     def dp_model(self, params) -> dp.DPModel:
@@ -124,7 +133,7 @@ class DeepSeaTreasure(GridEnv):
 def build(
     *, columns: int = 10, values="concave", max_steps: int = 100, layout: str = "canonical"
 ):
-    """The DST env and its canonical params. See ``immorl_jax.make``."""
+    """The DST env and its canonical params (SPEC 2). See ``immorl_jax.make``."""
     if columns not in (10, 11):
         raise ValueError(f"columns must be 10 (Vamplew's map) or 11 (MO-Gymnasium's), got {columns!r}")
     if isinstance(values, str):

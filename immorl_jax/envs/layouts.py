@@ -25,7 +25,7 @@ RELOCATE_FRACTION = 0.25
 
 
 def reachable_cells(env: GridEnv, params) -> chex.Array:
-    """(rows, cols) bool: cells reachable from the start without entering a stop cell.
+    """(rows, cols) bool: cells reachable from the start without entering a stop cell (SPEC 2's flood fill).
 
     A flood fill over the four moves, iterated until nothing changes. A stop cell (a DST
     treasure) can be reached but not passed through, so it is never expanded.
@@ -59,7 +59,10 @@ def reachable_cells(env: GridEnv, params) -> chex.Array:
 
 
 def goals_reachable(env: GridEnv, params) -> chex.Array:
-    """True when every goal object can be reached from the start."""
+    """True when every goal object can be reached from the start (always, for an env without
+    goal slots): SPEC 2's test that a layout is solvable."""
+    if not env.goal_slots:
+        return jnp.bool_(True)
     reach = reachable_cells(env, params)
     goals = params.obj_pos[jnp.asarray(env.goal_slots)]
     return jnp.all(reach[goals[:, 0], goals[:, 1]])
@@ -97,7 +100,8 @@ def _retry(env: GridEnv, key, params, propose):
 
 
 def random_layout(env: GridEnv, key: chex.PRNGKey, params):
-    """Every object moved to a uniformly drawn free cell (values and kinds kept by slot)."""
+    """Every object moved to a uniformly drawn free cell (values and kinds kept by slot): SPEC 2's
+    ``layout="random"``, the paper's runs that "differ in the distribution of objects" (section 5.1.2)."""
     check_inputs(env, key, params)
     n = params.obj_pos.shape[0]
 
@@ -131,7 +135,7 @@ def relocate(env: GridEnv, key: chex.PRNGKey, params, fraction: float = RELOCATE
 
 
 def initial_layout(env: GridEnv, key: chex.PRNGKey, params):
-    """A run's layout: ``params`` for ``layout="canonical"``, a random draw for ``"random"``."""
+    """A run's layout: ``params`` for ``layout="canonical"``, a random draw for ``"random"`` (SPEC 2)."""
     if env.layout == "random":
         return random_layout(env, key, params)
     return params

@@ -36,6 +36,8 @@ CANONICAL_OBJECTS = ((0, 2), (1, 4), (1, 2), (0, 3))  # gold, gem, enemy, enemy
 
 @struct.dataclass
 class RGParams:
+    """RG's layout and attack rules as arrays (paper section 5.2.3; SPEC 2)."""
+
     obj_pos: chex.Array  # (4, 2) int32: gold, gem, enemy, enemy
     terrain: chex.Array  # (5, 5) bool, all False (nothing blocks in RG)
     start: chex.Array  # (2,) int32 home
@@ -45,6 +47,8 @@ class RGParams:
 
 @struct.dataclass
 class RGState:
+    """RG's state: the cell, what is carried, the step count and the end flags (SPEC 2)."""
+
     pos: chex.Array  # (2,) int32
     has_gold: chex.Array  # () bool
     has_gem: chex.Array  # () bool
@@ -55,7 +59,7 @@ class RGState:
 
 @dataclasses.dataclass(frozen=True)
 class ResourceGathering(GridEnv):
-    """Resource Gathering.
+    """Resource Gathering (paper section 5.2.3; SPEC 2).
 
     - observation: int32 ``[row, col, has_gold, has_gem]`` (as MO-Gymnasium's); tabular index
       ``(row * 5 + col) * 4 + 2 * has_gold + has_gem`` (100 states).
@@ -72,18 +76,20 @@ class ResourceGathering(GridEnv):
 
     @property
     def n_states(self) -> int:
+        """Cells x (has_gold, has_gem): SPEC 2's tabular state."""
         return self.n_cells * 4
 
     def objective_bounds(self, params):
         """resources: 0 to both (gold and gem); enemy: under the paper's semantics at most one
         attack a step (``-max_steps``), under MO-Gymnasium's the first attack ends the episode
-        (-1)."""
+        (-1). SPEC 2 gives both semantics."""
         worst_enemy = jnp.where(params.attack_ends_episode, jnp.float32(-1.0), -jnp.float32(self.max_steps))
         lo = jnp.stack([jnp.float32(0.0), worst_enemy])
         hi = jnp.asarray([2.0, 0.0], jnp.float32)
         return lo, hi
 
-    def _initial_state(self, u, params):
+    def initial_state(self, u, params):
+        """Home, carrying nothing (SPEC 2)."""
         return RGState(
             pos=params.start,
             has_gold=jnp.bool_(False),
@@ -93,7 +99,8 @@ class ResourceGathering(GridEnv):
             truncated=jnp.bool_(False),
         )
 
-    def _outcome(self, u, state, pos, slot, t, params):
+    def outcome(self, u, state, pos, slot, t, params):
+        """SPEC 2's pick-up, attack and delivery rules (paper section 5.2.3), under either semantics."""
         gold = state.has_gold | (slot == GOLD)
         gem = state.has_gem | (slot == GEM)
         attacked = ((slot == ENEMY_1) | (slot == ENEMY_2)) & (u[0] < params.attack_prob)
@@ -115,11 +122,13 @@ class ResourceGathering(GridEnv):
         return new, reward, terminated
 
     def obs(self, state):
+        """``[row, col, has_gold, has_gem]``, as MO-Gymnasium's (SPEC 2)."""
         return jnp.stack(
             [state.pos[0], state.pos[1], state.has_gold.astype(jnp.int32), state.has_gem.astype(jnp.int32)]
         )
 
     def state_index(self, obs):
+        """The tabular index of ``(row, col, has_gold, has_gem)`` (SPEC 2)."""
         return (obs[0] * self.cols + obs[1]) * 4 + 2 * obs[2] + obs[3]
 
     def dp_model(self, params) -> dp.DPModel:
@@ -162,7 +171,7 @@ def build(
     max_steps: int = 100,
     layout: str = "canonical",
 ):
-    """The RG env and its canonical params. See ``immorl_jax.make``."""
+    """The RG env and its canonical params (SPEC 2). See ``immorl_jax.make``."""
     if not isinstance(attack_ends_episode, (bool, np.bool_)):
         raise ValueError(f"attack_ends_episode must be True or False, got {attack_ends_episode!r}")
     validation.check_unit_interval("attack_prob", attack_prob)

@@ -61,6 +61,8 @@ _ZERO_CLASS = _N_TYPES * (N_VICTIMS + 1)
 
 @struct.dataclass
 class SARParams:
+    """SAR's layout, death-time range and rewards as arrays (paper section 5.2.1; SPEC 2)."""
+
     obj_pos: chex.Array  # (24, 2) int32: 4 victims, 10 fires, 10 obstacles (row-major order)
     terrain: chex.Array  # (9, 9) bool, all False (obstacles are movable objects)
     start: chex.Array  # (2,) int32
@@ -73,6 +75,9 @@ class SARParams:
 
 @struct.dataclass
 class SARState:
+    """SAR's state: the cell, the rescued mask, the hidden death times, the step count and the end
+    flags (SPEC 2)."""
+
     pos: chex.Array  # (2,) int32
     rescued: chex.Array  # (4,) bool
     death: chex.Array  # (4,) int32 step at which each victim dies
@@ -83,7 +88,7 @@ class SARState:
 
 @dataclasses.dataclass(frozen=True)
 class SearchAndRescue(GridEnv):
-    """Search and Rescue.
+    """Search and Rescue (paper section 5.2.1; SPEC 2).
 
     - observation: int32 ``[row, col, rescued_0, .., rescued_3]``; tabular index
       ``(row * 9 + col) * 16 + sum_i rescued_i * 2**i`` (1,296 states). Death times are hidden
@@ -99,16 +104,21 @@ class SearchAndRescue(GridEnv):
     n_reset_uniforms: ClassVar[int] = N_VICTIMS
     goal_slots: ClassVar[Tuple[int, ...]] = VICTIM_SLOTS
     blocking_slots: ClassVar[Tuple[int, ...]] = OBSTACLE_SLOTS
+    # The oracle (``dp_model``) sees the step count and the victims found dead; a tabular
+    # learner sees its cell and rescued mask only, so for it the oracle is an upper bound.
+    oracle_exact: ClassVar[bool] = False
+    oracle_bound_reason: ClassVar[str] = "it sees the step count"
 
     @property
     def n_states(self) -> int:
+        """Cells x rescued-victims masks: SPEC 2's tabular state."""
         return self.n_cells * 2**N_VICTIMS
 
     def objective_bounds(self, params):
         """victim: every victim rescued at best (``N_VICTIMS * victim_reward``), none at worst;
         fire: a fire step at every step of the longest episode at worst; time: the longest
         episode at worst, one step at best. Every victim is rescued or dead by step
-        ``death_max``, so no episode is longer than ``min(max_steps, death_max)``."""
+        ``death_max``, so no episode is longer than ``min(max_steps, death_max)`` (SPEC 2)."""
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         horizon = jnp.minimum(jnp.int32(self.max_steps), params.death_max).astype(jnp.float32)
         victims = jnp.float32(N_VICTIMS) * f32(params.victim_reward)
@@ -119,7 +129,9 @@ class SearchAndRescue(GridEnv):
         hi = jnp.stack([jnp.maximum(victims, 0.0), horizon * jnp.maximum(fire, 0.0), best_time])
         return lo, hi
 
-    def _initial_state(self, u, params):
+    def initial_state(self, u, params):
+        """The start cell, and each victim's death time ``xi_i ~ Uniform{death_min..death_max}``
+        drawn from the reset uniforms (SPEC 2; paper section 5.2.1)."""
         span = (params.death_max - params.death_min + 1).astype(jnp.float32)
         death = params.death_min + jnp.floor(u[:N_VICTIMS] * span).astype(jnp.int32)
         return SARState(
@@ -131,7 +143,9 @@ class SearchAndRescue(GridEnv):
             truncated=jnp.bool_(False),
         )
 
-    def _outcome(self, u, state, pos, slot, t, params):
+    def outcome(self, u, state, pos, slot, t, params):
+        """SPEC 2's rewards (a living, not yet rescued victim, a fire, every step) and its end:
+        every victim rescued or dead."""
         alive = t < state.death
         saved = (jnp.arange(N_VICTIMS) == slot) & alive & ~state.rescued
         rescued = state.rescued | saved
@@ -147,9 +161,11 @@ class SearchAndRescue(GridEnv):
         return state.replace(pos=pos, rescued=rescued), reward, terminated
 
     def obs(self, state):
+        """``[row, col, rescued_0, .., rescued_3]`` (SPEC 2)."""
         return jnp.concatenate([state.pos, state.rescued.astype(jnp.int32)])
 
     def state_index(self, obs):
+        """The tabular index of ``(row, col, rescued mask)`` (SPEC 2)."""
         mask = jnp.sum(obs[2:] * (2 ** jnp.arange(N_VICTIMS, dtype=jnp.int32)))
         return (obs[0] * self.cols + obs[1]) * 2**N_VICTIMS + mask
 
@@ -244,7 +260,7 @@ class SearchAndRescue(GridEnv):
     def dp_probabilities(self, params) -> chex.Array:
         """(max_steps, 31) of ``dp.probability_dtype()``: row ``t`` holds the probability of
         each outcome class of a step from ``t`` to ``t + 1`` (``dp_model``'s formulas; class
-        ``type * 5 + k`` for ``k`` unknown victims, the last class 0)."""
+        ``type * 5 + k`` for ``k`` unknown victims, the last class 0). For the oracle (SPEC 7)."""
         real = dp.probability_dtype()
         span = (params.death_max - params.death_min + 1).astype(real)
 
@@ -283,7 +299,7 @@ class SearchAndRescue(GridEnv):
 
 
 def canonical_objects() -> np.ndarray:
-    """(24, 2) object cells of the canonical map: victims, fires, obstacles."""
+    """(24, 2) object cells of SPEC 2's canonical map: victims, fires, obstacles."""
     grid = parse_ascii(CANONICAL_MAP)
     return np.concatenate([cells_of(grid, "H"), cells_of(grid, "F"), cells_of(grid, "O")])
 
@@ -291,7 +307,7 @@ def canonical_objects() -> np.ndarray:
 def build(
     *, death_min: int = 20, death_max: int = 60, max_steps: int = 100, layout: str = "canonical"
 ):
-    """The SAR env and its canonical params. See ``immorl_jax.make``."""
+    """The SAR env and its canonical params (SPEC 2). See ``immorl_jax.make``."""
     validation.check_positive_int("death_min", death_min)
     validation.check_positive_int("death_max", death_max)
     if death_max < death_min:

@@ -7,9 +7,11 @@
 - ``GridWorldVectorEnv(env_name, num_envs, seed=None, params=None, **make_kwargs)``: N copies
   stepped by one ``jit(vmap(step))`` call with auto-reset, behind Gymnasium's vector API
   (numpy in, numpy out).
-- Importing this module registers ``immorl/deep-sea-treasure-v0``,
-  ``immorl/resource-gathering-v0`` and ``immorl/search-rescue-v0`` with Gymnasium, for
-  ``gymnasium.make`` / ``mo_gymnasium.make`` and (vector) ``gymnasium.make_vec``.
+- Importing this module registers a Gymnasium id for every registered env (``env_ids()``:
+  ``immorl/deep-sea-treasure-v0``, ``immorl/resource-gathering-v0``,
+  ``immorl/search-rescue-v0``, and an outside env's ``EnvSpec.gym_id``), for
+  ``gymnasium.make`` / ``mo_gymnasium.make`` and (vector) ``gymnasium.make_vec``;
+  ``register_envs()`` adds those of envs registered later.
 
 Needs the ``gym`` extra (``pip install "immorl_jax[gym]"``: gymnasium and mo-gymnasium).
 """
@@ -22,9 +24,9 @@ except ImportError as e:  # pragma: no cover - depends on the install
     ) from e
 
 from immorl_jax.interop.gym_env import GridWorldEnv
-from immorl_jax.interop.registration import ENV_IDS, register_envs
+from immorl_jax.interop.registration import ENV_IDS, env_ids, register_envs
 from immorl_jax.interop.vector_env import GridWorldVectorEnv
 
 register_envs()
 
-__all__ = ["ENV_IDS", "GridWorldEnv", "GridWorldVectorEnv", "register_envs"]
+__all__ = ["ENV_IDS", "GridWorldEnv", "GridWorldVectorEnv", "env_ids", "register_envs"]

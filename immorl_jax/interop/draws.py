@@ -2,8 +2,8 @@
 
 A step of an adapter needs the env's step uniforms and (vector env, auto-reset) its reset
 uniforms. Drawn with ``jax.random`` they cost a threefry evaluation per copy and step, which
-XLA:CPU runs as a small loop: at 256 DST copies the vector env ran at 1.04 M steps/s with
-them and 1.40 M with this hash (benchmarks/README.md). Here a copy's stream is
+XLA:CPU runs as a small loop, slower than this hash (the timings are in ``benchmarks/README.md``).
+Here a copy's stream is
 ``(seed word, counter)``; its k-th word at counter c is
 ``lowbias32(seed word ^ lowbias32(c * 8 + k))`` (Wellons' lowbias32 integer hash), 24 bits
 of which make a uniform in [0, 1). The learners keep ``jax.random``; only the Gymnasium adapters
@@ -31,7 +31,13 @@ def lowbias32(x: jax.Array) -> jax.Array:
 
 
 def n_uniforms(env: GridEnv):
-    return max(env.n_reset_uniforms, 1), max(env.n_step_uniforms, 1)
+    """``(reset, step)`` uniforms a draw makes; an env that needs more than ``WORDS_PER_DRAW``
+    in all would overlap the next draw's numbers, and is refused."""
+    n_reset, n_step = max(env.n_reset_uniforms, 1), max(env.n_step_uniforms, 1)
+    if n_reset + n_step > WORDS_PER_DRAW:
+        raise ValueError(f"env {env.name!r} draws {n_reset} + {n_step} uniforms a reset and step; the Gymnasium "
+                         f"adapters give at most {WORDS_PER_DRAW} in all (interop.draws.WORDS_PER_DRAW)")
+    return n_reset, n_step
 
 
 def draw(stream: jax.Array, env: GridEnv):

@@ -31,7 +31,8 @@ def _compiled(env):
 
 
 class GridWorldEnv(gymnasium.Env):
-    """Our ``env_name`` world (``"dst"``, ``"rg"``, ``"sar"`` or an alias) as a Gymnasium env.
+    """Our ``env_name`` world (a registered env name, ``immorl_jax.envs.names()``, or an alias;
+    default ``immorl_jax.envs.DEFAULT``) as a Gymnasium env.
 
     ``step`` returns ``(obs, reward, terminated, truncated, info)`` with ``reward`` a float32
     numpy vector in the paper's objective order (``objective_names``), like MO-Gymnasium's envs.
@@ -43,9 +44,10 @@ class GridWorldEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
-    def __init__(self, env_name: str = "dst", seed: Optional[int] = None, render_mode: Optional[str] = None,
+    def __init__(self, env_name: str = envs.DEFAULT, seed: Optional[int] = None, render_mode: Optional[str] = None,
                  params=None, **make_kwargs):
         self.env, default_params = envs.make(env_name, **make_kwargs)
+        draws.n_uniforms(self.env)  # an env needing more uniforms than a draw gives: refused now
         self.params = default_params if params is None else params
         if render_mode is not None:
             validation.check_choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))

@@ -1,19 +1,28 @@
-"""Gymnasium ids of our grid worlds, MO-Gymnasium style."""
+"""Gymnasium ids of our grid worlds, MO-Gymnasium style: one per registered env, its
+``EnvSpec.gym_id`` (``immorl/<long name>-v0``; ``immorl_jax.envs.spec``)."""
 
 from __future__ import annotations
 
+from typing import Dict
+
 import gymnasium
 
-ENV_IDS = {
-    "immorl/deep-sea-treasure-v0": "dst",
-    "immorl/resource-gathering-v0": "rg",
-    "immorl/search-rescue-v0": "sar",
-}
+from immorl_jax import envs
+
+
+def env_ids() -> Dict[str, str]:
+    """Gymnasium id -> registered env name, for every env of the registry (in table order)."""
+    return {envs.spec(name).gym_id: name for name in envs.names()}
+
+
+# The ids when this module was imported; ``env_ids()`` has those of envs registered since.
+ENV_IDS = env_ids()
 
 
 def register_envs() -> None:
-    """Registers every id (single env and ``make_vec``'s vector entry point); idempotent."""
-    for env_id, name in ENV_IDS.items():
+    """Registers every registered env's id (single env and ``make_vec``'s vector entry point)
+    with Gymnasium; idempotent. Call it again after registering an env."""
+    for env_id, name in env_ids().items():
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(

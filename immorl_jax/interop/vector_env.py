@@ -26,8 +26,8 @@ class _Packer:
     """Packs a batch of (stream, env state, auto-reset flag) into one (N, W) int32 array and back.
 
     Every leaf of our env states is int32 or bool (and the streams uint32), so each becomes
-    int32 columns exactly. One array in and one out per call instead of a dozen: dispatch
-    costs about 5 us per array.
+    int32 columns exactly. One array in and one out per call instead of a dozen, since each
+    array passed costs a dispatch of its own.
     """
 
     def __init__(self, state_template):
@@ -103,14 +103,17 @@ def _compiled(env, params):
 
 
 class GridWorldVectorEnv(VectorEnv):
-    """``num_envs`` copies of our ``env_name`` world (numpy in, numpy out)."""
+    """``num_envs`` copies of our ``env_name`` world (a registered env name,
+    ``immorl_jax.envs.names()``, or an alias; default ``immorl_jax.envs.DEFAULT``), numpy in,
+    numpy out."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, env_name: str = "dst", num_envs: int = 16, seed: Optional[int] = None, params=None,
+    def __init__(self, env_name: str = envs.DEFAULT, num_envs: int = 16, seed: Optional[int] = None, params=None,
                  **make_kwargs):
         self.num_envs = validation.check_positive_int("num_envs", num_envs)
         self.env, default_params = envs.make(env_name, **make_kwargs)
+        draws.n_uniforms(self.env)  # an env needing more uniforms than a draw gives: refused now
         self.params = default_params if params is None else params
         self._reset_fn, self._step_fn = _compiled(self.env, self.params)
         self.single_observation_space = spaces.observation_space(self.env, self.params)
