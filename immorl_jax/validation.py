@@ -16,8 +16,8 @@ import jax
 import numpy as np
 
 PREFERENCE_TOLERANCE = 1e-6
-# How alike a misspelt name and an allowed one must be for a suggestion (difflib's ratio: "dsx"
-# and "dst" score 0.67); below it, a guess (an unknown method name matched to a known one by a
+# How alike a misspelt name and an allowed one must be for a suggestion (difflib's ratio: two
+# three-letter names that share two letters score 0.67); below it, a guess (an unknown method name matched to a known one by a
 # shared suffix) misleads more than it helps.
 SUGGEST_CUTOFF = 0.6
 

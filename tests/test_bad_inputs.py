@@ -32,8 +32,8 @@ from immorl_jax.experiments import ablations, experiment1, experiment2, jobs, pr
 from immorl_jax.experiments import robustness as study
 from immorl_jax.experiments import config as C
 from immorl_jax.explorers import ddpg, predictor, replay
-from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import sql, tlo
+from immorl_jax.preferences import uniform_preference
 from immorl_jax.rfpb import RFPB, FuzzySets, robustness
 
 DOCS = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "errors.md")
@@ -129,7 +129,7 @@ CASES = [
     Case("explorers.ddpg.init", "negative OU sigma", lambda: ddpg.init(KEY, ddpg.DDPG(7, 2), ddpg.DDPGHyperparams(ou_sigma=-0.1)),
          words=["ou_sigma", "[0, inf)"]),
     Case("explorers.replay.empty", "capacity 0", lambda: replay.empty(0, 7, 2), words=["capacity", "positive integer"]),
-    Case("explorers.preferences.uniform_preference", "0 objectives", lambda: uniform_preference(KEY, 0),
+    Case("preferences.uniform_preference", "0 objectives", lambda: uniform_preference(KEY, 0),
          words=["n_objectives", "positive integer"]),
     # --- baselines
     Case("baselines.ols.corner_weights", "a NaN value", lambda: ols.corner_weights([[NAN, 1.0], [0.0, 1.0]]),

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from immorl_jax.experiments.config import FIELDS, PRESETS, IMMORLConfig, preset
+from immorl_jax.experiments.config import PRESETS, IMMORLConfig, field_names, preset
 
 
 def test_default_config_builds_with_spec_defaults():
@@ -147,8 +147,16 @@ def test_replace_returns_new_config_and_validates():
         cfg.replace(warmup_proposals=100)
 
 
-def test_fields_lists_every_dataclass_field():
-    assert set(FIELDS) == {f.name for f in dataclasses.fields(IMMORLConfig)}
+def test_field_names_are_the_shared_fields_and_every_methods_own():
+    from immorl_jax import methods
+    from immorl_jax.experiments.config import SharedSettings
+
+    own = {f.name for m in methods.all_methods() for f in dataclasses.fields(m.Settings)}
+    shared = {f.name for f in dataclasses.fields(SharedSettings)}
+    assert set(field_names()) == {"method"} | shared | own and not shared & own
+    # the built-in methods' 43 fields and the method: the namespace before settings moved
+    # into the methods' modules had these 44 names
+    assert len(field_names()) == 44
 
 
 def test_static_is_hashable_and_ignores_traced_numbers():

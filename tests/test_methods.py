@@ -29,6 +29,7 @@ from immorl_jax.experiments import jobs, program, store
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.methods.base import OTHER, Method, NoNumbers, Trained
+from immorl_jax.settings import setting
 
 from test_experiment2 import SMALL, both_conditions
 
@@ -36,8 +37,14 @@ from test_experiment2 import SMALL, both_conditions
 
 
 @dataclasses.dataclass(frozen=True)
+class OneWeightSettings:
+    # a field OLS declares too: two methods may share a setting's name
+    episodes_per_weight: int = setting(250, "read only to show that two methods may share a field", positive=True)
+
+
+@dataclasses.dataclass(frozen=True)
 class OneWeightStatic:
-    episodes_per_weight: int  # read only to show a method may take an IMMORLConfig field
+    episodes_per_weight: int
 
 
 class OneWeight(Method):
@@ -50,6 +57,7 @@ class OneWeight(Method):
     order = 50
     colour = "tab:purple"
     role = OTHER
+    Settings = OneWeightSettings
     Static = OneWeightStatic
     Numbers = NoNumbers
 
@@ -119,7 +127,7 @@ def test_bad_registrations_are_refused():
         alpha: float = 0.1
 
     with pytest.raises(ValueError, match="shared config fields"):
-        methods.register(type("S", (OneWeight,), {"name": "shared", "Static": Shared})())
+        methods.register(type("S", (OneWeight,), {"name": "shared", "Settings": Shared, "Static": Shared})())
     assert "bogus" not in methods.names() and "shared" not in methods.names()
 
 

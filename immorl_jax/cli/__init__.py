@@ -27,7 +27,7 @@ import sys
 from typing import List, Optional
 
 import immorl_jax
-from immorl_jax import validation
+from immorl_jax import methods, validation
 
 from immorl_jax.cli import cluster
 from immorl_jax.cli import options as opts
@@ -49,7 +49,15 @@ _INVALID_CHOICE = re.compile(r"invalid choice: '(?P<value>[^']*)' \(choose from 
 
 def _with_suggestion(message: str) -> str:
     """argparse's "invalid choice" error with the closest allowed name added (as
-    ``validation.check_choice`` does for the Python API)."""
+    ``validation.check_choice`` does for the Python API); an unrecognized option that is another
+    method's setting says whose it is."""
+    if message.startswith("unrecognized arguments:"):
+        from immorl_jax.experiments.config import methods_reading
+
+        owned = {a: methods_reading(a[2:].split("=")[0].replace("-", "_")) for a in message.split()[2:] if a.startswith("--")}
+        notes = [f"{a} is a setting of {', '.join(ms)} (choose it with --method; `immorl-jax run --method NAME --help` "
+                 "lists a method's settings)" for a, ms in owned.items() if ms]
+        return "; ".join([message] + notes)
     m = _INVALID_CHOICE.search(message)
     if not m:
         return message
@@ -58,7 +66,19 @@ def _with_suggestion(message: str) -> str:
     return f"{message}; did you mean {close[0]!r}?" if close else message
 
 
-def _parser() -> argparse.ArgumentParser:
+def _run_method(argv: List[str]) -> str:
+    """The method a ``run`` command line names (``--method NAME`` or ``--method=NAME``), whose
+    own settings become its options; the default method's when none (or no known one) is named,
+    so argparse then reports a bad name itself."""
+    for i, arg in enumerate(argv):
+        name = argv[i + 1] if arg == "--method" and i + 1 < len(argv) else \
+            arg.split("=", 1)[1] if arg.startswith("--method=") else None
+        if name in methods.names():
+            return name
+    return methods.DEFAULT
+
+
+def _parser(method: Optional[str] = None) -> argparse.ArgumentParser:
     p = _Parser(
         prog="immorl-jax",
         description="IM-MORL (Abdelfattah, Kasmarik & Hu 2018) and its baselines in JAX: many seeds, "
@@ -69,7 +89,7 @@ def _parser() -> argparse.ArgumentParser:
                          description="Runs one configuration for --seeds seeds (training, then Experiment 2's "
                                      "test phase) and prints its metrics.")
     opts.add_options(run, opts.RunOptions)
-    opts.add_config_options(run)
+    opts.add_config_options(run, method or methods.DEFAULT)
     rep = sub.add_parser("reproduce", help="Experiments 1 and 2 (Tables 4-8), then the report",
                          description="Experiments 1 and 2 for every env, method and condition; each "
                                      "configuration is saved as it finishes and reused on a rerun.")
@@ -108,12 +128,12 @@ def _devices(text: str):
 def _option_hint(message: str, command: str) -> str:
     """Names the option behind a config error (``alpha must ...`` -> ``... (option --alpha)``;
     outside ``run``, config fields come from ``--set``)."""
-    from immorl_jax.experiments.config import FIELDS
+    from immorl_jax.experiments.config import field_names
 
     m = re.match(r"[\w]+", message)
     if m and m.group(0) in ("seeds", "key"):
         return f"{message} (option --{m.group(0)})"
-    if m and m.group(0) in FIELDS:
+    if m and m.group(0) in field_names():
         if command == "run":
             return f"{message} (option --{m.group(0).replace('_', '-')})"
         return f"{message} (from --set {m.group(0)}=...)"
@@ -237,11 +257,11 @@ def _cmd_ablate(o: opts.AblateOptions):
 def _cmd_robustness(o: opts.RobustnessOptions):
     from immorl_jax.experiments import robustness
 
-    job_list = robustness.study_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, bases=o.bases,
-                                     decisions=o.decisions, **opts.parse_sets(o.set))
+    job_list = robustness.study_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
+                                     bases=o.bases, decisions=o.decisions, **opts.parse_sets(o.set))
     out = o.out or os.path.join("results", "robustness-quick" if o.quick else "robustness")
-    options = {"quick": o.quick, "envs": list(o.envs), "bases": list(o.bases), "decisions": list(o.decisions),
-               "set": list(o.set)}
+    options = {"quick": o.quick, "envs": list(o.envs), "methods": list(o.methods), "bases": list(o.bases),
+               "decisions": list(o.decisions), "set": list(o.set)}
     return _run_study(o, robustness.STUDY, job_list, out, options)
 
 
@@ -264,7 +284,8 @@ def _cmd_report(o: opts.ReportOptions):
 
 def main(argv: Optional[List[str]] = None) -> int:
     immorl_jax.use_host_devices()  # one XLA CPU device per core, before any JAX work
-    parser = _parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = _parser(_run_method(argv) if argv[:1] == ["run"] else None)
     args = parser.parse_args(argv)
     # The command's own parser, so an error names it (``immorl-jax run: error: ...``).
     sub = parser._subparsers._group_actions[0].choices[args.command]

@@ -2,7 +2,7 @@
 help line, turned into ``argparse`` options by ``add_options``.
 
 We build on ``argparse`` (the standard library) rather than a CLI library such as tyro: the
-config is already a frozen dataclass with its own validation (``IMMORLConfig``), and the
+config's parts are frozen dataclasses with their own validation (``immorl_jax.settings``), and the
 generator below is all that turning fields into options needs, without a dependency whose
 error format and help layout we would not control (an error here is one line, exit code 2).
 """
@@ -15,16 +15,22 @@ import dataclasses
 import typing
 from typing import Optional, Tuple
 
-from immorl_jax import methods
-from immorl_jax.envs import ENV_NAMES
+from immorl_jax import envs, methods, settings
 from immorl_jax.experiments import robustness
 from immorl_jax.experiments.ablations import ABLATIONS
-from immorl_jax.experiments.config import CONDITIONS, FIELD_HELP, PRESETS, IMMORLConfig, choices
-from immorl_jax.experiments.reproduce import REPRODUCE_METHODS
+from immorl_jax.experiments.config import CONDITIONS, PRESETS, SharedSettings
 
 
 def _opt(default, help: str, **extra):  # noqa: A002  (argparse's name)
+    """An option's field. A ``default`` or ``choices`` given as a function (``methods.names``)
+    is read when the parser is built, so a method or env registered since the import counts."""
+    if callable(default):
+        return dataclasses.field(default_factory=default, metadata={"help": help, **extra})
     return dataclasses.field(default=default, metadata={"help": help, **extra})
+
+
+def _now(value):
+    return value() if callable(value) else value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,9 +49,10 @@ class Common:
 
 @dataclasses.dataclass(frozen=True)
 class RunOptions(Common):
-    """``immorl-jax run``: one configuration; every IMMORLConfig field is an option too."""
+    """``immorl-jax run``: one configuration; the shared config fields and the method's own
+    settings are options too (``immorl-jax run --method NAME --help`` lists that method's)."""
 
-    env: str = _opt("dst", "grid world", choices=ENV_NAMES)
+    env: str = _opt(envs.DEFAULT, "grid world", choices=envs.names)
     preset: str = _opt("default", "config preset the field options are applied to", choices=tuple(PRESETS))
     out: Optional[str] = _opt(None, "results folder; the run is saved there (and reused if it exists)")
 
@@ -56,9 +63,10 @@ class ReproduceOptions(Common):
 
     quick: bool = _opt(False, "a tenth of every budget (the 'quick' preset): a smoke run of the whole paper")
     out: Optional[str] = _opt(None, "results folder (default: results/paper-quick or results/paper)")
-    envs: Tuple[str, ...] = _opt(("sar", "dst", "rg"), "grid worlds", choices=ENV_NAMES)
-    methods: Tuple[str, ...] = _opt(REPRODUCE_METHODS, "methods (default: the paper's and null, the scores' reference)",
-                                    choices=methods.names())
+    envs: Tuple[str, ...] = _opt(envs.names, "grid worlds (default: every registered one)", choices=envs.names)
+    methods: Tuple[str, ...] = _opt(methods.names, "methods (default: every registered one: the paper's, null "
+                                                   "(the scores' reference) and any outside one)",
+                                    choices=methods.names)
     conditions: Tuple[str, ...] = _opt(CONDITIONS, "conditions", choices=CONDITIONS)
     set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE, e.g. --set alpha=0.2 layout=random")
     figures: bool = _opt(True, "draw the report's PNG figures (needs matplotlib: the 'report' extra)")
@@ -70,8 +78,8 @@ class AblateOptions(Common):
 
     name: str = _opt(None, "the ablation: " + "; ".join(f"{k} ({v.doc})" for k, v in ABLATIONS.items()),
                      choices=tuple(ABLATIONS), positional=True)
-    env: str = _opt("dst", "grid world", choices=ENV_NAMES)
-    method: str = _opt(methods.DEFAULT, "the method whose choice is ablated", choices=methods.names())
+    env: str = _opt(envs.DEFAULT, "grid world", choices=envs.names)
+    method: str = _opt(methods.DEFAULT, "the method whose choice is ablated", choices=methods.names)
     condition: str = _opt("stationary", "the condition of the runs", choices=CONDITIONS)
     quick: bool = _opt(False, "the 'quick' preset's budgets")
     out: Optional[str] = _opt(None, "results folder (default: results/ablation-NAME[-quick])")
@@ -86,7 +94,8 @@ class RobustnessOptions(Common):
 
     quick: bool = _opt(False, "a tenth of every budget: a smoke run of the whole study")
     out: Optional[str] = _opt(None, "results folder (default: results/robustness or results/robustness-quick)")
-    envs: Tuple[str, ...] = _opt(("sar", "dst", "rg"), "grid worlds", choices=ENV_NAMES)
+    envs: Tuple[str, ...] = _opt(envs.names, "grid worlds (default: every registered one)", choices=envs.names)
+    methods: Tuple[str, ...] = _opt(methods.names, "methods (default: every registered one)", choices=methods.names)
     bases: Tuple[str, ...] = _opt(robustness.BASES, "the presets the decisions are varied from", choices=robustness.BASES)
     decisions: Tuple[str, ...] = _opt(robustness.FIELDS, "the decisions varied (config fields)", choices=robustness.FIELDS)
     set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE (not a varied decision)")
@@ -112,15 +121,16 @@ def add_options(parser: argparse.ArgumentParser, cls) -> None:
         meta, hint = f.metadata, hints[f.name]
         kw = {"help": meta["help"]}
         if "choices" in meta:
-            kw["choices"] = meta["choices"]
+            kw["choices"] = _now(meta["choices"])
         if meta.get("positional"):
             parser.add_argument(f.name, **kw)
             continue
-        kw["default"] = f.default
+        default = f.default_factory() if f.default is dataclasses.MISSING else f.default
+        kw["default"] = default
         if hint is bool:
             parser.add_argument(_flag(f.name), action=argparse.BooleanOptionalAction, dest=f.name, **kw)
             continue
-        kw["help"] += f" (default: {' '.join(map(str, f.default)) if isinstance(f.default, tuple) else f.default})"
+        kw["help"] += f" (default: {' '.join(map(str, default)) if isinstance(default, tuple) else default})"
         if typing.get_origin(hint) is tuple:
             kw["nargs"] = "+"
         elif hint is int:
@@ -134,7 +144,7 @@ def build(cls, args: argparse.Namespace):
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
-# --- IMMORLConfig fields as options of `run` ------------------------------------------------------
+# --- config fields as options of `run`: the shared ones and the chosen method's own ---------------
 
 
 def _literal(text: str):
@@ -144,31 +154,42 @@ def _literal(text: str):
         return text  # a name, such as layout=random
 
 
-def add_config_options(parser: argparse.ArgumentParser) -> None:
-    """Every ``IMMORLConfig`` field as ``--field-name`` (default: the preset's value)."""
-    group = parser.add_argument_group("config fields (IMMORLConfig; default: the preset's value)")
-    hints = typing.get_type_hints(IMMORLConfig)
-    for f in dataclasses.fields(IMMORLConfig):
-        hint = hints[f.name]
-        kw = {"help": f"{FIELD_HELP[f.name]} (default: {f.default})", "default": None, "dest": f"cfg_{f.name}"}
-        allowed = choices()
-        if f.name in allowed:
-            kw["choices"] = allowed[f.name]
-        elif hint is bool:
-            kw["action"] = argparse.BooleanOptionalAction
-        elif hint in (int, float):
-            kw["type"] = hint
-            kw["metavar"] = "N" if hint is int else "X"
-        else:  # tuples: a Python literal, e.g. --explorer-hidden "(64, 64)"
-            kw["type"] = _literal
-            kw["metavar"] = "LITERAL"
-        group.add_argument(_flag(f.name), **kw)
+def config_settings(method: str) -> Tuple[type, ...]:
+    """The settings classes whose fields are ``run``'s options for ``method``: the shared
+    settings and the method's own (``Method.Settings``)."""
+    return (SharedSettings, methods.get(method).Settings)
+
+
+def add_config_options(parser: argparse.ArgumentParser, method: str = methods.DEFAULT) -> None:
+    """Every shared config field and every field of ``method``'s own settings as
+    ``--field-name`` (default: the preset's value), from their declarations
+    (``immorl_jax.settings.setting``): help, choices, type."""
+    parser.add_argument("--method", default=None, dest="cfg_method", choices=methods.names(),
+                        help=f"a registered method (default: the preset's, {methods.DEFAULT}); "
+                             "its own settings are the options listed under its name")
+    for cls in config_settings(method):
+        title = ("shared config fields" if cls is SharedSettings else f"{method}'s own settings") + \
+            " (default: the preset's value)"
+        group = parser.add_argument_group(title)
+        for f in dataclasses.fields(cls):
+            hint = settings.types(cls)[f.name]
+            kw = {"help": f"{f.metadata['help']} (default: {f.default})", "default": None, "dest": f"cfg_{f.name}"}
+            if "choices" in f.metadata:
+                kw["choices"] = f.metadata["choices"]
+            elif hint is bool:
+                kw["action"] = argparse.BooleanOptionalAction
+            elif hint in (int, float):
+                kw["type"] = hint
+                kw["metavar"] = "N" if hint is int else "X"
+            else:  # tuples: a Python literal, e.g. --explorer-hidden "(64, 64)"
+                kw["type"] = _literal
+                kw["metavar"] = "LITERAL"
+            group.add_argument(_flag(f.name), **kw)
 
 
 def config_overrides(args: argparse.Namespace) -> dict:
     """The config fields given on the command line."""
-    return {f.name: getattr(args, f"cfg_{f.name}") for f in dataclasses.fields(IMMORLConfig)
-            if getattr(args, f"cfg_{f.name}") is not None}
+    return {k[len("cfg_"):]: v for k, v in vars(args).items() if k.startswith("cfg_") and v is not None}
 
 
 def parse_sets(items) -> dict:

@@ -16,7 +16,7 @@ import time
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from immorl_jax import envs
 
-    p.add_argument("--env", default="dst", choices=envs.ENV_NAMES, help="grid world (default: dst)")
+    p.add_argument("--env", default=envs.DEFAULT, choices=envs.names(), help=f"grid world (default: {envs.DEFAULT})")
     p.add_argument("--seeds", type=int, default=15, help="independent runs (default: 15)")
     p.add_argument("--episodes", type=int, default=2500, help="training episodes per run (default: 2500)")
     p.add_argument("--eval-episodes", type=int, default=100, help="greedy episodes per run (default: 100)")

@@ -19,13 +19,12 @@ from typing import Callable, Dict, List, Tuple
 
 from immorl_jax import methods as registry
 from immorl_jax import validation
-from immorl_jax.experiments.config import IMMORLConfig, preset, traced_fields
+from immorl_jax.envs import DEFAULT as DEFAULT_ENV
+from immorl_jax.experiments.config import IMMORLConfig, allowed, default, preset, traced_fields
 from immorl_jax.experiments.jobs import Job
-from immorl_jax.rfpb.bank import ROBUSTNESS_METRICS
-from immorl_jax.rfpb.membership import TABLE_1
 
 FUZZY_SETS = {  # "fuzzy-sets" variants, (a, b, c) of the low, medium, high sets
-    "table-1": TABLE_1,  # the paper's
+    "table-1": default("fuzzy_sets"),  # the paper's (Table 1), the method's default
     "narrow": ((0.0, 0.18, 0.30), (0.33, 0.45, 0.57), (0.60, 0.75, 1.0)),  # gaps between sets
     "wide": ((0.0, 0.10, 0.45), (0.20, 0.45, 0.70), (0.45, 0.80, 1.0)),  # more overlap
 }
@@ -33,7 +32,8 @@ FUZZY_SETS = {  # "fuzzy-sets" variants, (a, b, c) of the low, medium, high sets
 
 @dataclasses.dataclass(frozen=True)
 class Ablation:
-    """One field swept over ``values``; ``variant(base, value)`` builds that variant's config."""
+    """One field swept over ``values``; ``variant(base, value)`` builds that variant's config (SPEC's
+    opening: an ablation is a changed field, not a code edit)."""
 
     field: str
     values: Tuple
@@ -42,7 +42,7 @@ class Ablation:
 
     @property
     def traced(self) -> bool:
-        """True when every variant shares one compiled program."""
+        """True when every variant shares one compiled program (a traced field, SPEC 1)."""
         return self.field in traced_fields()
 
     def config(self, base: IMMORLConfig, value) -> IMMORLConfig:
@@ -58,7 +58,7 @@ def _episodes_per_proposal(base: IMMORLConfig, value: int) -> IMMORLConfig:
 
 
 ABLATIONS: Dict[str, Ablation] = {
-    "robustness": Ablation("robustness", ROBUSTNESS_METRICS, "the region bank's robustness metric (Eq. 4)"),
+    "robustness": Ablation("robustness", allowed("robustness"), "the region bank's robustness metric (Eq. 4)"),
     # IM-MORL and RM-MORL: the methods with a reward predictor, whose explorers differ.
     "explorer": Ablation("method", registry.predicting(),
                          "the preference explorer: intrinsic (DDPG) or random"),
@@ -98,7 +98,7 @@ ABLATIONS: Dict[str, Ablation] = {
 def ablation_jobs(
     name: str,
     *,
-    env: str = "dst",
+    env: str = DEFAULT_ENV,
     quick: bool = False,
     seeds: int = 15,
     key: int = 0,

@@ -1,4 +1,4 @@
-"""The paper's claims (section 5.3) as tests on paired results: the one place a verdict is
+"""The paper's claims (section 6) as tests on paired results: the one place a verdict is
 decided, for the report's Tables 4-8 and for the robustness study (``experiments.robustness``).
 
 A claim compares the proposed method (role ``proposed``: IM-MORL) run by run with the methods
@@ -31,8 +31,8 @@ DIRECTIONS = ("below", "above", "on par")
 
 @dataclasses.dataclass(frozen=True)
 class Claim:
-    """One claim of the paper: the proposed method against the methods of role ``against`` on
-    ``metric`` in ``condition``."""
+    """One claim of the paper (section 6, Tables 4-8): the proposed method against the methods
+    of role ``against`` on ``metric`` in ``condition``."""
 
     name: str  # a short key, e.g. "table-4"
     table: int  # the paper's table it comes from
@@ -66,7 +66,8 @@ BY_NAME = {c.name: c for c in CLAIMS}
 
 @dataclasses.dataclass(frozen=True)
 class Judgement:
-    """A claim on one env: ``holds``, and the paired tests it rests on (``metrics.paired_test``
+    """A claim on one env (SPEC 7: verdicts from paired tests): ``holds``, and the paired tests
+    it rests on (``metrics.paired_test``
     dicts, proposed minus each other method); ``decisive`` names the test nearest to deciding
     the other way (the smallest difference for "above" and "on par", the largest for "below")."""
 
@@ -80,7 +81,7 @@ class Judgement:
 
 
 def holds(direction: str, test: dict, alpha: float = ALPHA) -> bool:
-    """Whether one paired test (proposed minus other) supports ``direction``."""
+    """Whether one paired test (proposed minus other, SPEC 7) supports ``direction``."""
     d, p = test["mean_difference"], test["p_t"]
     if direction == "below":
         return d < 0 and p < alpha
@@ -97,8 +98,8 @@ def roles(role: str):
 
 
 def per_run(result: dict, metric: str, null: Optional[dict]) -> Optional[list]:
-    """``metric``'s per-run list of ``result``: a per-seed metric, or a normalized score against
-    ``null`` (None where it cannot be computed: no null run, no oracle)."""
+    """``metric``'s per-run list of ``result``: a per-seed metric, or a normalized score (SPEC
+    7) against ``null`` (None where it cannot be computed: no null run, no oracle)."""
     if metric in compare.SCORES:
         if null is None or result.get("oracle") is None:
             return None
@@ -107,14 +108,15 @@ def per_run(result: dict, metric: str, null: Optional[dict]) -> Optional[list]:
 
 
 def judge(claim: Claim, runs: Mapping[Tuple[str, str, str], dict], env: str) -> Optional[Judgement]:
-    """``claim`` on ``env`` from ``runs`` (``{(env, method, condition): result}``); None when a
-    run it needs is missing, or results of other runs (not paired) meet."""
+    """``claim`` (paper section 6) on ``env`` from ``runs`` (``{(env, method, condition):
+    result}``), paired run by run (SPEC 7); None when a run it needs is missing, or results of
+    other runs (not paired) meet."""
     proposed = roles(methods.PROPOSED)[:1]
     others = roles(claim.against)
     if not proposed or not others:
         return None
     mine = runs.get((env, proposed[0], claim.condition))
-    null = runs.get((env, compare.NULL, claim.condition))
+    null = runs.get((env, methods.reference(), claim.condition))
     if mine is None or any((env, o, claim.condition) not in runs for o in others):
         return None
     va = per_run(mine, claim.metric, null)

@@ -24,7 +24,6 @@ import numpy as np
 from immorl_jax import methods, metrics
 from immorl_jax.experiments import protocol
 
-NULL = "null"
 # The per-run scores of a result against null and the oracle: (its per-preference values, the
 # oracle's values they are scored against).
 SCORES = {
@@ -35,7 +34,7 @@ SCORE_LABELS = {"zero_shot_score": "zero-shot score", "adaptation_score": "adapt
 # A preference is scored only where the oracle is above null by at least this share of the
 # preference's return range (w . hi - w . lo): where null is already within 1 % of the optimum
 # no training has room to help, and the ratio over the vanishing gap would swamp the mean
-# (measured on the full DST grid: a gap of 1e-5 gave scores of -1e6).
+# (a gap near zero makes the ratio unbounded).
 MIN_GAP_FRACTION = 0.01
 
 
@@ -43,14 +42,15 @@ RUN_FIELDS = ("env", "condition", "seeds", "key", "test_preferences")
 
 
 def same_runs(a: dict, b: dict) -> bool:
-    """Two results of the same runs (so comparable paired): env, condition, seeds, key and
+    """Two results of the same runs (so comparable paired, SPEC 7): env, condition, seeds, key and
     test preferences."""
     return all(a.get(k) == b.get(k) for k in RUN_FIELDS)
 
 
 def mean_std(values) -> tuple:
-    """``(mean, std)`` (std with ddof 1) of a per-run list over the runs that have a value (a
-    score is None for a run with no scorable preference); None where there are too few."""
+    """``(mean, std)`` (std with ddof 1; SPEC 7's mean +- std over runs) of a per-run list over the
+    runs that have a value (a score is None for a run with no scorable preference); None where
+    there are too few."""
     v = [x for x in values if x is not None]
     return (float(np.mean(v)) if v else None), (float(np.std(v, ddof=1)) if len(v) > 1 else None)
 
@@ -72,7 +72,7 @@ def scores(result: dict, null: dict) -> Dict[str, List[Optional[float]]]:
     (None for a run with none)."""
     if not same_runs(result, null):
         raise ValueError(
-            f"null's result is of other runs than {result['method']}'s ({result['env']} "
+            f"the reference's result is of other runs than {result['method']}'s ({result['env']} "
             f"{result['condition']}): the scores need the same env, condition, seeds, key and test preferences")
     w = np.asarray(result["test_preferences"], np.float64)
     lo, hi = (np.asarray(b, np.float64) for b in result["objective_bounds"])
@@ -86,9 +86,9 @@ def scores(result: dict, null: dict) -> Dict[str, List[Optional[float]]]:
 
 
 def paired_on_common_runs(va, vb) -> Optional[dict]:
-    """``metrics.paired_test`` over the runs where both have a value (a score is None for a run
-    with no scorable preference), with ``left_out``, how many runs were not; None with fewer
-    than 2 such runs."""
+    """``metrics.paired_test`` (SPEC 7's paired statistics) over the runs where both have a value (a
+    score is None for a run with no scorable preference), with ``left_out``, how many runs were
+    not; None with fewer than 2 such runs."""
     if va is None or vb is None or len(va) != len(vb):
         return None
     keep = [i for i, (x, y) in enumerate(zip(va, vb)) if x is not None and y is not None]
@@ -105,12 +105,13 @@ def metric_names(results: Mapping[str, dict]) -> List[str]:
 
 
 def compare(results: Mapping[str, dict]) -> dict:
-    """Scores and paired tests of one (env, condition)'s results, ``{method: result}``.
+    """Scores and paired tests of one (env, condition)'s results, ``{method: result}`` (SPEC 7).
 
     Returns ``{"scores": {method: {score: per-run list}}, "oracle": {...}, "paired_tests":
     {metric: {"a vs b": metrics.paired_test(...)}}}``: scores for every method when null is
-    among the results and the env has an oracle (else none; ``"oracle"`` None without one); the oracle's per-run sums; a paired test for every pair of
-    methods, in table order, on every metric both have for every run.
+    among the results and the env has an oracle (else none; ``"oracle"`` None without one); the
+    oracle's per-run sums; a paired test for every pair of methods, in table order, on every
+    metric both have for every run.
     """
     if not results:
         raise ValueError("results must not be empty")
@@ -121,9 +122,10 @@ def compare(results: Mapping[str, dict]) -> dict:
                              f"({r['env']} {r['condition']}, key {r['key']}) and {first['method']}")
     per_seed = {m: dict(r["metrics"]) for m, r in results.items()}
     out_scores = {}
-    if NULL in results and first["oracle"] is not None:
+    null = methods.reference()  # the reference row (role REFERENCE in the registry)
+    if null in results and first["oracle"] is not None:
         for m, r in results.items():
-            out_scores[m] = scores(r, results[NULL])
+            out_scores[m] = scores(r, results[null])
             per_seed[m].update(out_scores[m])
     oracle = None if first["oracle"] is None else {
         "zero_shot": first["oracle"]["zero_shot_sum"], "adaptation": first["oracle"]["adaptation_sum"]}

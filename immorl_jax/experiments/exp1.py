@@ -8,7 +8,7 @@ and every per-proposal record. Both methods get the same run keys, so run i of e
 same layout and the same warm-up proposals: the comparison is paired.
 
 From a shell: ``immorl-jax reproduce --methods im-morl rm-morl --conditions stationary``
-(Table 4 comes from those runs; see the README).
+(Table 4 comes from those runs; see docs/guide.md).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Dict, Sequence
 import numpy as np
 
 from immorl_jax import metrics, methods, validation
-from immorl_jax.experiments.config import FIELDS, preset
+from immorl_jax.experiments.config import field_names, preset
 
 # SPEC 8: Table 4, prediction error in percent, (mean, std) over 15 runs, from each method's
 # own module (``Method.paper``).
@@ -26,21 +26,19 @@ PAPER_TABLE_4: Dict[str, Dict[str, tuple]] = {}
 for _m in methods.all_methods():
     for _env, _value in _m.paper.get("prediction_error", {}).items():
         PAPER_TABLE_4.setdefault(_env, {})[_m.name] = _value
-OVERRIDABLE = tuple(f for f in FIELDS if f != "method")  # the experiment runs both methods
 
 
 def predicting_methods() -> tuple:
-    """The methods Experiment 1 compares: the proposed one and its control (random proposals)."""
-    proposed = [m.name for m in methods.with_role("proposed") if m.predicts_rewards]
-    control = [m.name for m in methods.with_role("control") if m.predicts_rewards]
-    return tuple(proposed[:1] + control[:1])
+    """The methods Experiment 1 compares (Table 4): every registered method that records a
+    reward predictor's error, in table order (the proposed one, its control, then any other)."""
+    return methods.predicting()
 
 
 def experiment1(env_name: str, *, seeds: int = 15, key: int = 0, devices="all", **overrides) -> dict:
-    """Runs Experiment 1 on one env (through ``jobs.run``).
+    """Runs Experiment 1 on one env (through ``jobs.run``; paper section 5.1.1, SPEC 7).
 
     Args:
-        env_name: ``"sar"``, ``"dst"`` or ``"rg"`` (or an alias ``immorl_jax.make`` knows).
+        env_name: a registered env (``immorl_jax.envs.names()``, or an alias ``immorl_jax.make`` knows).
         seeds: runs per method (paper: 15).
         key: master PRNG seed; run i of both methods uses ``split(key(key), seeds)[i]``.
         devices: ``"all"`` local devices or a count (results do not depend on it).
@@ -63,7 +61,8 @@ def experiment1(env_name: str, *, seeds: int = 15, key: int = 0, devices="all", 
         raise ValueError(f"seeds must be >= 2 for the t-test between methods, got {seeds}")
     if isinstance(key, bool) or not isinstance(key, (int, np.integer)):
         raise ValueError(f"key must be an integer seed, got {key!r}")
-    validation.check_known_keys("override", overrides, OVERRIDABLE)
+    # every config field but the method: the experiment runs each predicting method
+    validation.check_known_keys("override", overrides, tuple(f for f in field_names() if f != "method"))
     config = preset("default", **overrides)
     names = predicting_methods()
     job_list = [jobs.Job(env_name, config.replace(method=m), seeds=seeds, key=int(key)) for m in names]
@@ -81,26 +80,28 @@ def experiment1(env_name: str, *, seeds: int = 15, key: int = 0, devices="all", 
             "seconds": r["seconds"]["group"],
             "result": r,
         }
-    result["p_value"] = metrics.welch_t_test(
-        result[names[0]]["prediction_error"], result[names[1]]["prediction_error"]
-    )
+    # Welch's t-test of the first method (the proposed one) against each other (Table 4);
+    # ``p_value`` is the one against the second (its control), as the paper reports it
+    first = result[names[0]]["prediction_error"]
+    result["p_values"] = {f"{names[0]} vs {m}": metrics.welch_t_test(first, result[m]["prediction_error"])
+                          for m in names[1:]}
+    result["p_value"] = result["p_values"][f"{names[0]} vs {names[1]}"] if len(names) > 1 else None
     result["paper"] = PAPER_TABLE_4.get(result["env"])
     return result
 
 
 def format_table(results: Sequence[dict]) -> str:
     """Table 4 for ``results`` (one ``experiment1`` dict per env), ours beside the paper's."""
-    a, b = predicting_methods()
-    la, lb = methods.get(a).label, methods.get(b).label
-    head = (f"{'env':<5} {la + ' (ours)':>16} {lb + ' (ours)':>16} {'p (Welch)':>10}   "
-            f"{la + ' (paper)':>16} {lb + ' (paper)':>16}")
+    names = [m for m in predicting_methods() if all(m in r for r in results)]
+    labels = [methods.get(m).label for m in names]
+    head = (f"{'env':<5} " + " ".join(f"{la + ' (ours)':>16}" for la in labels) + " "
+            + " ".join(f"{'p (Welch)':>10}" for _ in names[1:]) + "   "
+            + " ".join(f"{la + ' (paper)':>16}" for la in labels))
     lines = ["Table 4: prediction error, % (mean +- std over runs)", head, "-" * len(head)]
     for r in results:
         paper = r.get("paper") or {}
-        pa = "{:.1f} +- {:.1f}".format(*paper[a]) if a in paper else "-"
-        pb = "{:.1f} +- {:.1f}".format(*paper[b]) if b in paper else "-"
-        lines.append(
-            f"{r['env']:<5} {r[a]['mean']:>9.1f} +- {r[a]['std']:<4.1f} {r[b]['mean']:>9.1f} +- {r[b]['std']:<4.1f} "
-            f"{r['p_value']:>10.2g}   {pa:>16} {pb:>16}"
-        )
+        ours = " ".join(f"{r[m]['mean']:>9.1f} +- {r[m]['std']:<4.1f}" for m in names)
+        ps = " ".join(f"{r['p_values'][f'{names[0]} vs {m}']:>10.2g}" for m in names[1:])
+        theirs = " ".join(f"{'{:.1f} +- {:.1f}'.format(*paper[m]) if m in paper else '-':>16}" for m in names)
+        lines.append(f"{r['env']:<5} {ours} {ps}   {theirs}")
     return "\n".join(lines)

@@ -12,18 +12,18 @@ every method shares its key: the same layout, the same moves and the same ten te
 preferences.
 
 From a shell: ``immorl-jax reproduce`` (every env, method and condition, with the report), or
-``immorl-jax reproduce --envs dst --conditions non-stationary`` for a part (see the README).
+``immorl-jax reproduce --envs dst --conditions non-stationary`` for a part (see docs/guide.md).
 """
 
 from __future__ import annotations
 
 import itertools
-from typing import Dict, Sequence
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 
 from immorl_jax import metrics, methods, validation
-from immorl_jax.experiments.config import CONDITIONS, FIELDS, preset
+from immorl_jax.experiments.config import CONDITIONS, field_names, preset
 from immorl_jax.experiments import compare
 from immorl_jax.experiments.protocol import METRICS as TEST_METRICS
 
@@ -38,12 +38,14 @@ for _m in methods.all_methods():
     for (_cond, _metric) in TABLE_NUMBERS:
         for _env, _value in _m.paper.get(_metric, {}).get(_cond, {}).items():
             PAPER_TABLES[_cond].setdefault(_metric, {}).setdefault(_env, {})[_m.name] = _value
-# The paper's three (the methods it reports Tables 5-8 for); any registered method may be asked for.
-PAPER_METHODS = tuple(m.name for m in methods.all_methods() if "sum_of_medians" in m.paper)
-# experiment2's default: the paper's three and the null method, which the normalized scores
-# are measured from (SPEC 7)
-METHODS = PAPER_METHODS + ("null",)
-OVERRIDABLE = tuple(f for f in FIELDS if f not in ("method", "condition"))
+
+
+def default_methods() -> tuple:
+    """``experiment2``'s methods when none are named: the ones the paper reports Tables 5-8
+    for (OLS, TLO, IM-MORL) and the reference row (null), which the normalized scores are
+    measured from (SPEC 7). Any registered method may be asked for."""
+    ref = methods.reference()
+    return methods.paper_methods("sum_of_medians") + ((ref,) if ref else ())
 
 
 def experiment2(
@@ -52,20 +54,22 @@ def experiment2(
     *,
     seeds: int = 15,
     key: int = 0,
-    methods: Sequence[str] = METHODS,
+    methods: Optional[Sequence[str]] = None,
     devices="all",
     **overrides,
 ) -> dict:
-    """Runs Experiment 2 on one env in one condition (through ``jobs.run``).
+    """Runs Experiment 2 on one env in one condition (through ``jobs.run``; paper section 5.1.2,
+    SPEC 7).
 
     Args:
-        env_name: ``"sar"``, ``"dst"`` or ``"rg"`` (or an alias ``immorl_jax.make`` knows).
+        env_name: a registered env (``immorl_jax.envs.names()``, or an alias ``immorl_jax.make`` knows).
         condition: ``"stationary"`` or ``"non-stationary"`` (25% of the objects move every 100
             episodes, in training and test alike).
         seeds: runs per method (paper: 15).
         key: master PRNG seed; run i of every method uses ``split(key(key), seeds)[i]``.
-        methods: registered method names (``immorl_jax.methods.names()``; default: the
-            paper's three and null; without null there are no normalized scores).
+        methods: registered method names (``immorl_jax.methods.names()``; default:
+            ``default_methods()``, the paper's three and null; without null there are no
+            normalized scores).
         devices: ``"all"`` local devices or a count (results do not depend on it).
         **overrides: ``IMMORLConfig`` field names (``n_episodes``, ``test_preferences``,
             ``episodes_per_weight``, ``coverage_set_size``, ``ols_epsilon``, ``layout``, ...).
@@ -95,6 +99,7 @@ def experiment2(
     from immorl_jax import methods as registry
     from immorl_jax.experiments import jobs
 
+    methods = default_methods() if methods is None else methods
     validation.check_choice("condition", condition, CONDITIONS)
     seeds = validation.check_positive_int("seeds", seeds)
     if seeds < 2:
@@ -107,7 +112,7 @@ def experiment2(
         validation.check_choice("method", m, registry.names())
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods must not repeat a name, got {list(methods)}")
-    validation.check_known_keys("override", overrides, OVERRIDABLE)
+    validation.check_known_keys("override", overrides, tuple(f for f in field_names() if f not in ("method", "condition")))
     # each method's config built with it, so that only the checks of the methods asked for apply
     job_list = [jobs.Job(env_name, preset("default", method=m, condition=condition, **overrides), seeds=seeds, key=int(key))
                 for m in methods]
@@ -157,13 +162,14 @@ def format_tables(results: Sequence[dict]) -> str:
         if not rows:
             continue
         methods_here = [m for m in methods.names() if m in rows[0]]
+        reported = methods.paper_methods(metric)
         # The paper's claims compare its proposed method with each baseline.
         proposed = [m.name for m in methods.with_role("proposed")][:1]
         pairs = [(p, b.name) for p in proposed for b in methods.with_role("baseline")]
         label = lambda m: methods.get(m).label  # noqa: E731
         title = f"Table {TABLE_NUMBERS[condition, metric]}: {metric.replace('_', ' ')}, {condition} (ours: mean +- std over runs)"
         head = f"{'env':<5}" + "".join(f" {label(m) + ' (ours)':>20}" for m in methods_here) + \
-            "".join(f" {label(m) + ' (paper)':>16}" for m in PAPER_METHODS) + \
+            "".join(f" {label(m) + ' (paper)':>16}" for m in reported) + \
             "".join(f" {'p ' + label(p) + ' vs ' + label(b):>18}" for p, b in pairs)
         lines = [title, head, "-" * len(head)]
         for r in rows:
@@ -173,7 +179,7 @@ def format_tables(results: Sequence[dict]) -> str:
                 d = _decimals(mean)
                 ours += f" {f'{mean:.{d}f} +- {std:.{d}f}':>20}"
             paper = r["paper"].get(metric) or {}
-            theirs = "".join(f" {paper.get(m, float('nan')):>16.4g}" for m in PAPER_METHODS)
+            theirs = "".join(f" {paper.get(m, float('nan')):>16.4g}" for m in reported)
             ps = r["p_values"][metric]
             pv = "".join(f" {ps.get(f'{b} vs {p}', ps.get(f'{p} vs {b}', float('nan'))):>18.2g}" for p, b in pairs)
             lines.append(f"{r['env']:<5}{ours}{theirs}{pv}")

@@ -32,12 +32,13 @@ import numpy as np
 
 from immorl_jax import envs, parallel, validation
 from immorl_jax.experiments import program, protocol, store
-from immorl_jax.experiments.config import FIELDS, IMMORLConfig, preset
+from immorl_jax.experiments.config import IMMORLConfig, field_names, preset
 
 
 @dataclasses.dataclass(frozen=True)
 class Job:
-    """One configuration: ``seeds`` runs of ``config`` on ``env``, keys ``split(key(key), seeds)``."""
+    """One configuration: ``seeds`` runs of ``config`` on ``env``, keys ``split(key(key), seeds)``
+    (SPEC 7: 15 runs, run i of every method on the same key)."""
 
     env: str
     config: IMMORLConfig
@@ -62,7 +63,7 @@ class Job:
         return f"{self.env} {self.config.method} {self.config.condition}" + (f" [{self.label}]" if self.label else "")
 
     def program_key(self):
-        """Jobs with equal keys run through one compiled program."""
+        """Jobs with equal keys run through one compiled program (SPEC 1)."""
         return (self.env, self.config.layout, self.config.static, self.seeds)
 
 
@@ -93,12 +94,14 @@ def _tolists(tree) -> Dict[str, list]:
 
 def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, group_size: int) -> dict:
     """A JSON-ready result of one job from its rows of ``MethodRun`` (numpy, leading seed axis):
-    the one results schema, in memory and on disk.
+    the one results schema, in memory and on disk, with SPEC 7's metrics and oracle values.
 
     Keys: ``schema``, ``hash``, ``label``, ``env``, ``method``, ``condition``, ``seeds``,
-    ``key``, ``config`` (every field), ``objective_names``, ``objective_bounds`` (from the
-    env's params), ``versions``, ``seconds`` (``group``: the wall time of the compiled call the
-    job ran in, compilation included; ``group_size``: the configurations in it), ``metrics``
+    ``key``, ``config`` (``IMMORLConfig.as_dict``: the method, the shared fields and the
+    method's own; a file that holds every method's fields reads the same), ``objective_names``,
+    ``objective_bounds`` (from the env's params), ``versions``, ``seconds`` (``group``: the wall
+    time of the compiled call the job ran in, compilation included; ``group_size``: the
+    configurations in it), ``metrics``
     (per-seed lists: the test phase's ``protocol.METRICS`` and the method's own, e.g.
     ``prediction_error``), ``mean`` and ``std`` of each (std with ddof 1; None for one seed),
     ``per_preference_median``, ``per_preference_early`` (the mean of the first 25 episodes) and
@@ -130,7 +133,7 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     result = {
         "schema": store.SCHEMA, "hash": job.hash, "label": job.label,
         "env": env.name, "method": cfg.method, "condition": cfg.condition,
-        "seeds": job.seeds, "key": int(job.key), "config": dataclasses.asdict(cfg),
+        "seeds": job.seeds, "key": int(job.key), "config": cfg.as_dict(),
         "objective_names": list(env.objective_names),
         "objective_bounds": np.asarray(bounds, np.float64).tolist(),
         "versions": store.versions(),
@@ -293,7 +296,7 @@ def run(
     executor: Optional[concurrent.futures.Executor] = None,
     task_rows: Optional[int] = None,
 ) -> List[dict]:
-    """Runs ``jobs`` (grouped into as few compiled calls as their shapes allow).
+    """Runs ``jobs`` (grouped into as few compiled calls as their shapes allow; SPEC 1).
 
     Args:
         jobs: the configurations; repeated hashes are run once.
@@ -409,9 +412,9 @@ def sweep(
     predictor rates, tau, the OU noise, ``ols_epsilon``) or the condition gives one compiled
     program for the whole sweep; a field the method does not read gives one program too (and
     the same run); any other field compiles one per value. Every value's runs use the same
-    keys (a paired comparison). Returns one result per value (``summarize``'s dicts).
+    keys (a paired comparison, SPEC 7). Returns one result per value (``summarize``'s dicts).
     """
-    validation.check_known_keys("sweep field", [field], FIELDS)
+    validation.check_known_keys("sweep field", [field], field_names())
     if isinstance(values, str) or not len(values):
         raise ValueError(f"values must be a non-empty list of {field} values, got {values!r}")
     base = preset(preset_name, **overrides)

@@ -35,7 +35,8 @@ from immorl_jax.learners import nonstationary, sql
 
 
 class MethodRun(NamedTuple):
-    """What one run of a method leaves (a leading seed axis from ``run_seeds``)."""
+    """What one run of a method leaves (a leading seed axis from ``run_seeds``): its training and
+    its test phase (SPEC 7)."""
 
     train: object  # the method's training records (ProposalRecords, OLSRecords, ...)
     test: protocol.TestRecords
@@ -43,7 +44,8 @@ class MethodRun(NamedTuple):
 
 
 def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
-    """One seed of ``static.method``: train for ``n_episodes``, then the test phase."""
+    """One seed of ``static.method``: train for ``n_episodes``, then the test phase (SPEC 7; paper
+    section 5.1.2)."""
     method = methods.get(static.method)
     static = static.traced(numbers.choices)  # the traced choices as their indices
     hp = numbers.sql
@@ -81,7 +83,7 @@ def check(env: GridEnv, config: IMMORLConfig) -> None:
 
 def traced_numbers(config: IMMORLConfig) -> RunNumbers:
     """``config.numbers`` as float32 arrays (Python floats would trace as weak types and
-    compile apart from float32 arrays)."""
+    compile apart from float32 arrays): SPEC 1's traced numbers."""
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), config.numbers)
 
 
@@ -91,7 +93,8 @@ def _run_jit(key, env, params, numbers, static):
 
 
 def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> MethodRun:
-    """One seed of ``config.method`` (training then test), compiled once per (env, static config).
+    """One seed of ``config.method`` (training then test), compiled once per (env, static config;
+    SPEC 1).
 
     The same numbers as that seed's row of ``run_seeds``; for a batch of seeds use
     ``run_seeds``, which is one program for all of them.
@@ -103,18 +106,16 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
         return _run_jit(key, env, params, traced_numbers(config), config.static)
 
 
-# On several host devices, XLA:CPU (jax 0.10) hung for good, every thread idle, on some of
-# these programs past a batch size: SAR's OLS run with 10 or more rows per device, measured on
-# this 2-core machine with the shard_map split of the code before issue 20 (8 rows ran; one
-# device never hung). Larger batches on several devices run as calls of 8 rows per slice
-# instead, one compilation for all of them; rows are independent, so the numbers do not change.
-# (Not measured again with today's split, ``immorl_jax.parallel``, so kept.)
+# On several host devices XLA:CPU can hang for good, every thread idle, on some of these
+# programs past a batch size (docs/speed.md has the cases). So larger batches on several devices
+# run as calls of at most 8 rows per slice, one compilation for all of them; rows are
+# independent, so the numbers do not change.
 MAX_ROWS_PER_DEVICE = 8
 
 # The compiled programs a process keeps, most recently used first. XLA:CPU maps each
-# executable's code into the process: about 1,400 memory maps a program (measured, DST), and
-# Linux's default limit of 65,530 maps ended a 132-program robustness study after about 45
-# programs ("LLVM compilation error: Cannot allocate memory", then a segfault). A program
+# executable's code into the process (on the order of a thousand memory maps a program), and
+# Linux's default limit of 65,530 maps can end a long study part-way ("LLVM compilation error:
+# Cannot allocate memory", then a segfault). A program
 # evicted and needed again is traced again, and loaded from the persistent compile cache where
 # one is set (the CLI's default).
 PROGRAMS_KEPT = 8
@@ -129,7 +130,8 @@ def _program(env: GridEnv, static: RunStatic, n_devices: int):
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
-    """The compiled batch program ``f(keys, params, numbers) -> MethodRun`` (leading seed axis).
+    """The compiled batch program ``f(keys, params, numbers) -> MethodRun`` (leading seed axis;
+    SPEC 1: every seed of a configuration in one program).
 
     Every argument has a leading seed axis; ``numbers`` is a ``RunNumbers`` of (n,) arrays, so
     one compilation also serves a sweep over any traced number.
@@ -153,7 +155,7 @@ def call_seeds(fn, keys, params, config: IMMORLConfig):
 
 
 def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:
-    """``run_method`` for every key of ``keys`` (typed, 1-D) in one compiled program."""
+    """``run_method`` for every key of ``keys`` (typed, 1-D) in one compiled program (SPEC 1)."""
     fn = program(env, config, devices)
     env.check_params(params)  # one layout, shared by every seed
     return call_seeds(fn, keys, params, config)

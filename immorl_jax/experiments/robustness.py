@@ -23,7 +23,7 @@ from immorl_jax import validation
 from immorl_jax.experiments import claims as claims_mod
 from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, preset
 from immorl_jax.experiments.jobs import Job
-from immorl_jax.experiments.reproduce import ENVS, REPRODUCE_METHODS, grid_jobs
+from immorl_jax.experiments.reproduce import grid_jobs
 
 STUDY = "robustness"  # its name in a results folder's manifest
 SUMMARY = "robustness.json"  # the verdicts as data, written beside the report
@@ -39,7 +39,8 @@ INSIDE_WARMUP_SHARE = 5
 
 @dataclasses.dataclass(frozen=True)
 class Decision:
-    """One decision the paper leaves open: a config field and the values the study tries."""
+    """One decision the paper leaves open (most are fixed in SPEC 2-7): a config field and the values
+    the study tries."""
 
     field: str
     values: Tuple
@@ -126,15 +127,16 @@ def study_jobs(
     quick: bool = False,
     seeds: int = 15,
     key: int = 0,
-    envs: Sequence[str] = ENVS,
-    methods: Sequence[str] = REPRODUCE_METHODS,
+    envs: Optional[Sequence[str]] = None,
+    methods: Optional[Sequence[str]] = None,
     conditions: Sequence[str] = CONDITIONS,
     bases: Sequence[str] = BASES,
     decisions: Sequence[str] = FIELDS,
     **overrides,
 ) -> List[Job]:
     """The study's jobs: for every setting, the paper's grid (``envs`` x ``methods`` x
-    ``conditions``), each labelled with its setting's name. Jobs of the same run (same hash)
+    ``conditions``; None: every registered env or method, as ``reproduce``), each labelled
+    with its setting's name. Jobs of the same run (same hash)
     appear once per setting and run once."""
     for field, names, allowed in (("base", bases, BASES), ("decision", decisions, FIELDS)):
         if isinstance(names, str) or not names:
@@ -163,7 +165,8 @@ def by_setting(results: Sequence[dict]) -> Dict[str, Dict[Tuple[str, str, str], 
 
 def judge_all(results: Sequence[dict], envs: Optional[Sequence[str]] = None
               ) -> Dict[str, Dict[str, Dict[str, Optional[claims_mod.Judgement]]]]:
-    """``{claim: {setting: {env: Judgement or None}}}`` for every claim of ``claims.CLAIMS``."""
+    """``{claim: {setting: {env: Judgement or None}}}`` for every claim of ``claims.CLAIMS``, judged by
+    SPEC 7's paired tests."""
     grouped = by_setting(results)
     envs = list(envs or dict.fromkeys(r["env"] for r in results))
     return {c.name: {s: {e: claims_mod.judge(c, runs, e) for e in envs} for s, runs in grouped.items()}

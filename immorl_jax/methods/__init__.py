@@ -1,7 +1,7 @@
 """The methods of Experiment 2, one module each, registered by name (SPEC 1, 6, 7).
 
     from immorl_jax import methods
-    methods.names()          # ('ols', 'tlo', 'im-morl', 'rm-morl', 'null'), in table order
+    methods.names()          # every registered method's name, in table order
     methods.get(name)        # the method object registered under that name
     methods.register(m)      # add a method: an instance of a methods.base.Method subclass
 
@@ -20,11 +20,13 @@ loaded the first time the registry is read. See ``docs/architecture.md`` for a w
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
 import warnings
-from typing import Dict, Tuple
+from typing import Dict, Optional, Tuple
 
 from immorl_jax import validation
+from immorl_jax.shared_settings import SHARED_FIELDS
 from immorl_jax.methods.base import BASELINE, CONTROL, OTHER, PROPOSED, REFERENCE, ROLES, Method, Trained
 
 ENTRY_POINT_GROUP = "immorl_jax.methods"
@@ -35,12 +37,12 @@ _loaded = False
 
 
 def register(method: Method, *, replace: bool = False) -> Method:
-    """Adds ``method`` (a ``Method`` instance) to the registry under ``method.name``.
+    """Adds ``method`` (a ``Method`` instance) to the registry under ``method.name`` (SPEC 1; STYLE 9).
 
     Raises:
         ValueError: not a ``Method``, a name already taken (unless ``replace``), a missing
-            label, an unknown role, or a config field the method reads that ``IMMORLConfig``
-            does not have.
+            label, an unknown role, or a field its ``Static`` or ``Numbers`` reads that its
+            ``Settings`` does not declare.
     """
     _ensure_loaded()
     if isinstance(method, type) and issubclass(method, Method):
@@ -57,18 +59,20 @@ def register(method: Method, *, replace: bool = False) -> Method:
     if not method.label:
         raise ValueError(f"method {method.name!r} needs a label (how tables print it)")
     validation.check_choice(f"method {method.name!r} role", method.role, ROLES)
-    from immorl_jax.experiments.config import FIELDS, SHARED_FIELDS  # the config imports this module
-
-    unknown = [f for f in method.fields() if f not in FIELDS]
-    if unknown:
-        raise ValueError(
-            f"method {method.name!r} reads config fields {unknown} that IMMORLConfig does not have; "
-            f"its Static and Numbers may name only IMMORLConfig fields"
-        )
-    shared = [f for f in method.fields() if f in SHARED_FIELDS]
+    if not dataclasses.is_dataclass(method.Settings):
+        raise ValueError(f"method {method.name!r}: Settings must be a dataclass of its own settings "
+                         f"(immorl_jax.settings.setting fields), got {method.Settings!r}")
+    declared = {f.name for f in dataclasses.fields(method.Settings)}
+    shared = sorted(declared & set(SHARED_FIELDS))
     if shared:
-        raise ValueError(f"method {method.name!r} lists shared config fields {shared} as its own; "
-                         "they reach it through run / numbers already")
+        raise ValueError(f"method {method.name!r} declares shared config fields {shared} in its Settings; "
+                         "they reach it through run / numbers already (a method's settings are its own)")
+    missing = [f for f in method.fields() if f not in declared]
+    if missing:
+        raise ValueError(
+            f"method {method.name!r} reads fields {missing} in its Static or Numbers that its Settings "
+            f"does not declare; declare each in {method.Settings.__name__} with its default and help"
+        )
     _REGISTRY[method.name] = method
     return method
 
@@ -119,7 +123,7 @@ def load_entry_points() -> Tuple[str, ...]:
 
 def get(name: str) -> Method:
     """The registered method called ``name`` (an unknown name gets the allowed ones, and the
-    closest, in a ``ValueError``)."""
+    closest, in a ``ValueError``): the one way from a name to a method (STYLE 9)."""
     _ensure_loaded()
     validation.check_choice("method", name, names())
     return _REGISTRY[name]
@@ -147,11 +151,20 @@ def predicting() -> Tuple[str, ...]:
     return tuple(m.name for m in all_methods() if m.predicts_rewards)
 
 
-def paper_methods() -> Tuple[str, ...]:
-    """The methods the paper reports numbers for (SPEC 8), in order: the reproduction's grid."""
-    return tuple(m.name for m in all_methods() if m.paper)
+def paper_methods(metric: Optional[str] = None) -> Tuple[str, ...]:
+    """The methods the paper reports numbers for (SPEC 8), in order; with ``metric``
+    (``"prediction_error"``, ``"sum_of_medians"``, ``"hypervolume"``) those it reports that
+    metric for (Table 4: IM-MORL and RM-MORL; Tables 5-8: OLS, TLO and IM-MORL)."""
+    return tuple(m.name for m in all_methods() if (metric in m.paper if metric else m.paper))
+
+
+def reference() -> Optional[str]:
+    """The reference method the scores are measured from (the first of role ``REFERENCE``:
+    null, no training; SPEC 7), or None when none is registered."""
+    found = with_role(REFERENCE)
+    return found[0].name if found else None
 
 
 __all__ = ["BASELINE", "CONTROL", "DEFAULT", "ENTRY_POINT_GROUP", "Method", "OTHER", "PROPOSED", "REFERENCE", "ROLES",
            "Trained", "all_methods", "get", "load_entry_points", "names",
-           "paper_methods", "predicting", "register", "unregister", "with_role"]
+           "paper_methods", "predicting", "reference", "register", "unregister", "with_role"]

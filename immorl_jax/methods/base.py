@@ -4,11 +4,14 @@
 A method is a subclass of ``Method`` in one module, registered by name
 (``immorl_jax.methods.register``). It owns everything about itself:
 
-- **its config**: ``Static``, a frozen dataclass of the shape-setting fields it reads, and
-  ``Numbers``, a ``flax.struct`` of the traced numbers it reads; both name fields of
-  ``experiments.IMMORLConfig``. A run's program depends on the shared part of the config
-  (``experiments.config.RunStatic``: budget, S-QL, test protocol) and on these two only, so a
-  field another method reads does not retrace this one;
+- **its settings**: ``Settings``, a frozen dataclass of its own config fields, each with its
+  default, help line and check (``immorl_jax.settings.setting``); the config
+  (``experiments.IMMORLConfig``), the presets and the CLI's options (``immorl-jax run --method
+  NAME --help``) take them from there. Of these, ``Static`` (a frozen dataclass) names the
+  shape-setting fields its program reads and ``Numbers`` (a ``flax.struct``) the traced numbers.
+  A run's program depends on the shared part of the config (``experiments.config.RunStatic``:
+  budget, S-QL, test protocol) and on these two only, so a field another method reads does not
+  retrace this one;
 - **how it trains** (``train``) and **what it holds** at the end (a region bank, a coverage
   set, nothing);
 - **how it starts a test preference** (``start``) and **what it keeps doing there**
@@ -47,6 +50,11 @@ ROLES = (PROPOSED, BASELINE, CONTROL, REFERENCE, OTHER)
 
 
 @dataclasses.dataclass(frozen=True)
+class NoSettings:
+    """The ``Settings`` of a method with no config field of its own."""
+
+
+@dataclasses.dataclass(frozen=True)
 class NoStatic:
     """The ``Static`` of a method that reads no shape-setting field of its own."""
 
@@ -58,7 +66,7 @@ class NoNumbers:
 
 @struct.dataclass
 class Trained:
-    """What ``Method.train`` leaves, for one seed."""
+    """What ``Method.train`` leaves, for one seed (SPEC 1: the runner ``vmap``s it over seeds)."""
 
     records: Any  # the method's per-step training records (a pytree of arrays)
     held: Any  # what the method holds at the end: its bank, coverage set, ... (a pytree)
@@ -69,16 +77,17 @@ def run_streams(env, key: chex.PRNGKey, params):
     """``(layout, (k1, k2, k3))``: the run's initial layout and its three other streams.
 
     Every method splits its run key in four and draws the layout from the first part
-    (``envs.layouts.initial_layout``), so all methods of run i start on the same layout.
+    (``envs.layouts.initial_layout``), so all methods of run i start on the same layout: SPEC 7's
+    paired runs.
     """
     k_layout, *rest = jax.random.split(key, 4)
     return initial_layout(env, k_layout, params), tuple(rest)
 
 
 class Method(abc.ABC):
-    """The interface of a method. Subclass it, fill in the class attributes, implement
-    ``train`` and ``start`` (and ``finish``, ``summarize``, ``check`` where the method needs
-    them), then ``immorl_jax.methods.register(MyMethod())``.
+    """The interface of a method (SPEC 1: one module per method, registered by name). Subclass it,
+    fill in the class attributes, implement ``train`` and ``start`` (and ``finish``, ``summarize``,
+    ``check`` where the method needs them), then ``immorl_jax.methods.register(MyMethod())``.
 
     The traced methods receive ``run`` (``experiments.config.RunStatic``: the shared static
     config, this method's ``Static`` as ``run.own``) and ``numbers``
@@ -96,6 +105,9 @@ class Method(abc.ABC):
     role: ClassVar[str] = OTHER  # one of ROLES
     predicts_rewards: ClassVar[bool] = False  # records a reward predictor's error (Table 4)
     metric_labels: ClassVar[Mapping[str, str]] = {}  # printed names of its own per-seed metrics
+    # its own config fields: a frozen dataclass of immorl_jax.settings.setting fields (defaults,
+    # help, checks); Static and Numbers name some of them (every one a program reads)
+    Settings: ClassVar[type] = NoSettings
     Static: ClassVar[type] = NoStatic
     Numbers: ClassVar[type] = NoNumbers
     # fields of its Static that only choose between computations of the same shapes: traced
@@ -109,14 +121,14 @@ class Method(abc.ABC):
     # ---------------------------------------------------------------- config
     def static_of(self, config) -> Any:
         """This method's ``Static`` from a full ``IMMORLConfig`` (its traced choices as
-        ``choices.TRACED``: the program's key does not depend on them)."""
+        ``choices.TRACED``: the program's key does not depend on them). SPEC 1's static part."""
         from immorl_jax.choices import TRACED
 
         return self.Static(**{f.name: TRACED if f.name in self.traced_choices else getattr(config, f.name)
                               for f in dataclasses.fields(self.Static)})
 
     def numbers_of(self, config) -> Any:
-        """This method's ``Numbers`` (Python floats) from a full ``IMMORLConfig``."""
+        """This method's ``Numbers`` (Python floats) from a full ``IMMORLConfig``: SPEC 1's traced part."""
         return self.Numbers(**{f.name: float(getattr(config, f.name)) for f in dataclasses.fields(self.Numbers)})
 
     def fields(self) -> Tuple[str, ...]:
@@ -124,8 +136,9 @@ class Method(abc.ABC):
         return tuple(f.name for cls in (self.Static, self.Numbers) for f in dataclasses.fields(cls))
 
     def check_config(self, config) -> None:
-        """Checks of the config alone, made when an ``IMMORLConfig`` naming this method is
-        built (raise ``ValueError`` naming the field and what is allowed)."""
+        """Checks across fields of the config, made when an ``IMMORLConfig`` naming this method
+        is built, after each field's own check (raise ``ValueError`` naming the field and what
+        is allowed)."""
 
     def check(self, env, config) -> None:
         """Checks that need the env too (e.g. its objective count), made before compiling."""
@@ -133,17 +146,20 @@ class Method(abc.ABC):
     # ---------------------------------------------------------------- traced, one seed
     @abc.abstractmethod
     def train(self, key: chex.PRNGKey, env, clk, params, run, numbers) -> Trained:
-        """Trains for ``run.n_episodes`` episodes of the run's clock (episodes 0 .. n - 1)."""
+        """Trains for ``run.n_episodes`` episodes of the run's clock (episodes 0 .. n - 1): the
+        training phase of SPEC 7 (paper section 5.1)."""
 
     @abc.abstractmethod
     def start(self, env, run, params, held, w) -> Tuple[chex.Array, chex.Array]:
         """``(q_init, source)``: the table S-QL starts from at test preference ``w`` and where it
-        came from (a bank region, a coverage-set slot; -1 for a fresh table)."""
+        came from (a bank region, a coverage-set slot; -1 for a fresh table). SPEC 7's starting
+        policy."""
 
     def finish(self, env, run, params, held, w, q, returns) -> Any:
         """What the method holds after a test preference's episodes (``params``: the layout in
         force at their end, ``q``: S-QL's table, ``returns``: its scalarized episode returns).
-        By default it keeps what it held."""
+        By default it keeps what it held (SPEC 7: of the paper's methods only IM-MORL's bank goes
+        on updating)."""
         return held
 
     # ---------------------------------------------------------------- results (numpy)

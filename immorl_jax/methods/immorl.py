@@ -8,15 +8,17 @@ One run is a ``scan`` over proposals. Each proposal (SPEC 5):
    plus Ornstein-Uhlenbeck noise, mapped onto the simplex;
 2. RFPB bootstraps S-QL's initial Q-table from the region bank (Algorithm 2, lines 1-9, 16-19);
 3. S-QL runs ``episodes_per_proposal`` episodes (Algorithm 1; in the non-stationary condition
-   the objects move every ``relocate_every`` episodes, ``learners.nonstationary``); the proposal's return is the
-   mean scalarized episode return, its robustness beta (Eq. 4) that of the same episodes;
+   the objects move every ``relocate_every`` episodes, ``learners.nonstationary``); the
+   proposal's return is the mean scalarized episode return, its robustness beta (Eq. 4) that of
+   the same episodes;
 4. the policy is committed to the bank (Algorithm 2, lines 10-15);
 5. the predictor's error on the new sample is recorded *before* it trains on it (Table 4), the
    sample joins the predictor's dataset, and the predictor trains (after the warm-up; at the
    warm-up's end it is fitted on the warm-up data);
 6. the intrinsic reward (Eq. 11) is the predictor's accuracy on the explored region's earlier
-   samples after training minus before (``intrinsic_samples``), and the explorer stores the transition (last region, action, reward,
-   new region) and takes ``explorer_updates_per_proposal`` DDPG steps.
+   samples after training minus before (``intrinsic_samples``), and the explorer stores the
+   transition (last region, action, reward, new region) and takes
+   ``explorer_updates_per_proposal`` DDPG steps.
 
 At test time (SPEC 7) the region bank bootstraps each test preference (explorer off) and keeps
 committing the policies S-QL learns from there: Algorithm 2 goes on.
@@ -48,12 +50,90 @@ from flax import struct
 from immorl_jax import choices, metrics
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers import ddpg, predictor, replay
-from immorl_jax.explorers.preferences import uniform_preference
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.methods.base import CONTROL, PROPOSED, Method, Trained, run_streams
+from immorl_jax.preferences import uniform_preference
 from immorl_jax.rfpb import bank as rfpb_bank
 from immorl_jax.rfpb import membership
-from immorl_jax.rfpb.membership import FuzzySets
+from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
+from immorl_jax.settings import setting
+
+INTRINSIC_SAMPLES = ("earlier", "all")
+WARMUP_BUDGETS = ("inside", "outside")
+
+
+def _fuzzy_sets(value):
+    # a < b < c per set; stored as a tuple of float tuples so the config stays hashable
+    try:
+        return FuzzySets(value).abc
+    except ValueError as err:
+        raise ValueError(str(err).replace("sets.abc", "fuzzy_sets")) from None
+    except TypeError:
+        raise ValueError(f"fuzzy_sets must be 3 rows (low, medium, high) of (a, b, c) numbers, got {value!r}") from None
+
+
+def _hidden(value):
+    if not isinstance(value, tuple) or not value or not all(
+        isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in value
+    ):
+        raise ValueError(f"explorer_hidden must be a non-empty tuple of positive ints, got {value!r}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """IM-MORL's and RM-MORL's own config fields (SPEC 4-5), with their defaults."""
+
+    # Budget: a proposal's S-QL episodes, and the warm-up (section 4.2)
+    episodes_per_proposal: int = setting(25, "S-QL episodes per proposed preference (paper 4.2: at most 100)",
+                                         positive=True)
+    warmup_proposals: int = setting(20, "uniform proposals before the reward predictor is fitted (SPEC 5; "
+                                        "paper: 200)", positive=True)
+    # the warm-up's episodes count "inside" the n_episodes budget, or come "outside" it, before
+    # the training (paper 4.2: "before the beginning of the training process"; the run's clock,
+    # and so the non-stationary moves, starts after it)
+    warmup_budget: str = setting("inside", "the warm-up's episodes count inside the n_episodes budget, or come "
+                                           "outside it, before training (paper 4.2)", choices=WARMUP_BUDGETS)
+    # RFPB (Algorithm 2, Eq. 4)
+    robustness: str = setting("mean/std", "the region bank's robustness metric (Eq. 4: mean/std; ablations "
+                                          "mean-std, mean)", choices=rfpb_bank.ROBUSTNESS_METRICS)
+    # beta on the episode returns "scaled" to [0, 1] by the preference's return bounds (SPEC 4),
+    # or on the "raw" returns (the literal Eq. 4, an ablation)
+    robustness_returns: str = setting("scaled", "beta on returns scaled to [0, 1] by the preference's bounds, or "
+                                                "raw (literal Eq. 4; SPEC 4)", choices=rfpb_bank.RETURN_SCALES)
+    # S-QL starts from the bank's policy for the proposal's region (Algorithm 2, lines 1-9), or
+    # (False, the ablation) always from a fresh table; the bank keeps committing either way
+    bootstrap: bool = setting(True, "start S-QL from the region bank's policy (Algorithm 2), or always from a "
+                                    "fresh table")
+    fuzzy_sets: Tuple[Tuple[float, float, float], ...] = setting(
+        TABLE_1, "(a, b, c) corners of the low, medium, high fuzzy sets (Table 1)", check=_fuzzy_sets)
+    # Reward predictor (Table 2)
+    predictor_lr: float = setting(1e-3, "reward predictor learning rate, in (0, 1] (Table 2: 0.09)",
+                                  low=0.0, high=1.0, low_open=True)
+    predictor_dropout: float = setting(0.3, "reward predictor dropout, in [0, 1) (Table 2)",
+                                       low=0.0, high=1.0, high_open=True)
+    predictor_loss: str = setting("bce", "reward predictor loss: bce (binary cross-entropy) or mse (SPEC 5)",
+                                  choices=predictor.LOSSES)
+    predictor_fit_steps: int = setting(500, "full-batch Adam steps fitting the predictor at the end of the "
+                                            "warm-up (SPEC 5)", positive=True)
+    predictor_steps_per_sample: int = setting(20, "full-batch Adam steps after each new sample (SPEC 5)",
+                                              positive=True)
+    # Intrinsic reward (Eq. 11): accuracy gain on the region's "earlier" samples, or on "all"
+    # of them including the new one (the ablation)
+    intrinsic_samples: str = setting("earlier", "Eq. 11's accuracy gain on the region's earlier samples, or on "
+                                                "all of them", choices=INTRINSIC_SAMPLES)
+    # DDPG explorer (Table 3)
+    tau: float = setting(0.001, "DDPG target-network soft-update rate, in (0, 1] (Table 3)",
+                         low=0.0, high=1.0, low_open=True)
+    explorer_gamma: float = setting(0.99, "DDPG discount, in [0, 1] (Table 3)", low=0.0, high=1.0)
+    actor_lr: float = setting(1e-4, "DDPG actor learning rate, in (0, 1] (Table 3)", low=0.0, high=1.0, low_open=True)
+    critic_lr: float = setting(1e-3, "DDPG critic learning rate, in (0, 1] (Table 3)", low=0.0, high=1.0,
+                               low_open=True)
+    ou_theta: float = setting(0.15, "Ornstein-Uhlenbeck noise mean reversion, in [0, 1] (Table 3)", low=0.0, high=1.0)
+    ou_sigma: float = setting(0.2, "Ornstein-Uhlenbeck noise scale, >= 0 (Table 3)", low=0.0)
+    explorer_hidden: Tuple[int, ...] = setting((32, 32), "DDPG hidden layer widths (SPEC 5)", check=_hidden)
+    explorer_updates_per_proposal: int = setting(8, "DDPG updates after each proposal (SPEC 5)", positive=True)
+    explorer_batch_size: int = setting(32, "DDPG replay batch size (SPEC 5)", positive=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +172,7 @@ class Numbers:
 
 @struct.dataclass
 class RunState:
-    """Everything a run carries from one proposal to the next (one seed)."""
+    """Everything a run carries from one proposal to the next (one seed; SPEC 5's proposal loop)."""
 
     key: chex.PRNGKey
     params: chex.ArrayTree  # the env params: this run's layout
@@ -106,7 +186,8 @@ class RunState:
 
 @struct.dataclass
 class ProposalRecords:
-    """Per-proposal records (leading axis: proposals; with seeds in front from ``run_seeds``)."""
+    """Per-proposal records (leading axis: proposals; with seeds in front from ``run_seeds``): SPEC 5's
+    outcome of each proposal, and Table 4's prediction errors."""
 
     preference: chex.Array  # (P, M) proposed preference w
     region: chex.Array  # (P,) int32 its fuzzy region
@@ -118,7 +199,7 @@ class ProposalRecords:
     error: chex.Array  # (P,) |prediction - target| / max(|target|, 1e-6) x 100 (SPEC 5)
     intrinsic_reward: chex.Array  # (P,) Eq. 11 (0 during the warm-up)
     beta: chex.Array  # (P,) robustness of the proposal's policy (Eq. 4)
-    replaced: chex.Array  # (P,) bool: its commit displaced a stored policy (Algorithm 2, line 13)
+    replaced: chex.Array  # (P,) bool: its commit displaced a stored policy (Algorithm 2, lines 11-12)
     warmup: chex.Array  # (P,) bool: a warm-up proposal (not counted in the prediction error)
     moved: chex.Array  # (P,) int32 objects moved during the proposal (non-stationary condition)
 
@@ -131,7 +212,8 @@ def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
 
 
 def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsic: bool):
-    """One seed's training run, traced: ``(RunState, ProposalRecords)``.
+    """One seed's training run, traced: ``(RunState, ProposalRecords)`` (section 4.2 and Figure 8;
+    the six steps of a proposal in the module docstring, SPEC 5).
 
     ``run`` / ``numbers`` are the ``experiments.config.RunStatic`` / ``RunNumbers`` of the
     config (this method's ``Static`` / ``Numbers`` as ``.own``); ``intrinsic`` picks
@@ -259,8 +341,8 @@ def policy_beta(env: GridEnv, static: "Static", params, w, returns) -> chex.Arra
     if raw is False:
         return rfpb_bank.robustness(scaled, mask, static.robustness, rfpb_bank.SCALED_STD_FLOOR)
     # A traced choice: the returns and the floor are selected, and one beta computed from them.
-    # (Two betas and a select of the results rounded the scaled one differently, by an ulp:
-    # XLA fused its sums with the raw one's; measured against the static choice.)
+    # (Two betas and a select of the results would round the scaled one differently, by an ulp:
+    # XLA fuses its sums with the raw one's, unlike the static choice.)
     x = jnp.where(raw, returns, scaled)
     floor = jnp.where(raw, rfpb_bank.STD_FLOOR, rfpb_bank.SCALED_STD_FLOOR)
     return rfpb_bank.robustness(x, mask, static.robustness, floor)
@@ -296,6 +378,7 @@ class IMMORL(Method):
     role = PROPOSED
     predicts_rewards = True
     metric_labels = {"prediction_error": "prediction error (%)"}
+    Settings = Settings
     Static = Static
     Numbers = Numbers
     traced_choices = ("robustness_returns",)  # two betas of the same episodes: one program
@@ -310,6 +393,7 @@ class IMMORL(Method):
     }
 
     def check_config(self, config) -> None:
+        """The budget splits into whole proposals, and some come after the warm-up (SPEC 5)."""
         if config.n_episodes % config.episodes_per_proposal:
             raise ValueError(
                 f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_proposal "
@@ -323,17 +407,21 @@ class IMMORL(Method):
             )
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
+        """The proposals of section 4.2 (SPEC 5); what it holds is the region bank Pi (Algorithm 2)."""
         state, records = training_run(key, env, params, run, numbers, self.intrinsic)
         return Trained(records=records, held=state.bank, params=state.params)
 
     def start(self, env, run, params, held, w):
+        """RFPB's bootstrap at a test preference, explorer off (Algorithm 2, lines 1-9; SPEC 7)."""
         return start_table(env, bank_config(env.n_objectives, run.own), run, params, held, w)
 
     def finish(self, env, run, params, held, w, q, returns):
+        """The bank keeps committing at test time (Algorithm 2, lines 10-15; paper section 5.1.2)."""
         beta = policy_beta(env, run.own, params, w, returns)
         return rfpb_bank.commit(bank_config(env.n_objectives, run.own), held, w, q, beta)
 
     def summarize(self, train_records):
+        """Each seed's prediction error (Table 4; SPEC 5), and how often the bank replaced a policy."""
         error = np.asarray(train_records.error)
         per_seed = {"prediction_error": metrics.prediction_error(error, train_records.warmup).tolist()}
         # how often a commit displaced a stored policy (SPEC 4: the bank's ordering at work)
@@ -351,7 +439,8 @@ class IMMORL(Method):
 
 
 class RMMORL(IMMORL):
-    """RM-MORL: IM-MORL's pipeline with uniform random proposals throughout (no DDPG)."""
+    """RM-MORL: IM-MORL's pipeline with uniform random proposals throughout (no DDPG; paper section
+    5.1.1, SPEC 5)."""
 
     name = "rm-morl"
     label = "RM-MORL"

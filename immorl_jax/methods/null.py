@@ -33,6 +33,8 @@ class Nothing:
 
 
 class Null(Method):
+    """No training: a fresh table at every test preference, the reference row (SPEC 7)."""
+
     name = "null"
     label = "null"
     doc = "no training: every test preference starts from a fresh table (the reference row)"
@@ -43,11 +45,13 @@ class Null(Method):
     Numbers = NoNumbers
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
+        """Nothing learned; the objects still make the training period's moves (SPEC 7's paired runs)."""
         layout, _ = run_streams(env, key, params)
         layout, moved = nonstationary.advance(env, clk, layout, 0, run.n_episodes)
         return Trained(records=NullRecords(moved=moved), held=Nothing(), params=layout)
 
     def start(self, env, run, params, held, w):
+        """A fresh table (SPEC 7)."""
         return sql.initial_q(env, run.q_kind, w, run.q_init, params), jnp.int32(-1)
 
     def experience(self, run, train_records):

@@ -16,6 +16,27 @@ from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines import ols as ols_algorithm
 from immorl_jax.learners import sql
 from immorl_jax.methods.base import BASELINE, Method, Trained, run_streams
+from immorl_jax.settings import setting
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """OLS's own config fields (Roijers et al. 2014; SPEC 6), with their defaults."""
+
+    episodes_per_weight: int = setting(250, "OLS: S-QL episodes per popped corner weight (SPEC 6)", positive=True)
+    coverage_set_size: int = setting(10, "OLS: capacity of the coverage set (>= objectives; SPEC 6)", positive=True)
+    # a policy joins the set if it improves its weight's value by more
+    ols_epsilon: float = setting(0.01, "OLS: a policy joins the set if it improves its weight's value by more, "
+                                       ">= 0 (SPEC 6)", low=0.0)
+    # S-QL at a corner starts from a fresh table (Roijers et al. 2014), or (True) from the
+    # set's best policy there: reuse of a scalar table that was learned for another weight
+    ols_warm_start: bool = setting(False, "OLS: S-QL at a corner starts from the set's best policy instead of a "
+                                          "fresh table")
+    # once OLS's queue empties, the rest of its budget is left unused ("stop", Roijers et al.
+    # 2014), or spent re-solving the set's corner weights in turn, warm-started from the set's
+    # policy there ("refine"; the result joins the set by OLS's own rule)
+    ols_remainder: str = setting("stop", "OLS: once its queue empties, stop (the rest of the budget unused) or "
+                                         "refine the set's corners", choices=ols_algorithm.REMAINDERS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +51,7 @@ class Static:
 
 @struct.dataclass
 class Numbers:
-    """OLS's traced number."""
+    """OLS's traced number (SPEC 6's epsilon)."""
 
     ols_epsilon: float  # a policy joins the set if it improves its weight's value by more
 
@@ -41,10 +62,11 @@ class CoverageSetMethod(Method):
     keeps the set frozen."""
 
     def table_kind(self, run) -> str:
-        """The kind of the set's tables (``sql.Q_KINDS``)."""
+        """The kind of the set's tables (``sql.Q_KINDS``; SPEC 3)."""
         return run.q_kind
 
     def start(self, env, run, params, held, w):
+        """The set's policy with the highest ``w . value``, or a fresh table for an empty set (SPEC 7)."""
         q, slot = coverage_set.best(held, w)
         fresh = sql.initial_q(env, self.table_kind(run), w, run.q_init, params)
         return jnp.where(slot >= 0, q, fresh), slot
@@ -54,7 +76,7 @@ class CoverageSetMethod(Method):
 
 
 class OLS(CoverageSetMethod):
-    """Optimistic Linear Support with S-QL as its single-objective solver."""
+    """Optimistic Linear Support with S-QL as its single-objective solver (Roijers et al. 2014; SPEC 6)."""
 
     name = "ols"
     label = "OLS"
@@ -62,6 +84,7 @@ class OLS(CoverageSetMethod):
     order = 0
     colour = "tab:blue"
     role = BASELINE
+    Settings = Settings
     Static = Static
     Numbers = Numbers
     traced_choices = ("ols_remainder",)  # the same calls either way: one program
@@ -73,6 +96,7 @@ class OLS(CoverageSetMethod):
     }
 
     def check_config(self, config) -> None:
+        """The training budget splits into ``episodes_per_weight`` chunks (SPEC 6)."""
         if config.n_episodes % config.episodes_per_weight:
             raise ValueError(
                 f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_weight "
@@ -80,6 +104,7 @@ class OLS(CoverageSetMethod):
             )
 
     def check(self, env, config) -> None:
+        """OLS first solves the M one-hot weights (SPEC 6): the set and the budget must hold them."""
         m = env.n_objectives
         if config.coverage_set_size < m:
             raise ValueError(
@@ -94,6 +119,7 @@ class OLS(CoverageSetMethod):
             )
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
+        """OLS's coverage set, S-QL at each popped corner weight (SPEC 6; paper section 3.1.2)."""
         layout, (_, _, k_method) = run_streams(env, key, params)
         own = run.own
         cs, after, records = ols_algorithm.train(

@@ -13,6 +13,14 @@ import numpy as np
 from immorl_jax.baselines import tlo as tlo_algorithm
 from immorl_jax.methods.base import BASELINE, NoNumbers, Trained, run_streams
 from immorl_jax.methods.ols import CoverageSetMethod
+from immorl_jax.settings import setting
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """TLO's own config field (Gabor et al. 1998; SPEC 6), with its default."""
+
+    tlo_preferences: int = setting(10, "TLO: uniform preferences sharing the training budget (SPEC 6)", positive=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,7 +31,8 @@ class Static:
 
 
 class TLO(CoverageSetMethod):
-    """Thresholded lexicographic ordering: vector Q-learning at uniform preferences."""
+    """Thresholded lexicographic ordering: vector Q-learning at uniform preferences (Gabor et al. 1998;
+    SPEC 6)."""
 
     name = "tlo"
     label = "TLO"
@@ -31,6 +40,7 @@ class TLO(CoverageSetMethod):
     order = 1
     colour = "tab:orange"
     role = BASELINE
+    Settings = Settings
     Static = Static
     Numbers = NoNumbers
     paper = {
@@ -41,6 +51,7 @@ class TLO(CoverageSetMethod):
     }
 
     def check_config(self, config) -> None:
+        """The training budget splits evenly over the ``tlo_preferences`` preferences (SPEC 6)."""
         if config.n_episodes % config.tlo_preferences:
             raise ValueError(
                 f"n_episodes ({config.n_episodes}) must be a multiple of tlo_preferences "
@@ -48,6 +59,7 @@ class TLO(CoverageSetMethod):
             )
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
+        """A TLO policy at each of the uniform preferences (SPEC 6; paper section 3.1.2)."""
         layout, (_, _, k_method) = run_streams(env, key, params)
         cs, after, records = tlo_algorithm.train(
             k_method, env, clk, layout, numbers.sql, n_preferences=run.own.tlo_preferences,
@@ -64,4 +76,5 @@ class TLO(CoverageSetMethod):
                 "evaluation": np.full(seeds, n_pref * run.eval_episodes)}
 
     def table_kind(self, run) -> str:
+        """Vector tables: TLO is vector Q-learning (SPEC 6)."""
         return "vector"  # TLO's tables are vector ones

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from immorl_jax import methods as registry
-from immorl_jax.report.tables import ENV_ORDER, label, method_order, metric_names, scored
+from immorl_jax.report.tables import env_order, label, method_order, metric_names, scored
 
 
 def colour(name: str) -> str:
@@ -52,7 +52,7 @@ def _plt():
 
 def _envs(runs, condition=None):
     present = {e for e, _, c in runs if condition is None or c == condition}
-    return [e for e in ENV_ORDER if e in present] + sorted(present - set(ENV_ORDER))
+    return env_order(present)
 
 
 def _save(fig, path: str) -> str:

@@ -18,7 +18,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from immorl_jax import methods, metrics
+from immorl_jax import envs, methods, metrics
 from immorl_jax.experiments import claims
 from immorl_jax.experiments import compare as compare_mod
 from immorl_jax.experiments.exp1 import PAPER_TABLE_4, predicting_methods
@@ -26,7 +26,28 @@ from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
 from immorl_jax.experiments.protocol import TEST_METRICS
 
 ALPHA = claims.ALPHA  # the significance level of every verdict
-ENV_ORDER = ("sar", "dst", "rg")
+
+
+def env_order(present) -> List[str]:
+    """``present`` env names in the registry's table order (``envs.names()``); envs a results
+    folder holds but this installation has not registered come last, by name."""
+    known = [e for e in envs.names() if e in present]
+    return known + sorted(set(present) - set(known))
+
+
+def oracle_bound(env: str) -> Optional[str]:
+    """Why ``env``'s oracle is only an upper bound of a tabular learner's optimum
+    (``GridEnv.oracle_exact`` and ``oracle_bound_reason``; "" when it names no reason), None
+    when it is exact or ``env`` is not registered here. SPEC 7: for SAR the oracle is a bound."""
+    if env not in envs.names() or envs.spec(env).oracle_exact:
+        return None
+    return envs.spec(env).oracle_bound_reason
+
+
+def oracle_label(env: str) -> str:
+    """The oracle's row name: ``oracle``, or ``oracle (a bound: <why>)`` (``oracle_bound``; SPEC 7)."""
+    why = oracle_bound(env)
+    return "oracle" if why is None else f"oracle (a bound: {why})" if why else "oracle (a bound)"
 
 
 def metric_names() -> Dict[str, str]:
@@ -38,7 +59,7 @@ def metric_names() -> Dict[str, str]:
         names.update({k: v for k, v in method.metric_labels.items() if k not in names})
     return names
 
-# What the paper claims in each table (section 5.3), in words and as a test on our runs. The
+# What the paper claims in each table (sections 6.1 and 6.2), in words and as a test on our runs. The
 # methods are named by role (``methods.base.ROLES``): {proposed} is the paper's method,
 # {control} its random-explorer version, {baselines} the baselines it is compared with.
 CLAIMS = {
@@ -93,9 +114,9 @@ def _p(a: dict, b: dict, metric: str) -> float:
 
 
 def paired(a: dict, b: dict, metric: str) -> Optional[dict]:
-    """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists) over the runs
-    both have a value for; None when they are not results of the same runs, or share fewer than
-    2 such runs."""
+    """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists; SPEC 7's paired
+    statistics) over the runs both have a value for; None when they are not results of the same
+    runs, or share fewer than 2 such runs."""
     if not compare_mod.same_runs(a, b):
         return None
     return compare_mod.paired_on_common_runs(a["metrics"].get(metric), b["metrics"].get(metric))
@@ -113,8 +134,7 @@ def fmt_paired(t: Optional[dict]) -> str:
 
 
 def _envs(runs) -> List[str]:
-    present = {e for e, _, _ in runs}
-    return [e for e in ENV_ORDER if e in present] + sorted(present - set(ENV_ORDER))
+    return env_order({e for e, _, _ in runs})
 
 
 def _verdict(table: int, holds: Dict[str, bool]) -> str:
@@ -129,26 +149,29 @@ def _verdict(table: int, holds: Dict[str, bool]) -> str:
 
 
 def table4(runs) -> Tuple[str, Dict[str, bool]]:
-    """Table 4 from the stationary runs of the proposed method and its control (Experiment 1)."""
+    """Table 4 from the stationary runs of every predicting method (Experiment 1): each one's
+    prediction error, and the first (the proposed method) against each other, paired."""
     holds = {}
-    pair = predicting_methods()
-    if len(pair) < 2:
+    present = {m for _, m, c in runs if c == "stationary"}
+    names = [m for m in predicting_methods() if m in present]
+    if len(names) < 2:
         return "", holds
-    a, b = pair
-    la, lb = label(a), label(b)
-    lines = [f"| env | {la} (ours) | {lb} (ours) | {la} − {lb}, paired [95 % CI], p t / Wilcoxon | "
-             f"{la} (paper) | {lb} (paper) | p (Welch, ours) |",
-             "|---|---|---|---|---|---|---|"]
+    first, others = names[0], names[1:]
+    lf = label(first)
+    welch = ["p (Welch, ours)"] if len(others) == 1 else [f"p (Welch, {lf} vs {label(m)})" for m in others]
+    head = ([f"{label(m)} (ours)" for m in names] + [f"{lf} − {label(m)}, paired [95 % CI], p t / Wilcoxon" for m in others]
+            + [f"{label(m)} (paper)" for m in names] + welch)
+    lines = ["| env | " + " | ".join(head) + " |", "|" + "---|" * (len(head) + 1)]
     for env in _envs(runs):
-        im, rm = runs.get((env, a, "stationary")), runs.get((env, b, "stationary"))
-        if im is None or rm is None:
+        rs = {m: runs.get((env, m, "stationary")) for m in names}
+        if any(r is None for r in rs.values()):
             continue
-        t = paired(im, rm, "prediction_error")
         paper = PAPER_TABLE_4.get(env, {})
         cell = lambda r: fmt(r["mean"]["prediction_error"], r["std"]["prediction_error"])  # noqa: E731
         pap = lambda m: fmt(*paper[m]) if m in paper else "–"  # noqa: E731
-        lines.append(f"| {env.upper()} | {cell(im)} | {cell(rm)} | {fmt_paired(t)} | {pap(a)} | {pap(b)} | "
-                     f"{_p(im, rm, 'prediction_error'):.2g} |")
+        row = ([cell(rs[m]) for m in names] + [fmt_paired(paired(rs[first], rs[m], "prediction_error")) for m in others]
+               + [pap(m) for m in names] + [f"{_p(rs[first], rs[m], 'prediction_error'):.2g}" for m in others])
+        lines.append(f"| {env.upper()} | " + " | ".join(row) + " |")
         j = claims.judge(claims.BY_NAME["table-4"], runs, env)  # the verdict: experiments.claims
         if j is not None:
             holds[env] = j.holds
@@ -176,7 +199,7 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
         ours = [fmt(r["mean"][metric], r["std"][metric]) if r else "–" for r in rs.values()]
         if with_oracle:
             ref = next((r["oracle"] for r in rs.values() if r and r.get("oracle")), None)
-            ours.append(fmt(float(np.mean(ref["adaptation_sum"])), None) + (" (a bound)" if env == "sar" else "")
+            ours.append(fmt(float(np.mean(ref["adaptation_sum"])), None) + (" (a bound)" if oracle_bound(env) is not None else "")
                         if ref else "–")
         paper = (PAPER_TABLES[condition].get(metric) or {}).get(env, {})
         theirs = [fmt(paper[m], None) if m in paper else "–" for m in paper_methods]
@@ -231,9 +254,10 @@ def scored(runs, env: str, condition: str) -> Dict[str, dict]:
     """The results of one (env, condition), each with its normalized scores added to its
     ``metrics`` and ``mean`` (``experiments.compare``; none without a null run)."""
     rs = {m: r for (e, m, c), r in runs.items() if e == env and c == condition}
-    if compare_mod.NULL not in rs or rs[compare_mod.NULL].get("oracle") is None:
+    null_name = methods.reference()
+    if null_name not in rs or rs[null_name].get("oracle") is None:
         return rs
-    null = rs[compare_mod.NULL]
+    null = rs[null_name]
     out = dict(rs)
     for m, r in rs.items():
         if not compare_mod.same_runs(r, null):
@@ -247,10 +271,11 @@ def scored(runs, env: str, condition: str) -> Dict[str, dict]:
 
 
 def quality_table(runs, kind: str) -> str:
-    """Every env, condition and method: the raw sum over the test preferences (mean ± std), the
-    normalized score (0 null, 1 oracle), and the proposed method's paired difference to each
-    other method on the score; the oracle's sum as the reference row ("bound" for SAR, whose
-    oracle sees the step count)."""
+    """Every env, condition and method, for one of SPEC 7's two measures (zero-shot, adaptation):
+    the raw sum over the test preferences (mean ± std), the normalized score (0 null, 1 oracle),
+    and the proposed method's paired difference to each other method on the score; the oracle's
+    sum as the reference row (``oracle_label``: "a bound" for an env whose oracle is not exact,
+    SAR's, which sees the step count)."""
     _, raw, score, best = QUALITY[kind]
     proposed = (claims.roles("proposed") or [None])[0]
     lines = ["| env | condition | method | sum (mean ± std) | normalized score (mean ± std) | "
@@ -275,8 +300,7 @@ def quality_table(runs, kind: str) -> str:
             if any_r.get("oracle") is None:
                 continue
             o = np.asarray(any_r["oracle"][f"{best}_sum"], np.float64)
-            name = "oracle (a bound: it sees the step count)" if env == "sar" else "oracle"
-            lines.append(f"| {env.upper()} | {condition} | {name} | {fmt(float(o.mean()), float(o.std(ddof=1)) if o.size > 1 else None)} | 1 | |")
+            lines.append(f"| {env.upper()} | {condition} | {oracle_label(env)} | {fmt(float(o.mean()), float(o.std(ddof=1)) if o.size > 1 else None)} | 1 | |")
     return "\n".join(lines)
 
 
@@ -291,7 +315,7 @@ def experience_table(runs) -> str:
     """Every env, condition and method: the environment episodes its training used, mean over
     runs (``result["episodes"]``: S-QL episodes it kept, greedy rollouts that measured a
     policy's value), against the ``n_episodes`` budget. A comparison is fair only at equal
-    experience. Empty when no result records them (older results files)."""
+    experience. Empty when no result records them (a results file written without them)."""
     rows = []
     for env in _envs(runs):
         for condition in ("stationary", "non-stationary"):

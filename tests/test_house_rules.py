@@ -1,0 +1,79 @@
+"""The package's rooms own their things (STYLE 9-10): checks on the source itself.
+
+- a method's or an env's name is spelled only in its own room (``methods/``, ``envs/``): every
+  other module asks the registries, so an outside method or env reaches every study;
+- the config and the ablations import no method, baseline, bank or predictor module, and
+  neither ``experiments/`` nor ``baselines/`` imports ``explorers/`` (data flows one way);
+- comments say why, not when: no issue numbers or dates in code (measurements live in docs/);
+- the benchmarks share helpers through ``benchmarks/_common.py``, not a ``sys.path`` edit.
+
+Each check names the file and line it finds; each was seen to fail on the code before its rule.
+"""
+
+import ast
+import pathlib
+import re
+
+from immorl_jax import envs, methods
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "immorl_jax"
+
+
+def _sources(folder: pathlib.Path):
+    return sorted(p for p in folder.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _imports(path: pathlib.Path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+            yield from (f"{node.module}.{a.name}" for a in node.names)
+
+
+def test_no_method_or_env_name_is_spelled_outside_its_room():
+    names = set(methods.names()) | set(envs.names()) | set(envs.aliases())
+    quoted = re.compile(r"""["'](%s)["']""" % "|".join(re.escape(n) for n in sorted(names, key=len, reverse=True)))
+    found = []
+    for path in _sources(PACKAGE):
+        rel = path.relative_to(PACKAGE).parts
+        if rel[0] in ("methods", "envs"):
+            continue
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            if quoted.search(line):
+                found.append(f"{path.relative_to(ROOT)}:{i}: {line.strip()}")
+    assert not found, "\n".join(found)
+
+
+def test_the_config_and_ablations_import_no_method_bank_or_predictor():
+    forbidden = ("immorl_jax.methods.", "immorl_jax.baselines", "immorl_jax.rfpb", "immorl_jax.explorers")
+    for name in ("config.py", "ablations.py"):
+        path = PACKAGE / "experiments" / name
+        bad = [m for m in _imports(path) if m.startswith(forbidden)]
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_experiments_and_baselines_do_not_import_the_explorers():
+    for folder in ("experiments", "baselines"):
+        for path in _sources(PACKAGE / folder):
+            bad = [m for m in _imports(path) if m.startswith("immorl_jax.explorers")]
+            assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_code_names_no_issue_numbers_or_dates():
+    pattern = re.compile(r"issue [0-9]+|20[0-9]{2}-[0-9]{2}-[0-9]{2}")
+    found = [f"{p.relative_to(ROOT)}:{i}"
+             for p in _sources(PACKAGE) + sorted((ROOT / "benchmarks").glob("*.py"))
+             for i, line in enumerate(p.read_text().splitlines(), 1) if pattern.search(line)]
+    assert not found, found
+
+
+def test_no_sys_path_edits_in_benchmarks_or_tests():
+    found = [f"{p.relative_to(ROOT)}:{i}"
+             for p in sorted((ROOT / "benchmarks").glob("*.py")) + _sources(ROOT / "tests")
+             for i, line in enumerate(p.read_text().splitlines(), 1)
+             if "sys.path.insert" in line and p.name != "test_house_rules.py"]
+    assert not found, found
