@@ -23,11 +23,12 @@ FLOORS = (1e-6, 0.01, 0.05, 0.1)
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--envs", nargs="+", default=["dst", "rg", "sar"])
+    p.add_argument("--envs", nargs="+", default=None, help="envs (default: every registered one)")
     args = p.parse_args()
     import immorl_jax
 
     immorl_jax.use_host_devices()
+    args.envs = args.envs or list(immorl_jax.envs.names())
     import jax
     import numpy as np
 

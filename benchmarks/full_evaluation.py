@@ -79,7 +79,7 @@ def _peak_mib() -> float:
 def scaling_row(kind: str, n: int, devices, args) -> dict:
     keys = jax.random.split(jax.random.key(n), n)
     if kind == "sql":
-        env, params = envs.make("dst")
+        env, params = envs.make(envs.DEFAULT)  # the scaling rows run on the default env (DST)
         episodes = 2500
         w = jnp.full((n, 2), 0.5)
 
@@ -87,7 +87,7 @@ def scaling_row(kind: str, n: int, devices, args) -> dict:
             return sql.train_batch(keys, env, params, w, episodes, devices=devices)
     else:
         cfg = preset("quick")
-        env, params = envs.make("dst", layout=cfg.layout)  # the layout is part of the env
+        env, params = envs.make(envs.DEFAULT, layout=cfg.layout)  # the layout is part of the env
         episodes = cfg.n_episodes
 
         def call():

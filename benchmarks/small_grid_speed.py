@@ -34,7 +34,7 @@ def main() -> None:
                  episodes_per_weight=50, tlo_preferences=4, test_preferences=3, test_episodes_per_preference=100,
                  eval_episodes=2)
     grid = [jobs.Job(e, C.preset("default", method=m, condition=c, **small), seeds=3, key=0)
-            for e in ("dst", "rg", "sar") for m in immorl_jax.methods.paper_methods() for c in C.CONDITIONS]
+            for e in immorl_jax.envs.names() for m in immorl_jax.methods.paper_methods() for c in C.CONDITIONS]
     t1 = time.perf_counter()
     jobs.run(grid, devices=1)
     t2 = time.perf_counter()

@@ -21,7 +21,8 @@ from immorl_jax.envs import make
 from immorl_jax.host import use_host_devices
 
 __version__ = "0.1.0"
-_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "host", "interop", "learners", "metrics", "parallel", "rfpb", "validation")
+_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "host", "interop", "learners", "methods", "metrics",
+               "oracle", "parallel", "preferences", "report", "rfpb", "settings", "validation")
 __all__ = ["make", "use_host_devices", "__version__", *_SUBMODULES]
 
 
