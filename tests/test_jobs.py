@@ -124,8 +124,8 @@ def test_presets_build_without_mutating_their_input():
         for k, v in C.PRESETS[name].items():
             assert getattr(cfg, k) == v
         changed = C.preset(name, alpha=0.5, n_episodes=5000)
-        assert changed.alpha == 0.5 and cfg.alpha == C.IMMORLConfig.alpha
-        assert cfg.replace(epsilon=0.3) != cfg and cfg.epsilon == C.IMMORLConfig.epsilon
+        assert changed.alpha == 0.5 and cfg.alpha == C.default("alpha")
+        assert cfg.replace(epsilon=0.3) != cfg and cfg.epsilon == C.default("epsilon")
     assert C.PRESETS == before
 
 
