@@ -33,6 +33,14 @@ policy can fall short of it; on DST's and RG's canonical maps it does not).
   cell and rescued mask, so for it the figure is an upper **bound**, reached only by a policy
   that knows more than it does.
 
+Beside the optimum, the same model gives (SPEC 7):
+
+- ``random_value(s)``: the uniform random policy's exact value, the same backup with the mean
+  over the moves in place of the max (the 0 of a cell score, where the oracle is its 1);
+- ``coverage_set``: the exact convex coverage set of a layout over a weight grid
+  (``weight_grid``), the distinct undominated vector values of the optimal policies, each
+  evaluated with vector rewards (``_vector_value``).
+
 Precision: rewards are the env's float32, probabilities and the backup float64 (the programs
 are traced and run under ``jax.enable_x64``, a setting scoped to the call), so the values carry
 no float32 accumulation error: a DST value is its closed form to float64 rounding, where a
@@ -43,6 +51,7 @@ from __future__ import annotations
 
 import collections
 import functools
+import itertools
 
 import chex
 import jax
@@ -82,8 +91,10 @@ class DPPolicy:
         return np.max(self.q, axis=-1)
 
 
-def _backup(model: DPModel, w: chex.Array, horizon: int, keep_q: bool):
-    """The backward scan: ``(V_0 (S,), Q (horizon, S, A) or None)`` for one model."""
+def _backup(model: DPModel, w: chex.Array, horizon: int, keep_q: bool, rule: str = "optimal"):
+    """The backward scan: ``(V_0 (S,), Q (horizon, S, A) or None)`` for one model; ``rule``
+    ``"optimal"`` backs up ``max_a Q`` (the oracle), ``"random"`` the mean over the four moves
+    (the uniform random policy's value, by policy evaluation on the same model)."""
     chex.assert_rank(w, 1)
     f64 = jnp.float64
     scalar = model.reward.astype(f64) @ w.astype(f64)  # (S, A, K)
@@ -98,27 +109,29 @@ def _backup(model: DPModel, w: chex.Array, horizon: int, keep_q: bool):
         p = fixed if fixed is not None else table[jnp.minimum(t, last_row)][model.prob_class]  # (S, A, K)
         v_sink = jnp.concatenate([v_next, jnp.zeros((1,), f64)])
         q = jnp.sum(p * (scalar + v_sink[nxt]), axis=-1)  # (S, A)
-        return jnp.max(q, axis=-1), (q if keep_q else None)
+        v = jnp.max(q, axis=-1) if rule == "optimal" else jnp.mean(q, axis=-1)
+        return v, (q if keep_q else None)
 
     v0 = jnp.zeros((n_s,), f64)
     return jax.lax.scan(step, v0, jnp.arange(horizon, dtype=jnp.int32), reverse=True)
 
 
-def _value(env, params, w):
-    """The optimum of one layout and preference (pure JAX; vmaps)."""
+def _value(env, params, w, rule: str = "optimal"):
+    """The optimum (or, ``rule="random"``, the uniform random policy's value) of one layout and
+    preference (pure JAX; vmaps)."""
     model = env.dp_model(params)
-    v0, _ = _backup(model, w, env.max_steps, keep_q=False)
+    v0, _ = _backup(model, w, env.max_steps, keep_q=False, rule=rule)
     return v0[model.start]
 
 
 @functools.lru_cache(maxsize=None)
-def _batched(env):
+def _batched(env, rule: str = "optimal"):
     def batch(params, w):  # the rows of one device
-        _TRACES[env] += 1
+        _TRACES[env if rule == "optimal" else (env, rule)] += 1
         # One pair after the other: a vmap streams every pair's model through each of the
         # max_steps steps, past a CPU's caches, where one pair's model stays in them
         # (benchmarks/README.md, ``oracle_speed.py``).
-        return jax.lax.map(lambda pw: _value(env, *pw), (params, w))
+        return jax.lax.map(lambda pw: _value(env, *pw, rule=rule), (params, w))
 
     return parallel.sharded(batch)
 
@@ -182,7 +195,7 @@ def optimal_value(env, params, w) -> float:
             number of entries, not finite, negative or not summing to 1.
     """
     w = _check_one(env, params, w)
-    return float(_run_x64(_batched(env), _stack_one(params), w[None])[0])
+    return float(_run_x64(_batched(env, "optimal"), _stack_one(params), w[None])[0])
 
 
 def optimal_values(env, params, w) -> np.ndarray:
@@ -205,6 +218,10 @@ def optimal_values(env, params, w) -> np.ndarray:
     Returns:
         (n,) float64 optimal values.
     """
+    return _values(env, params, w, "optimal")
+
+
+def _values(env, params, w, rule: str) -> np.ndarray:
     _check_env(env)
     env.check_params(params, batch=True)
     validation.check_preference("w", w, env.n_objectives)
@@ -221,7 +238,7 @@ def optimal_values(env, params, w) -> np.ndarray:
     # (on the host: padding device arrays would compile a program per leaf shape)
     pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - n, axis=0)])  # noqa: E731
     w64 = pad(np.asarray(w, np.float64))
-    out = _run_x64(_batched(env), jax.tree_util.tree_map(lambda x: pad(np.asarray(x)), params), w64)
+    out = _run_x64(_batched(env, rule), jax.tree_util.tree_map(lambda x: pad(np.asarray(x)), params), w64)
     return np.asarray(out, dtype=np.float64)[:n]
 
 
@@ -241,3 +258,147 @@ def optimal_policy(env, params, w) -> DPPolicy:
     """
     w = _check_one(env, params, w)
     return _run_x64(_policy_program(env), params, w)
+
+
+# ------------------------------------------------------------------ the random reference
+
+
+def random_value(env, params, w) -> float:
+    """The uniform random policy's exact value for one layout and preference (SPEC 7's random
+    reference, the 0 of every cell score): ``E[sum_t w . r_t]`` within ``env.max_steps``
+    steps when every move is drawn uniformly from the four, by DP policy evaluation on the
+    env's own model (``_backup`` with the mean over the moves in place of the max).
+
+    Exact for every env, SAR included: the random policy looks at nothing, so what the DP
+    state knows that a learner does not changes nothing. It is what a fresh table's greedy
+    policy does, all its ties broken at random (the null method's zero-shot policy).
+
+    Args and Raises: as ``optimal_value``.
+    """
+    w = _check_one(env, params, w)
+    return float(_run_x64(_batched(env, "random"), _stack_one(params), w[None])[0])
+
+
+def random_values(env, params, w) -> np.ndarray:
+    """``random_value`` (SPEC 7's random reference) for a batch of (layout, preference)
+    pairs in one compiled program, as ``optimal_values`` batches the oracle.
+
+    Returns:
+        (n,) float64 values.
+    """
+    return _values(env, params, w, "random")
+
+
+# ------------------------------------------------------------------ the exact coverage set
+
+# A weight with a zero entry leaves some objectives free: at w = (0, 1) every path to DST's
+# last treasure is optimal, the longest included. Solving at a weight moved this far towards
+# the uniform one breaks such ties towards the other objectives, so the policy taken is optimal
+# at w and undominated (optimal for a weight with every entry positive).
+TIE_BREAK = 1e-6
+# Two vector values closer than this (relative to the objectives' ranges) are one point.
+SAME_POINT = 1e-9
+
+
+def _vector_value(model: DPModel, action: chex.Array, horizon: int) -> chex.Array:
+    """``(M,)``: the vector value of the time-indexed policy ``action[t, s]`` from the start,
+    by policy evaluation with the vector rewards on the same model (float64)."""
+    f64 = jnp.float64
+    reward = model.reward.astype(f64)  # (S, A, K, M)
+    table = model.prob_table.astype(f64)
+    last_row = table.shape[0] - 1
+    n_s, m = model.n_states, reward.shape[-1]
+    nxt = jnp.where(model.ends, n_s, model.next_state)
+    rows = jnp.arange(n_s)
+
+    def step(v_next, t):  # v_next: (S, M)
+        a = action[t]  # (S,)
+        p = table[jnp.minimum(t, last_row)][model.prob_class[rows, a]]  # (S, K)
+        v_sink = jnp.concatenate([v_next, jnp.zeros((1, m), f64)])
+        v = jnp.sum(p[..., None] * (reward[rows, a] + v_sink[nxt[rows, a]]), axis=1)  # (S, M)
+        return v, None
+
+    v0, _ = jax.lax.scan(step, jnp.zeros((n_s, m), f64), jnp.arange(horizon, dtype=jnp.int32), reverse=True)
+    return v0[model.start]
+
+
+@functools.lru_cache(maxsize=None)
+def _coverage_program(env):
+    def solve(params, weights):  # (n, M) weights: the vector value of each one's optimal policy
+        model = env.dp_model(params)
+        m = weights.shape[-1]
+
+        def one(w):
+            w_tie = (1.0 - TIE_BREAK) * w + TIE_BREAK / m
+            _, q = _backup(model, w_tie, env.max_steps, keep_q=True)
+            return _vector_value(model, jnp.argmax(q, axis=-1), env.max_steps)
+
+        return jax.lax.map(one, weights)
+
+    return jax.jit(solve)
+
+
+def weight_grid(n_objectives: int, steps: int = 10) -> np.ndarray:
+    """Every weight on the simplex whose entries are multiples of ``1 / steps``: 11 for two
+    objectives, 66 for three (the default grid of ``coverage_set``; SPEC 7)."""
+    n_objectives = validation.check_positive_int("n_objectives", n_objectives)
+    steps = validation.check_positive_int("steps", steps)
+    grid = [c for c in itertools.product(range(steps + 1), repeat=n_objectives) if sum(c) == steps]
+    return np.asarray(grid, np.float64) / steps
+
+
+def undominated(points) -> np.ndarray:
+    """The distinct points of ``points`` ((n, M), maximising every objective) that no other
+    point weakly dominates, in lexicographic order (SPEC 7: a coverage set's values)."""
+    pts = validation.as_float_array("points", points)
+    if pts.ndim != 2 or not len(pts):
+        raise ValueError(f"points must be a non-empty (n, M) array, got shape {pts.shape}")
+    scale = np.maximum(np.ptp(pts, axis=0), 1.0)
+    tol = SAME_POINT * scale
+    keep = []
+    for i, p in enumerate(pts):
+        if any(np.all(np.abs(p - pts[j]) <= tol) for j in keep):
+            continue  # the same point again
+        if any(np.all(q >= p - tol) and np.any(q > p + tol) for q in pts):
+            continue  # dominated
+        keep.append(i)
+    return pts[sorted(keep, key=lambda i: tuple(pts[i]))]
+
+
+def coverage_set(env, params, weights=None) -> np.ndarray:
+    """The exact convex coverage set of one layout over a weight grid (SPEC 2 and 7): the
+    distinct, undominated vector values of the DP-optimal policies at ``weights``.
+
+    At each weight the oracle's time-indexed optimal policy (``optimal_policy``) is evaluated
+    with vector rewards on the same model (policy evaluation, float64). Ties between optimal
+    policies (a weight with a zero entry leaves objectives free) are broken towards the other
+    objectives (``TIE_BREAK``), so every returned vector is undominated and its scalarized
+    value at its weight is the oracle's. Linear weights reach only the convex hull's vertices:
+    on DST's concave front, its two ends. For SAR the vectors are those of policies that see
+    the step count (``optimal_value``: a bound for tabular learners).
+
+    Args:
+        env: from ``immorl_jax.make`` (with a ``dp_model``).
+        params: one layout of that env.
+        weights: (n, M) weights on the simplex; default ``weight_grid(M)`` (11 weights for two
+            objectives, 66 for three).
+
+    Returns:
+        (k, M) float64: the coverage set's value vectors, in lexicographic order.
+
+    Raises:
+        ValueError: an env without a model, params of another env, or ``weights`` that is not
+            an (n, M) array of preferences on the simplex with M the env's objectives.
+    """
+    _check_env(env)
+    env.check_params(params)
+    m = env.n_objectives
+    if weights is None:
+        weights = weight_grid(m)
+    arr = validation.as_float_array("weights", weights)
+    if arr.ndim != 2 or arr.shape[-1] != m or not len(arr):
+        raise ValueError(f"weights must be an (n, {m}) array: one weight per row, {m} objectives for "
+                         f"{env.name!r}, got shape {arr.shape}")
+    validation.check_preference("weights", arr, m)
+    values = _run_x64(_coverage_program(env), params, arr)
+    return undominated(values)
