@@ -18,6 +18,11 @@
   Wilcoxon signed-rank test.
 - ``normalized_score``: (method - null) / (oracle - null) per test preference, averaged: 0 is no
   better than no training, 1 is optimal (SPEC 7).
+- ``tost_paired`` and ``verdict``: SPEC 7's verdicts on the same per-run differences: "better" /
+  "worse" when the paired t interval (``paired_t_interval``) excludes 0, "equivalent" by the
+  paired two one-sided tests within +-margin, else "inconclusive".
+- ``expected_utility_loss`` and ``maximum_utility_loss``: against an exact coverage set, the mean
+  and the worst over weights of the utility a method's value vectors lose (Zintgraf et al. 2015).
 
 All take numpy arrays (or anything ``np.asarray`` reads) after a run, outside traced code.
 """
@@ -199,3 +204,138 @@ def expected_utility(points, weights) -> float:
     pts = validation.check_points("points", points)
     w = validation.check_preference("weights", validation.check_points("weights", weights, pts.shape[1]), pts.shape[1])
     return float(np.mean(np.max(w @ pts.T, axis=1)))
+
+
+def _paired_differences(a, b, field: str) -> np.ndarray:
+    """Per-run differences a - b: (runs,) inputs as they are, (runs, T) ones reduced to each
+    run's mean over its T cells first; >= 2 runs, finite."""
+    a, b = validation.as_float_array("a", a), validation.as_float_array("b", b)
+    if a.shape != b.shape or a.ndim not in (1, 2) or a.shape[0] < 2 or (a.ndim == 2 and a.shape[1] == 0):
+        raise ValueError(f"a and b must have one shape, (runs,) or (runs, T) with runs >= 2 ({field}), "
+                         f"got {a.shape} and {b.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError(f"a and b must be finite, no NaN or inf ({field})")
+    d = a - b
+    return d.mean(axis=1) if d.ndim == 2 else d
+
+
+def _check_margin_alpha(margin, alpha) -> None:
+    validation.check_number("margin", margin, low=0.0, low_open=True, scalar=True)
+    validation.check_number("alpha", alpha, low=0.0, high=0.5, low_open=True, high_open=True, scalar=True)
+
+
+def tost_paired(a, b, margin: float, alpha: float = 0.05) -> dict:
+    """Paired two one-sided tests (Schuirmann 1987) that mean(a - b) lies within ``+-margin``
+    (SPEC 7's "equivalent"): ``{"n", "mean_difference", "t_lower", "t_upper", "p_lower",
+    "p_upper", "p", "ci", "confidence", "margin", "equivalent"}``.
+
+    On the per-run differences d (``a``, ``b`` of shape (runs,), or (runs, T) reduced to each
+    run's mean first), with mean m, standard error se = sd(d, ddof=1) / sqrt(n) and n - 1
+    degrees of freedom (``scipy.stats.t``):
+
+    - ``t_lower = (m + margin) / se``, ``p_lower = P(T >= t_lower)``: against mean <= -margin;
+    - ``t_upper = (m - margin) / se``, ``p_upper = P(T <= t_upper)``: against mean >= +margin;
+    - ``p = max(p_lower, p_upper)``; ``ci`` the (1 - 2 alpha) t interval m +- t_{1-alpha} se
+      (90 % for alpha = 0.05); ``equivalent = p < alpha``, which holds exactly when ``ci`` lies
+      inside (-margin, margin).
+
+    Zero variance (every difference the same value c) leaves the t statistics undefined; then
+    the mean is known exactly: each null is rejected (p = 0) when c lies strictly on the
+    alternative's side of its bound and kept (p = 1) otherwise, ``ci`` is [c, c], and
+    ``equivalent`` is ``-margin < c < margin``.
+    """
+    d = _paired_differences(a, b, "tost_paired")
+    _check_margin_alpha(margin, alpha)
+    n, m = d.size, float(d.mean())
+    level = 1.0 - 2.0 * alpha
+    if np.ptp(d) == 0:
+        m = float(d[0])  # the exact value, not a sum's rounding
+        t_lower = t_upper = float("nan")
+        p_lower = 0.0 if m > -margin else 1.0
+        p_upper = 0.0 if m < margin else 1.0
+        lo = hi = m
+    else:
+        se = float(d.std(ddof=1)) / np.sqrt(n)
+        t_lower, t_upper = (m + margin) / se, (m - margin) / se
+        p_lower = float(stats.t.sf(t_lower, n - 1))
+        p_upper = float(stats.t.cdf(t_upper, n - 1))
+        half = float(stats.t.ppf(1.0 - alpha, n - 1)) * se
+        lo, hi = m - half, m + half
+    p = max(p_lower, p_upper)
+    return {"n": int(n), "mean_difference": m, "t_lower": t_lower, "t_upper": t_upper,
+            "p_lower": p_lower, "p_upper": p_upper, "p": p, "ci": [lo, hi], "confidence": level,
+            "margin": float(margin), "equivalent": bool(p < alpha)}
+
+
+def paired_t_interval(a, b, confidence: float = 0.95) -> list:
+    """The paired t interval of mean(a - b): m +- t_{(1+c)/2, n-1} sd / sqrt(n), the interval
+    ``verdict``'s better / worse come from (inputs as ``tost_paired``'s). It excludes 0 exactly
+    when the two-sided paired t-test (``paired_test``'s ``p_t``) is below 1 - confidence. With
+    zero variance it is [c, c]."""
+    d = _paired_differences(a, b, "paired_t_interval")
+    validation.check_number("confidence", confidence, low=0.0, high=1.0, low_open=True, high_open=True,
+                            scalar=True)
+    if np.ptp(d) == 0:
+        return [float(d[0]), float(d[0])]
+    m, se = float(d.mean()), float(d.std(ddof=1)) / np.sqrt(d.size)
+    half = float(stats.t.ppf(0.5 + confidence / 2, d.size - 1)) * se
+    return [m - half, m + half]
+
+
+VERDICTS = ("better", "worse", "equivalent", "inconclusive")
+
+
+def verdict(a, b, margin: float, alpha: float = 0.05) -> str:
+    """SPEC 7's verdict of ``a`` against ``b``, paired run by run: one of ``VERDICTS``.
+
+    - "better" / "worse": the paired (1 - alpha) t interval of mean(a - b)
+      (``paired_t_interval``, 95 % for alpha = 0.05) lies above / below 0;
+    - else "equivalent": the paired TOST within ``+-margin`` rejects both nulls at ``alpha``
+      (``tost_paired``: its (1 - 2 alpha) interval inside (-margin, margin));
+    - else "inconclusive".
+
+    Why the t interval and not ``paired_test``'s bootstrap ``ci95``: the verdict's two halves
+    then stand on one model (the same mean, standard error and t distribution), so the 95 %
+    interval for better / worse nests the TOST's 90 % one, and better / worse agree exactly
+    with ``paired_test``'s ``p_t < alpha``. The percentile bootstrap of a mean of 15 runs is
+    narrower than the t interval (it uses the sample's own spread, a factor sqrt((n-1)/n), and
+    normal-like tails in place of t's), so it would call "better" on weaker evidence than the
+    test it is reported beside. The bootstrap ``ci95`` stays as a description of the spread.
+
+    A clearly positive but small difference is "better", not "equivalent": better / worse are
+    decided first, and "on par" needs "equivalent" (SPEC 7).
+    """
+    _check_margin_alpha(margin, alpha)
+    lo, hi = paired_t_interval(a, b, 1.0 - alpha)
+    if lo > 0:
+        return "better"
+    if hi < 0:
+        return "worse"
+    return "equivalent" if tost_paired(a, b, margin, alpha)["equivalent"] else "inconclusive"
+
+
+def _utility_gaps(values, coverage_set, weights) -> np.ndarray:
+    """Per weight w: max over the coverage set of w . v minus max over ``values`` of w . u."""
+    cs = validation.check_points("coverage_set", coverage_set)
+    vals = validation.check_points("values", values, cs.shape[1])
+    w = validation.check_preference("weights", validation.check_points("weights", weights, cs.shape[1]), cs.shape[1])
+    return np.max(w @ cs.T, axis=1) - np.max(w @ vals.T, axis=1)
+
+
+def expected_utility_loss(values, coverage_set, weights) -> float:
+    """Expected utility loss (Zintgraf et al. 2015; SPEC 7): the mean over ``weights`` (k, M)
+    of max_{v in coverage_set} w . v - max_{u in values} w . u.
+
+    ``values`` (n, M) are the method's value vectors (one per policy it holds), the
+    ``coverage_set`` (c, M) the exact one (a linear-utility coverage set, e.g. the CCS). 0 means
+    the method holds an optimal policy for every weight. Not clipped at 0: a negative loss
+    means the method beat the "exact" set at some weight, a sign that set is not exact.
+    """
+    return float(np.mean(_utility_gaps(values, coverage_set, weights)))
+
+
+def maximum_utility_loss(values, coverage_set, weights) -> float:
+    """Maximum utility loss (Zintgraf et al. 2015; SPEC 7): the worst, over ``weights``, of
+    max_{v in coverage_set} w . v - max_{u in values} w . u (morl-baselines'
+    ``maximum_utility_loss`` with ``np.dot``; arguments as ``expected_utility_loss``)."""
+    return float(np.max(_utility_gaps(values, coverage_set, weights)))
