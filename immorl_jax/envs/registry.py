@@ -29,12 +29,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib.metadata
 import inspect
-import warnings
 from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
-from immorl_jax import validation
+from immorl_jax import plugins, validation
 from immorl_jax.envs.base import GridEnv
 
 ENTRY_POINT_GROUP = "immorl_jax.envs"
@@ -211,25 +209,14 @@ def load_entry_points() -> Tuple[str, ...]:
     package must not break the library. Returns the names added.
     """
     _ensure_loaded()
-    try:
-        found = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
-    except TypeError:  # Python < 3.10's entry_points() takes no group
-        found = importlib.metadata.entry_points().get(ENTRY_POINT_GROUP, ())
-    added = []
-    for ep in found:
-        try:
-            obj = ep.load()
-            if isinstance(obj, EnvSpec):
-                fields = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-                spec_ = register(fields.pop("name"), fields.pop("builder"), **fields)
-            else:
-                spec_ = register(ep.name, obj)
-        except Exception as err:  # noqa: BLE001  (any error of a plugin: report it, go on)
-            warnings.warn(f"immorl_jax: the env plugin {ep.name!r} ({ep.value}) was not loaded: {err}",
-                          RuntimeWarning, stacklevel=2)
-            continue
-        added.append(spec_.name)
-    return tuple(added)
+
+    def add(ep, obj) -> str:
+        if isinstance(obj, EnvSpec):
+            fields = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+            return register(fields.pop("name"), fields.pop("builder"), **fields).name
+        return register(ep.name, obj).name
+
+    return plugins.load(ENTRY_POINT_GROUP, "env", add)
 
 
 def names() -> Tuple[str, ...]:

@@ -21,11 +21,9 @@ loaded the first time the registry is read. See ``docs/architecture.md`` for a w
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
-import warnings
 from typing import Dict, Optional, Tuple
 
-from immorl_jax import validation
+from immorl_jax import plugins, validation
 from immorl_jax.shared_settings import SHARED_FIELDS
 from immorl_jax.methods.base import BASELINE, CONTROL, OTHER, PROPOSED, REFERENCE, ROLES, Method, Trained
 
@@ -105,20 +103,7 @@ def load_entry_points() -> Tuple[str, ...]:
     naming it: a broken outside package must not break the library. Returns the names added.
     """
     _ensure_loaded()
-    try:
-        found = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
-    except TypeError:  # Python < 3.10's entry_points() takes no group
-        found = importlib.metadata.entry_points().get(ENTRY_POINT_GROUP, ())
-    added = []
-    for ep in found:
-        try:
-            method = register(ep.load())
-        except Exception as err:  # noqa: BLE001  (any error of a plugin: report it, go on)
-            warnings.warn(f"immorl_jax: the method plugin {ep.name!r} ({ep.value}) was not loaded: {err}",
-                          RuntimeWarning, stacklevel=2)
-            continue
-        added.append(method.name)
-    return tuple(added)
+    return plugins.load(ENTRY_POINT_GROUP, "method", lambda ep, obj: register(obj).name)
 
 
 def get(name: str) -> Method:
