@@ -128,7 +128,14 @@ def test_bad_registrations_are_refused():
 
     with pytest.raises(ValueError, match="shared config fields"):
         methods.register(type("S", (OneWeight,), {"name": "shared", "Settings": Shared, "Static": Shared})())
-    assert "bogus" not in methods.names() and "shared" not in methods.names()
+
+    @dataclasses.dataclass(frozen=True)
+    class NoHelp:
+        episodes_per_weight: int = 10  # no setting(...): the CLI would have no help line for it
+
+    with pytest.raises(ValueError, match=r"declare its settings \['episodes_per_weight'\] with immorl_jax.settings.setting"):
+        methods.register(type("H", (OneWeight,), {"name": "no-help", "Settings": NoHelp})())
+    assert not {"bogus", "shared", "no-help"} & set(methods.names())
 
 
 THROWAWAY = OneWeight()  # what the fake entry point below loads

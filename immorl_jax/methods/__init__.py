@@ -65,6 +65,11 @@ def register(method: Method, *, replace: bool = False) -> Method:
     if shared:
         raise ValueError(f"method {method.name!r} declares shared config fields {shared} in its Settings; "
                          "they reach it through run / numbers already (a method's settings are its own)")
+    bare = [f.name for f in dataclasses.fields(method.Settings)
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING or "help" not in f.metadata]
+    if bare:
+        raise ValueError(f"method {method.name!r}: declare its settings {bare} with immorl_jax.settings.setting(default, "
+                         "help, ...): every setting needs a default and a help line (the config and the CLI read them)")
     missing = [f for f in method.fields() if f not in declared]
     if missing:
         raise ValueError(
