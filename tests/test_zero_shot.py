@@ -134,3 +134,20 @@ def test_non_stationary_oracle_follows_the_layout_in_force(down):
             want_adapt.append(np.mean(chunks))
     np.testing.assert_allclose(r["oracle"]["zero_shot"][0], want_zero, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(r["oracle"]["adaptation"][0], want_adapt, rtol=1e-6, atol=1e-6)
+
+
+def test_null_zero_shot_is_the_random_walk_whose_exact_value_the_result_records():
+    # A fresh table is all ties, so null's greedy policy at a test preference is a uniform
+    # random walk (ties broken at random at every step): over runs and preferences its
+    # zero-shot values match the uniform random policy's exact value on the same layouts
+    # (result["random"], oracle.random_values) within Monte Carlo error.
+    cfg = C.preset("default", method="null", **{**TINY, "eval_episodes": 20, "layout": "random"})
+    (r,) = jobs.run([jobs.Job("dst", cfg, seeds=8, key=11)], devices=1)
+    z = np.asarray(r["per_preference_zero_shot"], float)
+    ref = np.asarray(r["random"]["zero_shot"], float)
+    assert z.shape == ref.shape == (8, 10)
+    np.testing.assert_allclose(r["random"]["zero_shot_sum"], ref.sum(axis=1))
+    d = (z - ref).ravel()
+    assert abs(d.mean()) <= 4 * d.std(ddof=1) / np.sqrt(d.size), (d.mean(), d.std(ddof=1))
+    # and the random walk lies below the optimum in every cell of these layouts
+    assert np.all(ref < np.asarray(r["oracle"]["zero_shot"]))

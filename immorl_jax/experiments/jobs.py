@@ -108,7 +108,10 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     ``per_preference_zero_shot`` (the start policy's greedy value), each (seeds, T);
     ``test_preferences`` ((T, M) for the fixed set, else (seeds, T, M)); ``oracle``
     (``protocol.oracle_values``: per test preference ``zero_shot`` and ``adaptation``, (seeds,
-    T), and their per-seed sums ``zero_shot_sum``, ``adaptation_sum``); ``episodes`` (per seed,
+    T), and their per-seed sums ``zero_shot_sum``, ``adaptation_sum``); ``random`` (the
+    uniform random policy's exact value on each zero-shot layout, ``zero_shot`` (seeds, T) and
+    its per-seed sum ``zero_shot_sum``; None, like ``oracle``, for an env without a model);
+    ``episodes`` (per seed,
     the training's ``learning`` episodes and ``evaluation`` rollouts: ``Method.experience``;
     None for a method that does not report them); ``records`` (``train``: the method's training
     records; ``test``: the test records but the per-episode returns; ``held``: the arrays the
@@ -151,6 +154,9 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "oracle": None if best is None else {
             "zero_shot": best["zero_shot"].tolist(), "adaptation": best["adaptation"].tolist(),
             "zero_shot_sum": best["zero_shot"].sum(-1).tolist(), "adaptation_sum": best["adaptation"].sum(-1).tolist()},
+        # the uniform random policy's exact value on the same layouts (SPEC 7's random reference)
+        "random": None if best is None else {
+            "zero_shot": best["random_zero_shot"].tolist(), "zero_shot_sum": best["random_zero_shot"].sum(-1).tolist()},
         "records": {
             "train": _tolists(out.train),
             # Every test field but the per-episode returns (10 x 250 a seed, most of a file's

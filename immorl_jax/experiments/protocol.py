@@ -247,18 +247,21 @@ def _layouts_program(env: GridEnv, static: _ClockFields):
     return jax.jit(jax.vmap(one_run, in_axes=(0, None, 0, None)))
 
 
-_ORACLE_MEMO: Dict[tuple, float] = {}  # (env, layout, w) -> value: every method of a run shares them
+_ORACLE_MEMO: Dict[tuple, float] = {}  # (rule, env, layout, w) -> value: every method of a run shares them
 
 
 def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict[str, np.ndarray]:
-    """The oracle (SPEC 7, ``immorl_jax.oracle``) at every test preference of a batch of runs.
+    """The exact references (SPEC 7, ``immorl_jax.oracle``) at every test preference of a batch
+    of runs.
 
     ``test`` holds the runs' ``TestRecords`` (numpy, leading seed axis), ``keys`` their run
     keys. Returns (seeds, T) float64 arrays: ``"zero_shot"``, the optimum of the layout the
-    preference's first episode is played on (what a zero-shot value is scored against), and
+    preference's first episode is played on (what a zero-shot value is scored against);
     ``"adaptation"``, the mean over the preference's episodes of the optimum of the layout in
-    force at each (non-stationary: recomputed after each move; stationary: the same number).
-    Values already computed in this process (another method of the same runs) are reused.
+    force at each (non-stationary: recomputed after each move; stationary: the same number);
+    and ``"random_zero_shot"``, the uniform random policy's exact value on the zero-shot layout
+    (``oracle.random_values``: the 0 of a cell score, where the oracle is its 1). Values already
+    computed in this process (another method of the same runs) are reused.
     """
     from immorl_jax import host, oracle
 
@@ -273,14 +276,19 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     # everything of params but the object cells: rewards, death times, attack odds, ...
     tag = (env, b"".join(np.asarray(getattr(params, f.name)).tobytes()
                           for f in dataclasses.fields(params) if f.name != "obj_pos"))
-    keys_of = [(tag, a.tobytes(), b.tobytes()) for a, b in zip(flat, ws)]
-    todo = list(dict.fromkeys(k for k in keys_of if k not in _ORACLE_MEMO))
-    if todo:
-        index = {k: i for i, k in enumerate(keys_of)}
-        rows = [index[k] for k in todo]
-        # built on the host (device broadcasts would compile a program per leaf shape)
-        stack = parallel.broadcast_host(params, len(rows)).replace(obj_pos=flat[rows])
-        values = oracle.optimal_values(env, stack, ws[rows].astype(np.float64))
-        _ORACLE_MEMO.update(zip(todo, values.tolist()))
-    v = np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64).reshape(s, t, c)
-    return {"zero_shot": v[:, :, 0], "adaptation": v.mean(axis=-1)}
+
+    def solve(rule, solver, rows_of):
+        keys_of = [(rule, tag, flat[i].tobytes(), ws[i].tobytes()) for i in rows_of]
+        todo = list(dict.fromkeys(k for k in keys_of if k not in _ORACLE_MEMO))
+        if todo:
+            index = {k: i for k, i in zip(keys_of, rows_of)}
+            rows = [index[k] for k in todo]
+            # built on the host (device broadcasts would compile a program per leaf shape)
+            stack = parallel.broadcast_host(params, len(rows)).replace(obj_pos=flat[rows])
+            _ORACLE_MEMO.update(zip(todo, solver(env, stack, ws[rows].astype(np.float64)).tolist()))
+        return np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64)
+
+    v = solve("optimal", oracle.optimal_values, range(s * t * c)).reshape(s, t, c)
+    first = [i for i in range(s * t * c) if i % c == 0]  # each preference's zero-shot layout
+    random = solve("random", oracle.random_values, first).reshape(s, t)
+    return {"zero_shot": v[:, :, 0], "adaptation": v.mean(axis=-1), "random_zero_shot": random}
