@@ -133,6 +133,8 @@ def _batched(env, rule: str = "optimal"):
         # (benchmarks/README.md, ``oracle_speed.py``).
         return jax.lax.map(lambda pw: _value(env, *pw, rule=rule), (params, w))
 
+    if rule != "optimal":  # a program of its own, under a name of its own in XLA's logs
+        batch.__name__ = batch.__qualname__ = f"{rule}_batch"
     return parallel.sharded(batch)
 
 

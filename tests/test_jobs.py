@@ -211,7 +211,7 @@ def test_sweep_sets_one_field_and_checks_it():
 def test_a_task_compiles_its_programs_only():
     """Putting a task's rows together (keys, broadcast params, numbers), cutting them into
     slices and scoring them with the oracle is done on the host: the programs compiled are
-    the run's, the oracle's layouts and DP, and the key split, none per array shape (before,
+    the run's, the oracle's layouts and DPs, and the key split, none per array shape (before,
     a DST null group of ``reproduce --quick`` compiled 105 programs, 89 of them slices,
     broadcasts, joins and copies). 11 seeds, a row count no other test uses, so no small op of
     these shapes is in JAX's in-process caches already (emptying those caches would not do:
@@ -222,7 +222,8 @@ def test_a_task_compiles_its_programs_only():
     with Compiled() as compiled:
         jobs.run([job])
     program.clear_cache()
-    # every program once (the run's, the oracle's two, the key split, the env's bounds), and
+    # every program once (the run's, the oracle's three: the layouts, the optimum and the
+    # random reference; the key split, the env's bounds), and
     # nothing that cuts, pads, broadcasts or joins arrays
     assert len(compiled.names) == len(set(compiled.names)), compiled.names
     assert not {"jit(dynamic_slice)", "jit(concatenate)", "jit(broadcast_in_dim)", "jit(reshape)"} & set(compiled.names)
