@@ -7,7 +7,11 @@
 - comments say why, not when: no issue numbers or dates in code (measurements live in docs/);
 - the benchmarks share helpers through ``benchmarks/_common.py``, not a ``sys.path`` edit.
 
-Each check names the file and line it finds; each was seen to fail on the code before its rule.
+Each check names the file and line it finds. What each looks for was there before these rules
+(checked with ``git grep`` on the code before them): ``ENVS = ("sar", "dst", "rg")`` in
+``reproduce.py`` and ``NULL = "null"`` in ``compare.py``; ``config.py`` importing OLS's, the
+bank's and the predictor's constants; ``protocol.py`` and ``baselines/tlo.py`` importing the
+explorers' preference draw; "issue 20" in ``program.py``; ten ``sys.path.insert`` lines.
 """
 
 import ast
