@@ -16,6 +16,7 @@ choices, type) and the docs list the defaults, so a new setting is one line in o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import typing
 from typing import Any, Callable, Dict, Optional, Tuple
 
@@ -50,27 +51,42 @@ def setting(default, help: str, *, choices: Optional[Tuple] = None,  # noqa: A00
     return dataclasses.field(default=default, metadata=meta)
 
 
+# Settings classes are read on every config a study builds (hundreds), and resolving their
+# annotations is the slow part: each class's tables are built once (classes are immutable).
+
+
+@functools.lru_cache(maxsize=None)
 def names(cls) -> Tuple[str, ...]:
     """The field names of the settings class ``cls``."""
     return tuple(f.name for f in dataclasses.fields(cls))
 
 
+@functools.lru_cache(maxsize=None)
+def _fields(cls) -> Dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
 def field(cls, name: str) -> dataclasses.Field:
     """The field ``name`` of the settings class ``cls``."""
-    return {f.name: f for f in dataclasses.fields(cls)}[name]
+    return _fields(cls)[name]
+
+
+@functools.lru_cache(maxsize=None)
+def _types(cls) -> Dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
 
 def types(cls) -> Dict[str, Any]:
     """``{name: type}`` of ``cls``'s fields (annotations resolved)."""
-    hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+    return dict(_types(cls))
 
 
 def check_value(cls, name: str, value):
     """``value`` for the field ``name`` of ``cls``, checked (and normalised by the field's own
     ``check``); a ``ValueError`` names the field and what is allowed."""
     f = field(cls, name)
-    meta, kind = f.metadata, types(cls)[name]
+    meta, kind = f.metadata, _types(cls)[name]
     if "choices" in meta:
         validation.check_choice(name, value, meta["choices"])
     elif kind is bool:

@@ -197,7 +197,7 @@ class IMMORLConfig:
     def __init__(self, method: str = method_registry.DEFAULT, **fields):
         m = method_registry.get(method)  # an unknown name: the allowed ones, the closest
         table = owners()
-        validation.check_known_keys("config field", fields, field_names())
+        validation.check_known_keys("config field", fields, ("method",) + tuple(table))
         own_names = set(settings.names(m.Settings))
         shared = settings.build(SharedSettings, {k: v for k, v in fields.items() if k in SHARED_SETTINGS})
         own = settings.build(m.Settings, {k: v for k, v in fields.items() if k in own_names})
