@@ -14,7 +14,6 @@
 
 import os
 import sys
-import textwrap
 
 import jax
 import numpy as np
@@ -26,6 +25,8 @@ from immorl_jax.envs import dst
 from immorl_jax.experiments import config as C
 from immorl_jax.experiments import jobs, store
 from immorl_jax.report import tables
+
+from outside_packages import write_plugin
 
 # The outside package's one module: a GridEnv subclass, its builder and its EnvSpec.
 CORRIDOR = '''
@@ -118,21 +119,6 @@ def build(*, max_steps: int = 100, layout: str = "canonical"):
 # between DST (20) and RG (30) in tables; Gymnasium id from the alias: immorl/toy-corridor-v0
 SPEC = envs.EnvSpec(name="corridor", builder=build, aliases=("toy-corridor",), order=25)
 '''
-
-
-def write_plugin(root, dist: str, entry_points: str, modules=None) -> str:
-    """An installed distribution as ``importlib.metadata`` finds it: ``<dist>.dist-info`` with
-    its METADATA and entry_points.txt, beside the modules it ships; returns ``root``."""
-    info = os.path.join(root, f"{dist}-0.1.dist-info")
-    os.makedirs(info)
-    with open(os.path.join(info, "METADATA"), "w") as f:
-        f.write(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
-    with open(os.path.join(info, "entry_points.txt"), "w") as f:
-        f.write(textwrap.dedent(entry_points))
-    for name, text in (modules or {}).items():
-        with open(os.path.join(root, name), "w") as f:
-            f.write(text)
-    return str(root)
 
 
 @pytest.fixture

@@ -25,6 +25,8 @@ from immorl_jax import cli, methods
 from immorl_jax.experiments import config as C
 from immorl_jax.experiments import jobs, store
 
+from outside_packages import write_plugin
+
 PLUGIN = textwrap.dedent('''
     """An outside method: one S-QL policy, trained at one preference, starts every test preference."""
 
@@ -92,12 +94,9 @@ BUDGET = dict(n_episodes=50, test_preferences=2, test_episodes_per_preference=10
 def plugin(tmp_path, monkeypatch):
     """The plugin installed in a temporary folder on sys.path, registered through its entry point."""
     site = tmp_path / "site"
-    (site / "focus_plugin").mkdir(parents=True)
-    (site / "focus_plugin" / "__init__.py").write_text(PLUGIN)
-    info = site / "focus_plugin-0.1.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: focus-plugin\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text("[immorl_jax.methods]\nfocus = focus_plugin:Focus\n")
+    site.mkdir()
+    write_plugin(site, "focus_plugin", "[immorl_jax.methods]\nfocus = focus_plugin:Focus\n",
+                 {"focus_plugin.py": PLUGIN})
     monkeypatch.syspath_prepend(str(site))
     assert "focus" in methods.load_entry_points()
     yield site
