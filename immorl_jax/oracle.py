@@ -324,22 +324,6 @@ def _vector_value(model: DPModel, action: chex.Array, horizon: int) -> chex.Arra
     return v0[model.start]
 
 
-@functools.lru_cache(maxsize=None)
-def _coverage_program(env):
-    def solve(params, weights):  # (n, M) weights: the vector value of each one's optimal policy
-        model = env.dp_model(params)
-        m = weights.shape[-1]
-
-        def one(w):
-            w_tie = (1.0 - TIE_BREAK) * w + TIE_BREAK / m
-            _, q = _backup(model, w_tie, env.max_steps, keep_q=True)
-            return _vector_value(model, jnp.argmax(q, axis=-1), env.max_steps)
-
-        return jax.lax.map(one, weights)
-
-    return jax.jit(solve)
-
-
 def weight_grid(n_objectives: int, steps: int = 10) -> np.ndarray:
     """Every weight on the simplex whose entries are multiples of ``1 / steps``: 11 for two
     objectives, 66 for three (the default grid of ``coverage_set``; SPEC 7)."""
@@ -394,13 +378,68 @@ def coverage_set(env, params, weights=None) -> np.ndarray:
     """
     _check_env(env)
     env.check_params(params)
+    return coverage_sets(env, _stack_one(params), _grid_of(env, weights))[0]
+
+
+@functools.lru_cache(maxsize=None)
+def _vectors_program(env):
+    def batch(params, weights):  # (n, ...) layouts, (n, k, M) weights: (n, k, M) vector values
+        def one(pw):
+            p, ws = pw
+            model = env.dp_model(p)
+            m = ws.shape[-1]
+
+            def at(w):
+                w_tie = (1.0 - TIE_BREAK) * w + TIE_BREAK / m
+                _, q = _backup(model, w_tie, env.max_steps, keep_q=True)
+                return _vector_value(model, jnp.argmax(q, axis=-1), env.max_steps)
+
+            return jax.lax.map(at, ws)
+
+        return jax.lax.map(one, (params, weights))
+
+    batch.__name__ = batch.__qualname__ = "coverage_batch"
+    return parallel.sharded(batch)
+
+
+def _grid_of(env, weights) -> np.ndarray:
     m = env.n_objectives
-    if weights is None:
-        weights = weight_grid(m)
-    arr = validation.as_float_array("weights", weights)
+    if isinstance(weights, str):
+        validation.check_choice("weights", weights, ("extremes",))
+        return np.eye(m)
+    arr = weight_grid(m) if weights is None else validation.as_float_array("weights", weights)
     if arr.ndim != 2 or arr.shape[-1] != m or not len(arr):
         raise ValueError(f"weights must be an (n, {m}) array: one weight per row, {m} objectives for "
                          f"{env.name!r}, got shape {arr.shape}")
     validation.check_preference("weights", arr, m)
-    values = _run_x64(_coverage_program(env), params, arr)
-    return undominated(values)
+    return arr
+
+
+def coverage_sets(env, params, weights=None) -> list:
+    """``coverage_set`` (SPEC 2 and 7) of each layout of a stack of n layouts, in one compiled
+    program per env and padded batch size (split over the local devices): a list of n (k_i, M)
+    float64 arrays.
+
+    ``weights`` as ``coverage_set``'s (default ``weight_grid(M)``), shared by every layout, or
+    ``"extremes"``: only the M one-hot weights (each tie-broken as in ``coverage_set``). Their
+    set has at least 2 points exactly when the coverage set over any grid has: a layout has one
+    point exactly when one policy maximises every objective at once, and the one-hot optima
+    are then that policy's vector. So a screen for a trade-off costs M DP solves a layout, not
+    a grid's (``envs.layouts.run_layouts``).
+    """
+    _check_env(env)
+    env.check_params(params, batch=True)
+    arr = _grid_of(env, weights)
+    n = int(np.shape(params.obj_pos)[0])
+    size = max(8, 1 << (n - 1).bit_length())  # padded as _values pads, for few programs
+    pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - n, axis=0)])  # noqa: E731
+    stack = jax.tree_util.tree_map(lambda x: pad(np.asarray(x)), params)
+    ws = np.broadcast_to(np.asarray(arr, np.float64), (size, *arr.shape))
+    vectors = _run_x64(_vectors_program(env), stack, ws)[:n]
+    return [undominated(v) for v in vectors]
+
+
+def coverage_set_sizes(env, params, weights=None) -> np.ndarray:
+    """(n,) int: the number of points of each layout's coverage set (``coverage_sets``, same
+    arguments; SPEC 2's screen of random layouts)."""
+    return np.array([len(c) for c in coverage_sets(env, params, weights)], np.int64)

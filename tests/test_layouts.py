@@ -139,9 +139,16 @@ def test_random_layouts_differ_by_key(drawn):
     name, env, params, rand, *_ = drawn
     obj = np.asarray(rand.obj_pos)
     distinct = {o.tobytes() for o in obj}
-    # Even RG (4 objects on 24 free cells: 24*23*22*21 = 255,024 placements) expects < 0.1
-    # repeat in 200 draws.
-    assert len(distinct) >= N_LAYOUT_KEYS - 2
+    if name == "rg":
+        # RG's guarded rule (envs.rg.ResourceGathering.random_objects): 4 corners x which
+        # resource (2) x the other resource's cell (25 - home - the corner and its 2 guards =
+        # 21) = 168 placements, by hand; 200 uniform draws of 168 are expected to show
+        # 168 (1 - (167/168)^200) = 117.5 distinct ones (sd about 4).
+        assert 100 <= len(distinct) <= 168
+    else:
+        # DST's 10 treasures and SAR's 24 objects have far more placements than draws: < 0.1
+        # repeat expected in 200 draws.
+        assert len(distinct) >= N_LAYOUT_KEYS - 2
     canon = np.asarray(params.obj_pos)
     assert sum(np.array_equal(o, canon) for o in obj) <= 1
     # every slot moves somewhere in some layout

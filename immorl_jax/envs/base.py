@@ -85,7 +85,8 @@ class GridEnv(abc.ABC):
       every layout draw keeps reachable from the start: random layouts and relocation need no
       other hook), ``blocking_slots`` (objects that block moves), ``stop_slots`` (objects that
       end the episode, so no path may pass through them), ``oracle_exact`` and
-      ``oracle_bound_reason`` (below);
+      ``oracle_bound_reason`` (below), ``min_coverage_set`` (the fewest coverage-set points a
+      random layout may have; it needs a ``dp_model``);
     - the params, a ``flax.struct`` dataclass of arrays with at least ``obj_pos`` ((n, 2)
       int32 object cells, one row per object slot), ``terrain`` ((rows, cols) bool cells that
       never move and block) and ``start`` ((2,) int32 start cell): the move tables, layouts,
@@ -100,7 +101,9 @@ class GridEnv(abc.ABC):
       ``state_index(obs)`` (the tabular index, 0 .. ``n_states - 1``), ``n_states`` and
       ``objective_bounds(params)`` (bounds of every episode return, every layout: they scale
       hypervolume, the optimistic initial Q, TLO's thresholds and the predictor's targets);
-    - optionally ``dp_model(params) -> immorl_jax.envs.dp.DPModel``, the env's own finite
+    - optionally ``random_objects(key, params)``, a random layout's object cells (default:
+      each object on a distinct free cell drawn uniformly; RG guards a resource with its
+      enemies), and ``dp_model(params) -> immorl_jax.envs.dp.DPModel``, the env's own finite
       model, for the oracle (``immorl_jax.oracle``) and so the normalized scores; an env without
       one runs every method and metric, and its results carry no oracle and no scores.
 
@@ -142,6 +145,10 @@ class GridEnv(abc.ABC):
     # and why it is a bound (the report prints it: "oracle (a bound: <reason>)").
     oracle_exact: ClassVar[bool] = True
     oracle_bound_reason: ClassVar[str] = ""
+    # The fewest points a random layout's exact coverage set may have (SPEC 2: a layout with
+    # one optimal policy for every preference cannot tell coverage sets apart): a draw with
+    # fewer is redrawn from the run's key (``envs.layouts.run_layouts``). 1 screens nothing.
+    min_coverage_set: ClassVar[int] = 1
 
     LAYOUTS: ClassVar[Tuple[str, ...]] = ("canonical", "random")
 
@@ -307,6 +314,20 @@ class GridEnv(abc.ABC):
             grid = grid.at[pos[:, 0], pos[:, 1]].set(True)
         return grid
 
+    def free_cells(self, params, occupied: chex.Array) -> chex.Array:
+        """(rows * cols,) bool: the cells an object may move to (SPEC 2: not terrain, not the
+        start, not ``occupied``)."""
+        free = ~params.terrain & ~occupied
+        free = free.at[params.start[0], params.start[1]].set(False)
+        return free.reshape(-1)
+
+    def random_objects(self, key: chex.PRNGKey, params) -> chex.Array:
+        """(n_objects, 2) int32: a random layout's object cells (SPEC 2's ``layout="random"``):
+        every object on a distinct free cell, drawn uniformly (values and kinds kept by slot).
+        A subclass may place its objects by a rule of its own (RG: enemies guard a resource)."""
+        free = self.free_cells(params, jnp.zeros_like(params.terrain))
+        return draw_cells(key, free, params.obj_pos.shape[0], self.cols)
+
     # ----------------------------------------------------------------- hooks of a subclass
     @abc.abstractmethod
     def initial_state(self, u, params):
@@ -331,6 +352,14 @@ class GridEnv(abc.ABC):
     @abc.abstractmethod
     def state_index(self, obs: chex.Array) -> chex.Array:
         """The tabular index (0..n_states-1) of an observation (SPEC 2)."""
+
+
+def draw_cells(key: chex.PRNGKey, free_flat: chex.Array, n: int, cols: int) -> chex.Array:
+    """``n`` distinct cells drawn uniformly from the free ones (``free_flat``: (rows * cols,)
+    bool), as (n, 2) int32 ``[row, col]``."""
+    p = free_flat.astype(jnp.float32)
+    idx = jax.random.choice(key, free_flat.shape[0], (n,), replace=False, p=p / jnp.sum(p))
+    return jnp.stack([idx // cols, idx % cols], axis=-1).astype(jnp.int32)
 
 
 def check_inputs(env, key=None, params=None, *, batch: bool = False, params_batch: Optional[bool] = False) -> None:

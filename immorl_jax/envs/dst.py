@@ -64,6 +64,7 @@ class DeepSeaTreasure(GridEnv):
     params_type: ClassVar[type] = DSTParams
     objective_names: ClassVar[Tuple[str, ...]] = ("time", "treasure")
     goal_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))
+    min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off
     stop_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))
 
     @property

@@ -26,12 +26,16 @@ from flax import struct
 
 from immorl_jax import validation
 from immorl_jax.envs import dp
-from immorl_jax.envs.base import N_ACTIONS, GridEnv
+from immorl_jax.envs.base import N_ACTIONS, GridEnv, draw_cells
 
 SIZE = 5
 HOME = (4, 2)
 GOLD, GEM, ENEMY_1, ENEMY_2 = 0, 1, 2, 3
 CANONICAL_OBJECTS = ((0, 2), (1, 4), (1, 2), (0, 3))  # gold, gem, enemy, enemy
+# A random layout's guarded corner and the corner's two neighbours, where the enemies stand.
+CORNERS = ((0, 0), (0, SIZE - 1), (SIZE - 1, 0), (SIZE - 1, SIZE - 1))
+CORNER_GUARDS = (((0, 1), (1, 0)), ((0, SIZE - 2), (1, SIZE - 1)),
+                 ((SIZE - 2, 0), (SIZE - 1, 1)), ((SIZE - 2, SIZE - 1), (SIZE - 1, SIZE - 2)))
 
 
 @struct.dataclass
@@ -73,6 +77,7 @@ class ResourceGathering(GridEnv):
     objective_names: ClassVar[Tuple[str, ...]] = ("resources", "enemy")
     n_step_uniforms: ClassVar[int] = 1
     goal_slots: ClassVar[Tuple[int, ...]] = (GOLD, GEM)
+    min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off
 
     @property
     def n_states(self) -> int:
@@ -87,6 +92,32 @@ class ResourceGathering(GridEnv):
         lo = jnp.stack([jnp.float32(0.0), worst_enemy])
         hi = jnp.asarray([2.0, 0.0], jnp.float32)
         return lo, hi
+
+    def random_objects(self, key, params):
+        """A random layout's cells (SPEC 2's ``layout="random"``; the rule is ours, in
+        docs/decisions.md): one resource, gold or gem with even odds, in a corner drawn
+        uniformly, the two enemies on that corner's two neighbours, so every route to it passes
+        an enemy; the other resource on a free cell drawn uniformly.
+
+        Why: RG has no time cost, so with a safe route to both resources one policy (collect
+        both, never meet an enemy) is optimal at every preference. Uniform draws leave such a
+        route in 99.4 % of layouts, as the canonical map does (``benchmarks/coverage_sets.py``);
+        a guarded resource makes the agent choose between it and safety. Corners that touch
+        the start are not drawn.
+        """
+        k_which, k_corner, k_other = jax.random.split(key, 3)
+        corners = jnp.asarray(CORNERS, jnp.int32)  # (4, 2)
+        guards = jnp.asarray(CORNER_GUARDS, jnp.int32)  # (4, 2, 2)
+        cells = jnp.concatenate([corners[:, None], guards], axis=1)  # (4, 3, 2)
+        usable = ~jnp.any(jnp.all(cells == params.start, axis=-1), axis=-1)
+        c = jax.random.choice(k_corner, len(CORNERS), p=usable / jnp.sum(usable))
+        corner, enemies = corners[c], guards[c]
+        occupied = jnp.zeros_like(params.terrain).at[cells[c, :, 0], cells[c, :, 1]].set(True)
+        other = draw_cells(k_other, self.free_cells(params, occupied), 1, self.cols)[0]
+        gold_guarded = jax.random.bernoulli(k_which)
+        gold = jnp.where(gold_guarded, corner, other)
+        gem = jnp.where(gold_guarded, other, corner)
+        return jnp.stack([gold, gem, enemies[0], enemies[1]]).astype(jnp.int32)
 
     def initial_state(self, u, params):
         """Home, carrying nothing (SPEC 2)."""

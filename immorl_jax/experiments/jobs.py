@@ -31,6 +31,7 @@ import jax
 import numpy as np
 
 from immorl_jax import envs, parallel, validation
+from immorl_jax.envs import layouts
 from immorl_jax.experiments import program, protocol, store
 from immorl_jax.experiments.config import IMMORLConfig, field_names, preset
 
@@ -92,6 +93,25 @@ def _tolists(tree) -> Dict[str, list]:
     return {f.name: _aslist(getattr(tree, f.name)) for f in dataclasses.fields(tree)}
 
 
+_COVERAGE_MEMO: Dict[tuple, list] = {}  # (env, params, layouts) -> coverage sets: every method of the runs shares them
+
+
+def _coverage_sets(env, params, cfg, test) -> Optional[list]:
+    """Per run the exact coverage set (``oracle.coverage_sets``, as (k, M) lists) of the layout
+    its first test preference is played on, for the utility losses (SPEC 7); None in the
+    non-stationary condition, whose layouts move during the test phase."""
+    if cfg.condition != "stationary":
+        return None
+    from immorl_jax import oracle
+
+    first = np.ascontiguousarray(np.asarray(test.layout)[:, 0])
+    memo = (env, tuple(np.asarray(x).tobytes() for x in jax.tree_util.tree_leaves(params)), first.tobytes())
+    if memo not in _COVERAGE_MEMO:
+        stack = parallel.broadcast_host(params, len(first)).replace(obj_pos=first)
+        _COVERAGE_MEMO[memo] = [c.tolist() for c in oracle.coverage_sets(env, stack)]
+    return _COVERAGE_MEMO[memo]
+
+
 def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, group_size: int) -> dict:
     """A JSON-ready result of one job from its rows of ``MethodRun`` (numpy, leading seed axis):
     the one results schema, in memory and on disk, with SPEC 7's metrics and oracle values.
@@ -110,7 +130,12 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     (``protocol.oracle_values``: per test preference ``zero_shot`` and ``adaptation``, (seeds,
     T), and their per-seed sums ``zero_shot_sum``, ``adaptation_sum``); ``random`` (the
     uniform random policy's exact value on each zero-shot layout, ``zero_shot`` (seeds, T) and
-    its per-seed sum ``zero_shot_sum``; None, like ``oracle``, for an env without a model);
+    its per-seed sum ``zero_shot_sum``, and ``adapted`` on the layouts where the preferences'
+    episodes end; None, like ``oracle``, for an env without a model); ``adapted``
+    (``value`` (seeds, T) and ``vector`` (seeds, T, M): the greedy value of each preference's
+    table after its adaptation episodes; the oracle's ``adapted`` is the optimum on the same
+    layout); ``coverage_set`` (per seed the exact coverage set, (k, M), of the first test
+    layout; stationary only, else None);
     ``episodes`` (per seed,
     the training's ``learning`` episodes and ``evaluation`` rollouts: ``Method.experience``;
     None for a method that does not report them); ``records`` (``train``: the method's training
@@ -151,18 +176,24 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "test_preferences": _aslist(prefs),
         # the environment episodes the training used, per seed (Method.experience)
         "episodes": None if used is None else {k: _aslist(np.asarray(v, np.int64)) for k, v in used.items()},
+        # the greedy value of each preference's table after its adaptation episodes (SPEC 7)
+        "adapted": {"value": _aslist(np.asarray(out.test.adapted, np.float64)),
+                    "vector": _aslist(np.asarray(out.test.adapted_vector, np.float64))},
         "oracle": None if best is None else {
             "zero_shot": best["zero_shot"].tolist(), "adaptation": best["adaptation"].tolist(),
+            "adapted": best["adapted"].tolist(),
             "zero_shot_sum": best["zero_shot"].sum(-1).tolist(), "adaptation_sum": best["adaptation"].sum(-1).tolist()},
         # the uniform random policy's exact value on the same layouts (SPEC 7's random reference)
         "random": None if best is None else {
-            "zero_shot": best["random_zero_shot"].tolist(), "zero_shot_sum": best["random_zero_shot"].sum(-1).tolist()},
+            "zero_shot": best["random_zero_shot"].tolist(), "adapted": best["random_adapted"].tolist(),
+            "zero_shot_sum": best["random_zero_shot"].sum(-1).tolist()},
+        "coverage_set": None if best is None else _coverage_sets(env, params, cfg, out.test),
         "records": {
             "train": _tolists(out.train),
             # Every test field but the per-episode returns (10 x 250 a seed, most of a file's
             # size); their per-preference medians, all the metrics use of them, are above.
             # (and the layouts, kept as the oracle's values above)
-            "test": {k: v for k, v in _tolists(out.test).items() if k not in ("scalar_return", "layout")},
+            "test": {k: v for k, v in _tolists(out.test).items() if k not in ("scalar_return", "layout", "adapted_layout")},
             "held": {f: _aslist(v) for f, v in method.held_record(out.held).items()},
         },
     }
@@ -231,7 +262,11 @@ def run_task(task: Task):
     # an XLA program per leaf shape.
     keys = parallel.concatenate_host(
         [parallel.to_host(jax.random.split(jax.random.key(int(p.key)), p.seeds))[p.first:p.stop] for p in task.parts])
-    params_b = parallel.broadcast_host(params, len(keys))
+    # each run's initial layout, drawn (and screened) for a job's whole batch of seeds at once,
+    # so a job split between tasks draws the same layouts
+    params_b = parallel.concatenate_host([jax.tree_util.tree_map(
+        lambda x, p=p: x[p.first:p.stop],
+        layouts.run_layouts(env, jax.random.split(jax.random.key(int(p.key)), p.seeds), params)) for p in task.parts])
     numbers = parallel.concatenate_host(
         [parallel.broadcast_host(program.traced_numbers(p.config), p.stop - p.first) for p in task.parts])
     fn = program.program(env, first, task.devices)

@@ -8,7 +8,7 @@ method picking its starting policy (``Method.start``) and revising what it holds
 (``Method.finish``).
 
 Every method of run i draws its initial layout, its moves and its test preferences from the
-same streams of the run's key (``envs.layouts.initial_layout`` from the key's first split;
+same streams of the run's key (``envs.layouts.run_layouts`` from the key's first split, on the host;
 ``learners.nonstationary``; ``protocol``), so methods are compared on the same worlds and the
 same questions.
 
@@ -29,6 +29,7 @@ import jax.numpy as jnp
 
 from immorl_jax import host, methods, parallel, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
+from immorl_jax.envs.layouts import run_layouts
 from immorl_jax.experiments import protocol
 from immorl_jax.experiments.config import IMMORLConfig, RunNumbers, RunStatic
 from immorl_jax.learners import nonstationary, sql
@@ -60,6 +61,12 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
 
     _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static)
     return MethodRun(train=trained.records, test=test_rec, held=held)
+
+
+def run_layout(env: GridEnv, key: chex.PRNGKey, params):
+    """One run's initial layout (``envs.layouts.run_layouts`` for one key, typed or legacy)."""
+    typed = key if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(key)
+    return jax.tree_util.tree_map(lambda x: x[0], run_layouts(env, typed[None], params))
 
 
 def check_env_config(env: GridEnv, config: IMMORLConfig) -> None:
@@ -103,7 +110,7 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
     validation.check_key("key", key)
     env.check_params(params)
     with host.rng_mode():  # the same random streams as run_seeds
-        return _run_jit(key, env, params, traced_numbers(config), config.static)
+        return _run_jit(key, env, run_layout(env, key, params), traced_numbers(config), config.static)
 
 
 # On several host devices XLA:CPU can hang for good, every thread idle, on some of these
@@ -145,17 +152,18 @@ def clear_cache() -> None:
     _program.cache_clear()
 
 
-def call_seeds(fn, keys, params, config: IMMORLConfig):
+def call_seeds(fn, env: GridEnv, keys, params, config: IMMORLConfig):
     """Calls a batch program ``fn(keys, params, numbers)`` (a ``parallel.sharded``, which takes
-    host arrays) with ``params`` and ``config``'s traced numbers broadcast to one row per key."""
+    host arrays) with each run's initial layout (``envs.layouts.run_layouts``: ``params``, or
+    a random layout of the run's key) and ``config``'s traced numbers, one row per key."""
     validation.check_key("keys", keys, batch=True)
     n = keys.shape[0]
-    # broadcast on the host (on the device, each leaf's shape would compile a program)
-    return fn(keys, parallel.broadcast_host(params, n), parallel.broadcast_host(traced_numbers(config), n))
+    # built on the host (on the device, each leaf's shape would compile a program)
+    return fn(keys, run_layouts(env, keys, params), parallel.broadcast_host(traced_numbers(config), n))
 
 
 def run_seeds(keys, env: GridEnv, params, config: IMMORLConfig, devices: Union[str, int] = "all") -> MethodRun:
     """``run_method`` for every key of ``keys`` (typed, 1-D) in one compiled program (SPEC 1)."""
     fn = program(env, config, devices)
-    env.check_params(params)  # one layout, shared by every seed
-    return call_seeds(fn, keys, params, config)
+    env.check_params(params)  # one base layout; random layouts are drawn from it per seed
+    return call_seeds(fn, env, keys, params, config)

@@ -14,10 +14,14 @@
     from it; the method may update what it holds afterwards (``finish``: IM-MORL's bank keeps
     committing; OLS and TLO keep their coverage set frozen). S-QL runs through
     ``learners.nonstationary.segment``, so the non-stationary condition's moves go on through
-    the test phase.
+    the test phase;
+  * **adapted**: the greedy value of the table those episodes leave (``eval_episodes``
+    rollouts, epsilon 0, no learning, as zero-shot) on the layout in force when they end: what
+    adaptation reached, on the scale of the oracle (the paper's median over epsilon-greedy
+    episodes can never reach the greedy optimum).
 
-  The zero-shot rollouts draw from a stream of their own and do not advance the run's clock,
-  so the adaptation episodes are those of a run without them.
+  The zero-shot and adapted rollouts draw from streams of their own and do not advance the
+  run's clock, so the adaptation episodes are those of a run without them.
 - ``score``: the test phase's metrics per run (SPEC 7): the sum over the test preferences of
   the median scalarized episode return (Tables 5 and 7), the hypervolume of the mean vector
   returns scaled by the env's objective bounds (moocore; Tables 6 and 8), and the expected
@@ -49,6 +53,7 @@ from immorl_jax.preferences import uniform_preference
 TEST_PREFS_STREAM = 0x74657374  # "test"
 TEST_LOOP_STREAM = 0x6C6F6F70  # "loop"
 ZERO_SHOT_STREAM = 0x7A65726F  # "zero"
+ADAPTED_STREAM = 0x61647074  # "adpt"
 
 
 def test_preferences(run_key: chex.PRNGKey, n: int, n_objectives: int, draw: str = "per-run",
@@ -90,6 +95,9 @@ class TestRecords:
     zero_shot: chex.Array  # (T,) mean undiscounted scalarized return of the start policy's greedy rollouts
     zero_shot_vector: chex.Array  # (T, M) their mean vector return
     layout: chex.Array  # (T, n_objects, 2) int32 object cells the preference's first episode is played on
+    adapted: chex.Array  # (T,) mean undiscounted scalarized return of the adapted table's greedy rollouts
+    adapted_vector: chex.Array  # (T, M) their mean vector return
+    adapted_layout: chex.Array  # (T, n_objects, 2) int32 object cells in force when the preference's episodes end
 
 
 def test_phase(
@@ -121,6 +129,7 @@ def test_phase(
     n_test = static.test_episodes_per_preference
     loop_key = jax.random.fold_in(run_key, TEST_LOOP_STREAM)
     zero_key = jax.random.fold_in(run_key, ZERO_SHOT_STREAM)
+    adapted_key = jax.random.fold_in(run_key, ADAPTED_STREAM)
     greedy = sql.make_rollout(env, static.eval_episodes)
 
     def one(carry, t):
@@ -135,12 +144,15 @@ def test_phase(
             env, clk, jax.random.fold_in(loop_key, t), params, w, q0, hp,
             static.n_episodes + t * n_test, n_test,
         )
+        # the adapted table's greedy value, on the layout in force when its episodes end
+        _, adapted = greedy(jax.random.fold_in(adapted_key, t), params, w, q, sql.greedy_hyperparams(hp))
         held = finish(held, w, q, stats.scalar_return, params)
         rec = TestRecords(
             preference=w, source=source, scalar_return=stats.scalar_return,
             vector_return=jnp.mean(stats.vector_return, axis=0), moved=moved,
             zero_shot=jnp.mean(zero.scalar_return), zero_shot_vector=jnp.mean(zero.vector_return, axis=0),
-            layout=first.obj_pos,
+            layout=first.obj_pos, adapted=jnp.mean(adapted.scalar_return),
+            adapted_vector=jnp.mean(adapted.vector_return, axis=0), adapted_layout=params.obj_pos,
         )
         return (params, held), rec
 
@@ -259,7 +271,9 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     preference's first episode is played on (what a zero-shot value is scored against);
     ``"adaptation"``, the mean over the preference's episodes of the optimum of the layout in
     force at each (non-stationary: recomputed after each move; stationary: the same number);
-    and ``"random_zero_shot"``, the uniform random policy's exact value on the zero-shot layout
+    ``"adapted"``, the optimum of the layout in force when the preference's episodes end (what
+    the adapted greedy value is scored against); ``"random_zero_shot"`` and
+    ``"random_adapted"``, the uniform random policy's exact value on those two layouts
     (``oracle.random_values``: the 0 of a cell score, where the oracle is its 1). Values already
     computed in this process (another method of the same runs) are reused.
     """
@@ -271,8 +285,12 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
         layouts = np.asarray(_layouts_program(env, static)(keys, params, np.asarray(test.layout), flag))
     prefs = np.asarray(test.preference, np.float32)
     s, t, c = layouts.shape[:3]
-    flat = layouts.reshape(s * t * c, *layouts.shape[3:])
-    ws = np.broadcast_to(prefs[:, :, None, :], (s, t, c, prefs.shape[-1])).reshape(s * t * c, -1)
+    chunks = layouts.reshape(s * t * c, *layouts.shape[3:])
+    ends = np.asarray(test.adapted_layout).reshape(s * t, *layouts.shape[3:])
+    # rows: every chunk's layout, then each preference's layout at its episodes' end
+    flat = np.concatenate([chunks, ends])
+    ws = np.concatenate([np.broadcast_to(prefs[:, :, None, :], (s, t, c, prefs.shape[-1])).reshape(s * t * c, -1),
+                         prefs.reshape(s * t, -1)])
     # everything of params but the object cells: rewards, death times, attack odds, ...
     tag = (env, b"".join(np.asarray(getattr(params, f.name)).tobytes()
                           for f in dataclasses.fields(params) if f.name != "obj_pos"))
@@ -288,7 +306,11 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
             _ORACLE_MEMO.update(zip(todo, solver(env, stack, ws[rows].astype(np.float64)).tolist()))
         return np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64)
 
-    v = solve("optimal", oracle.optimal_values, range(s * t * c)).reshape(s, t, c)
-    first = [i for i in range(s * t * c) if i % c == 0]  # each preference's zero-shot layout
-    random = solve("random", oracle.random_values, first).reshape(s, t)
-    return {"zero_shot": v[:, :, 0], "adaptation": v.mean(axis=-1), "random_zero_shot": random}
+    n_chunks = s * t * c
+    first = [i for i in range(n_chunks) if i % c == 0]  # each preference's zero-shot layout
+    last = list(range(n_chunks, n_chunks + s * t))  # each preference's layout at its episodes' end
+    v = solve("optimal", oracle.optimal_values, list(range(n_chunks)) + last)
+    random = solve("random", oracle.random_values, first + last)
+    return {"zero_shot": v[:n_chunks].reshape(s, t, c)[:, :, 0], "adaptation": v[:n_chunks].reshape(s, t, c).mean(axis=-1),
+            "adapted": v[n_chunks:].reshape(s, t), "random_zero_shot": random[:s * t].reshape(s, t),
+            "random_adapted": random[s * t:].reshape(s, t)}

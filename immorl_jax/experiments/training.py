@@ -19,7 +19,7 @@ import jax
 from immorl_jax import host, parallel, validation
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import IMMORLConfig, RunStatic
-from immorl_jax.experiments.program import PROGRAMS_KEPT, call_seeds, check_env_config, traced_numbers
+from immorl_jax.experiments.program import PROGRAMS_KEPT, call_seeds, check_env_config, run_layout, traced_numbers
 from immorl_jax.methods.immorl import IMMORL, ProposalRecords, RunState, training_run
 
 __all__ = ["ProposalRecords", "RunState", "program", "run", "run_seeds"]
@@ -70,7 +70,7 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: Optional[IMMORLConfig] 
     validation.check_key("key", key)
     env.check_params(params)
     with host.rng_mode():  # the same random streams as run_seeds
-        return _run_jit(key, env, params, traced_numbers(config), config.static)
+        return _run_jit(key, env, run_layout(env, key, params), traced_numbers(config), config.static)
 
 
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
@@ -120,4 +120,4 @@ def run_seeds(
     config = IMMORLConfig() if config is None else config
     fn = program(env, config, devices)
     env.check_params(params)  # one layout, shared by every seed
-    return call_seeds(fn, keys, params, config)
+    return call_seeds(fn, env, keys, params, config)

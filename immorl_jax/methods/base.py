@@ -37,7 +37,7 @@ import chex
 import jax
 from flax import struct
 
-from immorl_jax.envs.layouts import initial_layout
+from immorl_jax.envs.layouts import RUN_STREAMS
 
 # A method's part in the paper's claims (the report's verdicts are phrased over roles, so a
 # new method takes part by declaring one):
@@ -76,12 +76,13 @@ class Trained:
 def run_streams(env, key: chex.PRNGKey, params):
     """``(layout, (k1, k2, k3))``: the run's initial layout and its three other streams.
 
-    Every method splits its run key in four and draws the layout from the first part
-    (``envs.layouts.initial_layout``), so all methods of run i start on the same layout: SPEC 7's
-    paired runs.
+    ``params`` is the run's initial layout already (``envs.layouts.run_layouts`` draws it on
+    the host from the first of the key's ``RUN_STREAMS``, screened for a trade-off, before the
+    run's program), so all methods of run i start on the same layout: SPEC 7's paired runs.
+    Every method splits its run key the same way and uses the other three streams.
     """
-    k_layout, *rest = jax.random.split(key, 4)
-    return initial_layout(env, k_layout, params), tuple(rest)
+    _, *rest = jax.random.split(key, RUN_STREAMS)
+    return params, tuple(rest)
 
 
 class Method(abc.ABC):
