@@ -1,18 +1,22 @@
 """How many policies does a world need? The exact coverage-set size of random layouts, per env
 (SPEC 2: a layout must keep its env's trade-off).
 
-Draws ``--layouts`` layouts per env with the experiments' generator
-(``envs.layouts.initial_layout``, the draw every run's first layout comes from), computes each
-one's exact convex coverage set over the default weight grid (``oracle.coverage_set``: 11
-weights for two objectives, 66 for three) and prints the histogram of the set sizes, with the
-canonical map's size beside it. A layout with one point has one policy optimal at every
-preference: it cannot tell coverage sets apart.
+Draws ``--layouts`` runs' layouts per env two ways: the generator's first draw
+(``envs.layouts.initial_layout`` from each run's layout key: uniform cells, RG's guarded
+corner) and the layout a run gets (``envs.layouts.run_layouts``: the first draw, redrawn while
+its coverage set has fewer than ``env.min_coverage_set`` points). It computes each one's exact
+convex coverage set over the default weight grid (``oracle.coverage_sets``: 11 weights for two
+objectives, 66 for three) and prints the histograms of the set sizes, with the canonical map's
+size beside them. A layout with one point has one policy optimal at every preference: it
+cannot tell coverage sets apart.
 
     python benchmarks/coverage_sets.py --envs dst rg --layouts 1000 --json out.json
 
 ``--json`` keys, one object per env: ``env``, ``layouts``, ``key``, ``canonical_size``,
-``sizes`` ({size: count}), ``share_at_least_2``, ``seconds`` (the DP's wall time, the first,
-compiling call included).
+``sizes`` ({size: count} of the first draws), ``share_at_least_2``, ``screened_sizes`` and
+``screened_share_at_least_2`` (of the runs' layouts), ``redrawn`` (runs whose first draw was
+replaced), ``seconds`` (the coverage sets' wall time, the first, compiling call included) and
+``screen_seconds`` (``run_layouts``' wall time).
 """
 
 from __future__ import annotations
@@ -45,21 +49,36 @@ def main() -> None:
     for name in names:
         env, canonical = envs.make(name, layout="canonical")
         random_env, params = envs.make(name, layout="random")
-        draw = jax.jit(jax.vmap(lambda k: layouts.initial_layout(random_env, k, params)))
-        stack = jax.tree_util.tree_map(np.asarray, draw(jax.random.split(jax.random.key(args.key), args.layouts)))
+        run_keys = jax.random.split(jax.random.key(args.key), args.layouts)
+        with immorl_jax.host.rng_mode():  # the PRNG mode every run's program draws in
+            first = np.asarray(jax.jit(jax.vmap(
+                lambda k: layouts.initial_layout(random_env, layouts.run_layout_key(k), params).obj_pos))(run_keys))
         start = time.perf_counter()
-        sizes = [len(oracle.coverage_set(random_env, jax.tree_util.tree_map(lambda x: x[i], stack)))
-                 for i in range(args.layouts)]
+        screened = layouts.run_layouts(random_env, run_keys, params)
+        screen_seconds = time.perf_counter() - start
+        start = time.perf_counter()
+        sizes = [len(c) for c in oracle.coverage_sets(random_env, screened.replace(obj_pos=first))]
         seconds = time.perf_counter() - start
-        counts = {int(k): int(v) for k, v in zip(*np.unique(sizes, return_counts=True))}
+        kept = [len(c) for c in oracle.coverage_sets(random_env, screened)]
+
+        def counts(v):
+            return {int(k): int(n) for k, n in zip(*np.unique(v, return_counts=True))}
+
         row = {"env": name, "layouts": args.layouts, "key": args.key,
-               "canonical_size": len(oracle.coverage_set(env, canonical)), "sizes": counts,
-               "share_at_least_2": float(np.mean(np.asarray(sizes) >= 2)), "seconds": seconds}
+               "canonical_size": len(oracle.coverage_set(env, canonical)), "sizes": counts(sizes),
+               "share_at_least_2": float(np.mean(np.asarray(sizes) >= 2)), "screened_sizes": counts(kept),
+               "screened_share_at_least_2": float(np.mean(np.asarray(kept) >= 2)),
+               "redrawn": int(np.sum(np.any(np.asarray(screened.obj_pos) != first, axis=(1, 2)))),
+               "seconds": seconds, "screen_seconds": screen_seconds}
         out.append(row)
-        hist = ", ".join(f"{k}: {v}" for k, v in counts.items())
-        print(f"{name}: coverage-set sizes over {args.layouts} random layouts {{{hist}}}; "
-              f"{100 * row['share_at_least_2']:.1f} % have >= 2 points; canonical map: {row['canonical_size']} "
-              f"({seconds:.1f} s)")
+
+        def hist(c):
+            return ", ".join(f"{k}: {v}" for k, v in c.items())
+
+        print(f"{name}: coverage-set sizes over {args.layouts} layouts: first draws {{{hist(row['sizes'])}}} "
+              f"({100 * row['share_at_least_2']:.1f} % >= 2); runs' layouts {{{hist(row['screened_sizes'])}}} "
+              f"({100 * row['screened_share_at_least_2']:.1f} % >= 2, {row['redrawn']} redrawn); canonical map: "
+              f"{row['canonical_size']} ({seconds:.1f} s coverage sets, {screen_seconds:.1f} s screen)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)

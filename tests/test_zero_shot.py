@@ -69,6 +69,38 @@ def test_zero_shot_and_oracle_on_hand_values(down):
     np.testing.assert_allclose(r["oracle"]["zero_shot_sum"], [best.sum()] * 2, rtol=1e-6)
 
 
+def test_adapted_value_is_the_greedy_value_of_the_table_adaptation_leaves(down):
+    """With alpha 0 the adaptation episodes change no entry, so the adapted table is the start
+    table and its greedy value is the zero-shot one, w . (-1, 1) by hand; the stationary
+    layout does not move, so the adapted references are the zero-shot ones."""
+    cfg = C.preset("default", method=down, alpha=0.0, **TINY)
+    (r,) = jobs.run([jobs.Job("dst", cfg, seeds=2, key=3)], devices=1)
+    prefs = np.asarray(r["test_preferences"], float)
+    by_hand = prefs @ np.array([-1.0, 1.0])
+    np.testing.assert_allclose(np.asarray(r["adapted"]["value"]), [by_hand, by_hand], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(r["adapted"]["vector"]), np.broadcast_to([-1.0, 1.0], (2, 10, 2)))
+    assert r["oracle"]["adapted"] == r["oracle"]["zero_shot"]
+    assert r["random"]["adapted"] == r["random"]["zero_shot"]
+    # the exact coverage set of canonical DST, the two ends of its front (tests/test_coverage_set.py)
+    np.testing.assert_allclose(np.asarray(r["coverage_set"]), [[[-19.0, 124.0], [-1.0, 1.0]]] * 2, atol=1e-9)
+
+
+def test_adapted_value_follows_learning_and_never_beats_the_oracle(down):
+    """With learning on, the adapted greedy values move away from the start table's, and on
+    deterministic DST no policy's value exceeds the optimum on the same layout (non-stationary:
+    the layout in force when the preference's episodes end)."""
+    cfg = C.preset("default", method=down, condition="non-stationary", **{**TINY, "relocate_every": 5})
+    (r,) = jobs.run([jobs.Job("dst", cfg, seeds=2, key=1)], devices=1)
+    prefs = np.asarray(r["test_preferences"], float)
+    adapted = np.asarray(r["adapted"]["value"])
+    assert not np.allclose(adapted, prefs @ np.array([-1.0, 1.0]))
+    assert np.all(adapted <= np.asarray(r["oracle"]["adapted"]) + 1e-4)
+    assert np.all(adapted >= -100.0)  # DST's lowest return: 100 steps at w_time <= 1 (SPEC 2)
+    np.testing.assert_allclose(adapted, np.einsum("stm,tm->st", np.asarray(r["adapted"]["vector"]), prefs),
+                               rtol=1e-5, atol=1e-4)
+    assert r["coverage_set"] is None  # the layouts move: no one coverage set
+
+
 def test_experiment2_carries_the_scores_oracle_and_paired_tests(down):
     """The keys SPEC 7's measures add to ``experiment2``, and the zero-shot score recomputed by
     hand from the per-preference values: mean over preferences of (down - null) / (oracle - null)."""
