@@ -117,3 +117,26 @@ def test_tlo_bad_input_names_the_field(dst):
         tlo.train(jax.random.key(0), env, params, jnp.array([0.5, 0.6]), 10)
     with pytest.raises(ValueError, match="q_init"):
         tlo.train(jax.random.key(0), env, params, jnp.array([0.5, 0.5]), 10, q_init=sql.zero_q(env))
+
+
+def test_tlo_acts_at_a_test_preference_by_the_rule_it_was_selected_by():
+    """``tlo_test_rule``: "tlo" hands the test phase TLO's thresholded preference at w (the rule
+    its policies' values were measured under), "linear" w itself (SPEC 6, 7)."""
+    from immorl_jax import methods
+    from immorl_jax.experiments import config as C
+
+    env, params = immorl_jax.make("dst")
+    method = methods.get("tlo")
+    for rule in ("tlo", "linear"):
+        run = C.preset("default", method="tlo", tlo_test_rule=rule).static
+        got = method.acting(env, run, params, W)
+        if rule == "linear":
+            assert got is W
+        else:
+            want = tlo.preference(W, env.objective_bounds(params))
+            for field in ("weights", "order", "thresholds"):
+                np.testing.assert_array_equal(np.asarray(getattr(got, field)), np.asarray(getattr(want, field)))
+            # by hand: treasure first, its threshold 0 + 0.7 * 124 (test_ranking_and_thresholds_by_hand)
+            assert np.asarray(got.order).tolist() == [1, 0]
+    with pytest.raises(ValueError, match="tlo_test_rule"):
+        C.preset("default", method="tlo", tlo_test_rule="greedy")

@@ -59,7 +59,11 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
     def finish(held, w, q, returns, params_now):
         return method.finish(env, static, params_now, held, w, q, returns)
 
-    _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static)
+    def acting(w, params_now):
+        return method.acting(env, static, params_now, w)
+
+    _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static,
+                                            acting)
     return MethodRun(train=trained.records, test=test_rec, held=held)
 
 

@@ -110,6 +110,7 @@ def test_phase(
     finish: Callable,
     hp: sql.SQLHyperparams,
     static,
+    acting: Callable = lambda w, params: w,
 ) -> Tuple[object, object, TestRecords]:
     """The test phase (SPEC 7) after ``static.n_episodes`` training episodes.
 
@@ -117,6 +118,8 @@ def test_phase(
         held: what the method holds (IM-MORL: its region bank; OLS, TLO: the coverage set).
         start: ``start(held, w, params) -> (q_init, source)``, the method's starting policy at
             ``w`` on the layout ``params`` in force.
+        acting: ``acting(w, params)``, what the rollouts and S-QL act on at ``w``
+            (``Method.acting``: ``w``, or TLO's thresholded rule).
         finish: ``finish(held, w, q, returns, params) -> held`` after the preference's
             episodes (``params``: the layout in force at their end).
 
@@ -139,13 +142,14 @@ def test_phase(
         # zero-shot on the layout the preference's first episode is played on (a move may be
         # due before it); the segment below makes that same move itself
         first = layout_at(env, clk, params, static.n_episodes + t * n_test)
-        _, zero = greedy(jax.random.fold_in(zero_key, t), first, w, q0, sql.greedy_hyperparams(hp))
+        _, zero = greedy(jax.random.fold_in(zero_key, t), first, acting(w, first), q0, sql.greedy_hyperparams(hp))
         params, q, stats, moved = segment(
-            env, clk, jax.random.fold_in(loop_key, t), params, w, q0, hp,
+            env, clk, jax.random.fold_in(loop_key, t), params, acting(w, params), q0, hp,
             static.n_episodes + t * n_test, n_test,
         )
         # the adapted table's greedy value, on the layout in force when its episodes end
-        _, adapted = greedy(jax.random.fold_in(adapted_key, t), params, w, q, sql.greedy_hyperparams(hp))
+        _, adapted = greedy(jax.random.fold_in(adapted_key, t), params, acting(w, params), q,
+                            sql.greedy_hyperparams(hp))
         held = finish(held, w, q, stats.scalar_return, params)
         rec = TestRecords(
             preference=w, source=source, scalar_return=stats.scalar_return,

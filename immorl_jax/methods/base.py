@@ -156,6 +156,14 @@ class Method(abc.ABC):
         came from (a bank region, a coverage-set slot; -1 for a fresh table). SPEC 7's starting
         policy."""
 
+    def acting(self, env, run, params, w):
+        """The preference the test phase acts on at ``w`` (its greedy rollouts and S-QL; SPEC 7):
+        ``w`` itself (linear scalarization) by default, or a rule of the method's own that
+        ``learners.sql`` takes in its place (TLO's ``learners.tlo.TLOPreference``), so a method
+        runs at test time the policy its start was chosen by. Returns are scalarized by ``w``
+        either way."""
+        return w
+
     def finish(self, env, run, params, held, w, q, returns) -> Any:
         """What the method holds after a test preference's episodes (``params``: the layout in
         force at their end, ``q``: S-QL's table, ``returns``: its scalarized episode returns).

@@ -1,7 +1,7 @@
 """TLO as a method of Experiment 2 (Gabor et al. 1998; paper sections 3.1.2 and 5.1.2; SPEC
 sections 6 and 7): the coverage set of TLO policies ``baselines.tlo.train`` learns at uniform
 preferences, and at each test preference the set's policy with the highest ``w . value``,
-frozen.
+frozen, acting by TLO's order at ``w`` (``tlo_test_rule``).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import dataclasses
 import numpy as np
 
 from immorl_jax.baselines import tlo as tlo_algorithm
+from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.methods.base import BASELINE, NoNumbers, Trained, run_streams
 from immorl_jax.methods.ols import CoverageSetMethod
 from immorl_jax.settings import setting
@@ -21,6 +22,9 @@ class Settings:
     """TLO's own config field (Gabor et al. 1998; SPEC 6), with its default."""
 
     tlo_preferences: int = setting(10, "TLO: uniform preferences sharing the training budget (SPEC 6)", positive=True)
+    tlo_test_rule: str = setting(
+        "tlo", "TLO: how its tables act at a test preference: tlo (its own thresholded order, the rule its "
+        "policies' values were measured under) or linear (w . Q, as every other method)", choices=("tlo", "linear"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,6 +32,7 @@ class Static:
     """TLO's shape-setting fields (``IMMORLConfig`` names; SPEC 6)."""
 
     tlo_preferences: int  # uniform preferences sharing the training budget
+    tlo_test_rule: str  # how its tables act at a test preference: "tlo" or "linear"
 
 
 class TLO(CoverageSetMethod):
@@ -67,6 +72,17 @@ class TLO(CoverageSetMethod):
             q_init=run.q_init,
         )
         return Trained(records=records, held=cs, params=after)
+
+    def acting(self, env, run, params, w):
+        """At a test preference TLO's tables act by TLO's thresholded order at ``w``
+        (``tlo_test_rule="tlo"``), the rule its policies' values, and so its start, were chosen
+        by (SPEC 6); ``"linear"`` acts on w . Q. Measured with ``"linear"`` on the stationary
+        runs: the start policy's selected-on value exceeded its executed greedy value by 0.11
+        (DST), 0.42 (RG) and 0.37 (SAR) on the cell-score scale, where OLS's scalar tables
+        differ by noise only (docs/decisions.md)."""
+        if run.own.tlo_test_rule == "linear":
+            return w
+        return tlo_learner.preference(w, env.objective_bounds(params))
 
     def experience(self, run, train_records):
         # each of its preferences: n_episodes / tlo_preferences of S-QL, then the greedy
