@@ -16,8 +16,6 @@
   its key (layout, moves, test preferences), so two methods are compared on their per-run
   differences: the mean difference with a 95 % bootstrap interval, the paired t-test and the
   Wilcoxon signed-rank test.
-- ``normalized_score``: (method - null) / (oracle - null) per test preference, averaged: 0 is no
-  better than no training, 1 is optimal (SPEC 7).
 - ``tost_paired`` and ``verdict``: SPEC 7's verdicts on the same per-run differences: "better" /
   "worse" when the paired t interval (``paired_t_interval``) excludes 0, "equivalent" by the
   paired two one-sided tests within +-margin, else "inconclusive".
@@ -104,27 +102,6 @@ def paired_test(a: Sequence[float], b: Sequence[float], *, n_boot: int = BOOTSTR
         p_w = float(stats.wilcoxon(d).pvalue)
     return {"n": int(d.size), "mean_difference": float(d.mean()), "ci95": [float(lo), float(hi)],
             "p_t": p_t, "p_wilcoxon": p_w}
-
-
-def normalized_score(method: np.ndarray, null: np.ndarray, oracle: np.ndarray, min_gap=1e-6) -> np.ndarray:
-    """Per run, the mean over test preferences of (method - null) / (oracle - null) (SPEC 7).
-
-    All three are (runs, T) values of the same preferences on the same layouts. A preference
-    where the oracle is not above null by ``min_gap`` (a number, or one per (run, preference))
-    cannot be scored: no training has room to help there, and a ratio over a vanishing gap would
-    swamp the mean. It is left out of its run's mean. Returns (runs,) float64; NaN for a run
-    with no scorable preference.
-    """
-    method, null, oracle = (np.asarray(x, np.float64) for x in (method, null, oracle))
-    if not method.shape == null.shape == oracle.shape or method.ndim != 2:
-        raise ValueError(f"method, null and oracle must be (runs, T) arrays of one shape, got "
-                         f"{method.shape}, {null.shape}, {oracle.shape}")
-    gap = oracle - null
-    ok = gap > np.asarray(min_gap, np.float64)
-    ratio = np.where(ok, (method - null) / np.where(ok, gap, 1.0), 0.0)
-    n = ok.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, ratio.sum(axis=1) / n, np.nan)
 
 
 def sum_of_medians(scalar_returns: np.ndarray) -> np.ndarray:

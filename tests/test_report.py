@@ -2,7 +2,8 @@
 
 The per-seed metrics below are chosen by hand so that each verdict is decided by the data
 (means far apart with small spread, or equal): a verdict that came out otherwise would be a
-bug in the verdict, not a borderline p-value.
+bug in the verdict, not a borderline p-value. The cell-score tables are checked against
+``immorl_jax.aggregate`` (itself checked against rliable) on cells computed here by hand.
 """
 
 import os
@@ -12,7 +13,7 @@ import zlib
 import numpy as np
 import pytest
 
-from immorl_jax import report
+from immorl_jax import aggregate, report
 from immorl_jax.experiments import store
 from immorl_jax.report import tables
 
@@ -66,24 +67,30 @@ def test_table4_verdicts():
     # DST: IM far below RM (holds); RG: IM far above (fails)
     levels = {("dst", "im-morl", "stationary"): 10, ("dst", "rm-morl", "stationary"): 40,
               ("rg", "im-morl", "stationary"): 40, ("rg", "rm-morl", "stationary"): 10}
-    text, holds = tables.table4(runs(levels))
-    assert holds == {"dst": True, "rg": False}
+    text, judged = tables.table4(runs(levels))
+    assert {e: (j.verdict, j.holds) for e, j in judged.items()} == {"dst": ("worse", True), "rg": ("better", False)}
     assert re.search(r"\| DST \| 10\.0+ ± 0\.\d+ \| 40\.0+ ± 0\.\d+ \|", text), text
+    assert re.search(r"\| DST \|[^\n]*, p [^|]*: \*\*worse\*\* \|", text), text  # the word beside the paired cell
     assert "7.60 ± 2.90 | 38.7 ± 5.1" in text  # the paper's DST row (SPEC 8)
-    verdict = tables._verdict(4, holds)
+    verdict = tables._verdict(4, judged)
     assert "holds in part" in verdict and "it holds on DST" in verdict and "it fails on RG" in verdict
+    assert "DST: **worse** vs RM-MORL (margin 5.00), holds; RG: **better** vs RM-MORL (margin 5.00), fails" in verdict
+    assert "margin ±5 percentage points" in verdict
 
 
-@pytest.mark.parametrize("condition, im, expected", [
-    ("stationary", 5.0, True),  # equal to both baselines: on par
-    ("stationary", 1.0, False),  # far below both: not on par
-    ("non-stationary", 9.0, True),  # far above both: ahead
-    ("non-stationary", 5.0, False),  # equal: not ahead
+@pytest.mark.parametrize("condition, im, word, expected", [
+    # noise sd 0.01 a method, 4 runs: a difference's 90 % interval is about +-0.02, inside +-0.05
+    ("stationary", 5.0, "equivalent", True),  # equal to both baselines: on par
+    ("stationary", 1.0, "worse", False),  # far below both: not on par
+    ("non-stationary", 9.0, "better", True),  # far above both: ahead
+    ("non-stationary", 5.0, "equivalent", False),  # equal: not ahead
 ])
-def test_experiment2_verdicts(condition, im, expected):
+def test_experiment2_verdicts(condition, im, word, expected):
     levels = {("sar", "ols", condition): 5.0, ("sar", "tlo", condition): 5.0, ("sar", "im-morl", condition): im}
-    _, holds = tables.table_exp2(runs(levels), condition, "hypervolume")
-    assert holds == {"sar": expected}
+    text, judged = tables.table_exp2(runs(levels), condition, "hypervolume")
+    assert {e: (j.verdict, j.holds) for e, j in judged.items()} == {"sar": (word, expected)}
+    assert all(t["verdict"] == word for t in judged["sar"].tests.values())
+    assert text.count(f": **{word}** |") == 2  # the word beside both paired cells
 
 
 def test_the_report_has_every_table_figure_and_missing_run(tmp_path):
@@ -117,3 +124,82 @@ def test_a_report_without_matplotlib_says_how_to_get_figures(tmp_path, monkeypat
 def test_an_empty_folder_is_refused(tmp_path):
     with pytest.raises(ValueError, match="no results"):
         report.render(str(tmp_path))
+
+
+# ------------------------------------------------------------------ cell scores (SPEC 7)
+PREFS = [[0.5, 0.5], [0.2, 0.8], [0.8, 0.2]]
+
+
+def scored_fake(method, condition, zero, adapted=None, digest="0" * 12):
+    """``fake`` with the values the cell scores need: DST's bounds, the oracle at 10 and the
+    random walk at 0 at every (run, preference), so a cell's score is its value / 10; the
+    adapted values if given (else none: a file from before them)."""
+    r = fake("dst", method, condition, 5.0, digest)
+    r.update(objective_bounds=[[-100.0, 0.0], [-1.0, 124.0]], test_preferences=PREFS,
+             per_preference_zero_shot=np.asarray(zero, float).tolist(),
+             oracle={k: np.full((SEEDS, T), 10.0).tolist() for k in ("zero_shot", "adaptation", "adapted")},
+             random={k: np.zeros((SEEDS, T)).tolist() for k in ("zero_shot", "adapted")})
+    r["oracle"].update(zero_shot_sum=[30.0] * SEEDS, adaptation_sum=[30.0] * SEEDS)
+    r["random"]["zero_shot_sum"] = [0.0] * SEEDS
+    if adapted is not None:
+        r["adapted"] = {"value": np.asarray(adapted, float).tolist()}
+    return r
+
+
+ZERO = {  # (SEEDS, T) zero-shot values; score = value / 10
+    "im-morl": [[10.0, 5.0, 8.0], [9.0, -20.0, 7.0], [10.0, 6.0, 4.0], [2.0, 10.0, 9.0]],
+    "ols": [[4.0, 5.0, 6.0], [7.0, 3.0, 5.0], [6.0, 6.0, 2.0], [1.0, 8.0, 5.0]],
+    "null": [[0.0] * T] * SEEDS,
+}
+
+
+def test_the_score_tables_equal_the_aggregate_module():
+    rs = {("dst", m, "stationary"): scored_fake(m, "stationary", z, adapted=np.asarray(z) / 2) for m, z in ZERO.items()}
+    quality = dict(tables.quality_tables(rs))
+    zero = quality["Zero-shot cell scores: the greedy value of the start policies (no learning)"]
+    cells = {m: np.asarray(z) / 10.0 for m, z in ZERO.items()}  # (v - 0) / (10 - 0), by hand
+    ci = aggregate.stratified_bootstrap_ci(cells["im-morl"], "iqm")
+    row = next(line for line in zero.splitlines() if line.startswith("| DST | stationary | IM-MORL |"))
+    mean_, gap = aggregate.mean(cells["im-morl"]), aggregate.optimality_gap(cells["im-morl"])
+    # sums over the preferences: 23, -4, 20, 21 -> mean 15, std sqrt(486 / 3) = 12.73 (by hand;
+    # halved for the adapted values: 7.50 ± 6.36); 1 cell below 0,
+    # 1 outside +-1.5 (the -2.0)
+    assert row == (f"| DST | stationary | IM-MORL | 15.0 ± 12.7 | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}] | "
+                   f"{mean_:.2f} | {gap:.2f} | 1 of 12 | 1 |")
+    assert "| DST | stationary | oracle | 30.0 ± 0.0 | 1 | 1 | 0 | | |" in zero
+    assert "| DST | stationary | random walk | 0.000 ± 0.000 | 0 | 0 | 1 | | |" in zero
+    assert "null | 0.000 ± 0.000 | 0.00 [0.00, 0.00] | 0.00 | 1.00 | 0 of 12 | 0 |" in zero
+    assert "Degenerate cells" in zero and ": 0." in zero
+    adapted = quality["Adapted cell scores: the greedy value after the 250 episodes of continued learning"]
+    a_ci = aggregate.stratified_bootstrap_ci(cells["im-morl"] / 2, "iqm")
+    assert f"| DST | stationary | IM-MORL | 7.50 ± 6.36 | {a_ci.estimate:.2f} [{a_ci.low:.2f}, {a_ci.high:.2f}] |" in adapted
+    # the probability of improvement, P(IM-MORL > OLS) and its interval, from the same cells
+    poi = aggregate.probability_of_improvement_ci(cells["im-morl"], cells["ols"])
+    pairs = quality["Probability of improvement and paired verdicts between methods, on the cell scores"]
+    row = next(line for line in pairs.splitlines() if line.startswith("| DST | stationary | IM-MORL vs OLS |"))
+    assert f"| {poi.estimate:.2f} [{poi.low:.2f}, {poi.high:.2f}] |" in row
+    # the paired verdict on the run means: IM-MORL - OLS per run, by hand, 0.767 - 0.5,
+    # -0.133 - 0.5, 0.667 - 0.467, 0.7 - 0.467 = 0.267, -0.633, 0.2, 0.233 (mean +0.017, sd 0.43):
+    # the 95 % interval holds 0, the 90 % one reaches past +-0.05; halved for the adapted values
+    assert row.endswith("| inconclusive (+0.02) | " + f"{poi.estimate:.2f} [{poi.low:.2f}, {poi.high:.2f}]"
+                        + " | inconclusive (+0.01) |")
+    assert "| DST | stationary | IM-MORL vs null |" in pairs  # every pair
+    losses = quality["Utility loss against the exact coverage set (stationary)"]
+    assert "| DST | stationary | IM-MORL | – | – |" in losses  # no coverage set in these results
+
+
+def test_results_without_the_adapted_values_render_with_dashes(tmp_path):
+    out = str(tmp_path)
+    results = [scored_fake(m, c, z, digest=f"{i:012x}")
+               for i, (m, c, z) in enumerate((m, c, z) for m, z in ZERO.items() for c in ("stationary", "non-stationary"))]
+    for r in results:
+        store.save(out, r)
+    store.record_study(out, "paper", [_Job(r) for r in results], {})
+    with open(report.render(out), encoding="utf-8") as f:
+        text = f.read()
+    assert "### Adapted cell scores" in text and "| DST | non-stationary | IM-MORL | – | – | – | – | – | – |" in text
+    assert "a results file written before the adapted greedy values were recorded" in text
+    assert "| DST | non-stationary | IM-MORL | – | – |" in text.split("### Utility loss", 1)[1]  # non-stationary
+    figs = os.listdir(os.path.join(out, "figures"))
+    assert "normalized_scores.png" in figs and "performance_profiles_zero_shot.png" in figs
+    assert "performance_profiles_adapted.png" not in figs  # nothing to draw

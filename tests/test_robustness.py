@@ -133,39 +133,37 @@ def _runs(prediction_error_gap, env="dst", label="s"):
 
 
 def test_a_claim_holds_fails_or_holds_in_part_as_the_data_decide():
+    # Table 4 needs "worse" (a lower error; margin 5 points): a gap of -10 +- 0.14 is "worse", +10
+    # "better", 0 "equivalent" (its 90 % interval, +-0.1 or so, inside +-5)
     t4 = claims.BY_NAME["table-4"]
     as_runs = lambda rs: {(r["env"], r["method"], r["condition"]): r for r in rs}  # noqa: E731
-    assert claims.judge(t4, as_runs(_runs(-10.0)), "dst").holds  # 10 points below: holds
+    j = claims.judge(t4, as_runs(_runs(-10.0)), "dst")
+    assert (j.verdict, j.holds) == ("worse", True)  # 10 points below: holds
     j = claims.judge(t4, as_runs(_runs(+10.0)), "dst")
-    assert not j.holds and j.decisive == "rm-morl" and j.effect["mean_difference"] == pytest.approx(10.0, abs=0.2)
-    assert not claims.judge(t4, as_runs(_runs(0.0)), "dst").holds  # no difference: not below
+    assert (j.verdict, j.holds) == ("better", False)
+    assert j.decisive == "rm-morl" and j.effect["mean_difference"] == pytest.approx(10.0, abs=0.2)
+    j = claims.judge(t4, as_runs(_runs(0.0)), "dst")
+    assert (j.verdict, j.holds) == ("equivalent", False)  # no difference: not below
     # a run missing: not testable
     assert claims.judge(t4, as_runs(_runs(-10.0)[:1]), "dst") is None
-    # across settings and envs: holds in every setting, fails in every, holds in part
+    # across settings and envs: holds in every setting, fails in every, holds in part, with
+    # each setting's word counted
     results = (_runs(-10, "sar", "a") + _runs(-10, "sar", "b")  # SAR: holds in both settings
                + _runs(+10, "dst", "a") + _runs(+10, "dst", "b")  # DST: fails in both
                + _runs(-10, "rg", "a") + _runs(+10, "rg", "b"))  # RG: holds under a only
     judged = robustness.judge_all(results)["table-4"]
     text = robustness.verdict(judged)
-    assert "SAR: holds in every setting (2)" in text
-    assert "DST: fails in every setting (2)" in text
-    assert "RG: holds only under `a` (1 of 2)" in text
+    assert "SAR: holds in every setting (2: worse 2)" in text
+    assert "DST: fails in every setting (2: better 2)" in text
+    assert "RG: holds only under `a` (1 of 2: better 1, worse 1)" in text
     # a claim whose runs are missing everywhere (no baseline runs here)
     assert "not testable" in robustness.verdict(robustness.judge_all(results)["table-5"])
 
 
-def test_on_par_and_above_by_hand():
-    assert claims.holds("on par", {"mean_difference": -1.0, "p_t": 0.5})  # behind, but not significantly
-    assert not claims.holds("on par", {"mean_difference": -1.0, "p_t": 0.01})
-    assert claims.holds("above", {"mean_difference": 1.0, "p_t": 0.01})
-    assert not claims.holds("above", {"mean_difference": 1.0, "p_t": 0.2})
-    with pytest.raises(ValueError, match="direction"):
-        claims.holds("sideways", {"mean_difference": 1.0, "p_t": 0.2})
-
-
-def test_the_report_has_a_table_per_claim_and_the_heatmap(tmp_path):
+def test_the_report_has_a_table_per_claim_and_the_heatmap(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
     from immorl_jax import report
+    from immorl_jax.metrics import VERDICTS
 
     results = _runs(-10, "dst", "default") + _runs(+10, "dst", "default: q_init=zeros")
     out = str(tmp_path)
@@ -178,13 +176,36 @@ def test_the_report_has_a_table_per_claim_and_the_heatmap(tmp_path):
     manifest = store.read_manifest(out)
     manifest["studies"][robustness.STUDY] = {"options": {}, "jobs": fake_jobs}
     store.write_json(os.path.join(out, store.MANIFEST), manifest)
-    text = open(report.render(out)).read()
+    drawn = {}
+    real_save = report.figures._save
+
+    def keep(fig, path):  # the heatmap's cells and legend, as drawn
+        ax = fig.axes[0]
+        drawn[os.path.basename(path)] = (ax.images[0].get_array(), [t.get_text() for t in ax.get_legend().get_texts()],
+                                         [t.get_text() for t in ax.get_xticklabels()])
+        return real_save(fig, path)
+
+    monkeypatch.setattr(report.figures, "_save", keep)
+    with open(report.render(out), encoding="utf-8") as f:
+        text = f.read()
     assert "## Robustness" in text and text.count("| `default") == 2 * len(claims.CLAIMS)
-    assert "DST: holds only under `default`" in text  # table-4's verdict
+    assert "DST: holds only under `default` (1 of 2: better 1, worse 1)" in text  # table-4's verdict
+    assert "| `default` | worse, **holds**: -" in text and "| `default: q_init=zeros` | better, fails: " in text
+    assert "**table-4** (margin ±5 percentage points)" in text
     assert os.path.getsize(os.path.join(out, "figures", "robustness.png")) > 1000
-    data = json.load(open(os.path.join(out, robustness.SUMMARY)))
-    cell = next(c for c in data["claims"][0]["cells"] if c["setting"] == "default")
-    assert cell["holds"] and cell["against"] == "rm-morl" and cell["mean_difference"] < -9
+    with open(os.path.join(out, robustness.SUMMARY), encoding="utf-8") as f:
+        data = json.load(f)
+    cells = {c["setting"]: c for c in data["claims"][0]["cells"]}
+    assert cells["default"]["verdict"] == "worse" and cells["default"]["holds"]
+    assert cells["default"]["against"] == "rm-morl" and cells["default"]["mean_difference"] < -9
+    assert cells["default: q_init=zeros"]["verdict"] == "better" and not cells["default: q_init=zeros"]["holds"]
+    assert all(c["verdict"] is None and c["holds"] is None for c in data["claims"][2]["cells"])  # table-5: no baselines
+    # the heatmap: one colour index per word (metrics.VERDICTS' order), masked where missing
+    grid, legend, columns = drawn["robustness.png"]
+    j = columns.index("table-4 · DST")
+    assert grid[0, j] == VERDICTS.index("worse") and grid[1, j] == VERDICTS.index("better")
+    assert grid.mask[:, columns.index("table-5 · DST")].all()
+    assert legend[:4] == list(VERDICTS) and "not testable" in legend[4]
 
 
 # --- the study: its settings, and a rerun that resumes -----------------------------------------

@@ -103,7 +103,9 @@ def test_adapted_value_follows_learning_and_never_beats_the_oracle(down):
 
 def test_experiment2_carries_the_scores_oracle_and_paired_tests(down):
     """The keys SPEC 7's measures add to ``experiment2``, and the zero-shot score recomputed by
-    hand from the per-preference values: mean over preferences of (down - null) / (oracle - null)."""
+    hand from the per-preference values: the mean over preferences of (down - random) /
+    (oracle - random), the oracle by hand from DST's front, the random walk's exact value from
+    the result (tested against Monte Carlo in tests/test_coverage_set.py)."""
     from immorl_jax.experiments import exp2
 
     res = exp2.experiment2("dst", "stationary", seeds=2, key=3, methods=("down-test", "null"), devices=1, **TINY)
@@ -113,12 +115,9 @@ def test_experiment2_carries_the_scores_oracle_and_paired_tests(down):
     np.testing.assert_allclose(res["oracle"]["zero_shot"], [best.sum()] * 2, rtol=1e-6)
     down_z = np.asarray(res["down-test"]["result"]["per_preference_zero_shot"], float)
     null_z = np.asarray(res["null"]["result"]["per_preference_zero_shot"], float)
-    gap = best - null_z
-    span = prefs @ np.array([-1.0, 124.0]) - prefs @ np.array([-100.0, 0.0])  # DST's bounds (SPEC 2)
-    ok = gap > 0.01 * span
-    by_hand = [np.mean(((down_z - null_z) / gap)[i][ok[i]]) for i in range(2)]
+    rand = np.asarray(res["down-test"]["result"]["random"]["zero_shot"], float)
+    by_hand = np.mean((down_z - rand) / (best - rand), axis=1)
     np.testing.assert_allclose(res["down-test"]["zero_shot_score"], by_hand, rtol=1e-6)
-    assert res["null"]["zero_shot_score"] == [0.0, 0.0]
     assert len(res["down-test"]["adaptation_score"]) == 2
     t = res["paired_tests"]["zero_shot"]["down-test vs null"]
     assert set(t) >= {"mean_difference", "ci95", "p_t", "p_wilcoxon"}

@@ -1,32 +1,57 @@
-"""The paper's claims (section 6) as tests on paired results: the one place a verdict is
+"""The paper's claims (section 6) as verdicts on paired results: the one place a verdict is
 decided, for the report's Tables 4-8 and for the robustness study (``experiments.robustness``).
 
-A claim compares the proposed method (role ``proposed``: IM-MORL) run by run with the methods
+A claim compares the proposed method (role ``proposed``: IM-MORL) run by run with each method
 of one role (its ``control``, RM-MORL, or the ``baseline`` s, OLS and TLO) on one per-run
-metric in one condition, in one of three directions:
+metric in one condition. Each comparison gets one of SPEC 7's four words
+(``metrics.verdict(proposed, other, margin)``, ``metrics.VERDICTS``):
 
-- ``"below"``: below every one of them, mean paired difference < 0 with paired t-test
-  p < ``ALPHA`` (Table 4: a lower prediction error);
-- ``"above"``: above every one of them, mean paired difference > 0 with p < ``ALPHA``
-  (Tables 7-8: ahead when the world moves);
-- ``"on par"``: significantly below none of them, mean paired difference >= 0 or p >=
-  ``ALPHA`` (Tables 5-6: "on par" in a stationary world).
+- "better" / "worse": the paired 95 % t interval of the mean difference (proposed minus other)
+  lies above / below 0 (the words are numeric: for the prediction error, where lower is
+  better, "worse" means a lower error);
+- "equivalent": else, the paired TOST within +-margin (its 90 % interval inside the margin);
+- "inconclusive": neither.
 
-Each claim is judged on the paper's own metric and on the zero-shot coverage-set score
-(``experiments.compare``: 0 is the null method, 1 the oracle), which the paper's 250 episodes of
-continued learning cannot wash out.
+A claim's direction needs one word from every comparison (``EXPECTED``): ``"above"`` holds iff
+each is "better", ``"below"`` iff each is "worse", ``"on par"`` iff each is "equivalent"
+(SPEC 7: a claim of "on par" needs "equivalent", not only "not significantly below").
+
+Each claim is judged on the paper's own metric and on the cell scores (``experiments.compare``:
+0 a random walk, 1 the oracle): zero-shot (the coverage set itself, which the paper's 250
+episodes of continued learning can wash out) and adapted (the greedy value after them).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Dict, Mapping, Optional, Tuple
+from collections.abc import Mapping
 
-from immorl_jax import methods
+import numpy as np
+
+from immorl_jax import methods, metrics
 from immorl_jax.experiments import compare
 
 ALPHA = 0.05  # the significance level of every verdict
 DIRECTIONS = ("below", "above", "on par")
+# The word each direction needs from every comparison (SPEC 7).
+EXPECTED = {"above": "better", "below": "worse", "on par": "equivalent"}
+
+# The equivalence margins (SPEC 7), one per kind of metric. "equivalent" asks that the paired
+# mean difference lie within +-margin; the margin says what difference is too small to matter.
+# - The cell scores run from a random walk (0) to the optimum (1): 0.05 is a twentieth of that
+#   way, SPEC 7's margin.
+SCORE_MARGIN = 0.05
+# - The hypervolume is on [0, 1] too (each objective scaled by the env's bounds): the same
+#   twentieth of its range.
+HYPERVOLUME_MARGIN = 0.05
+# - The sum of medians has no fixed scale (reward units, summed over the test preferences): a
+#   twentieth of the range a method can cover, the runs' mean of the oracle's adaptation sum
+#   minus the random policy's zero-shot sum, as for the scores.
+SUM_OF_MEDIANS_SHARE = 0.05
+# - The prediction error is a percentage: 5 points is small beside the gap the paper reports
+#   (Table 4: IM-MORL 7.6 % against RM-MORL's 38.7 % on DST, SPEC 8) and about its spread over
+#   runs (std 2.9 and 5.1 points there).
+PREDICTION_ERROR_MARGIN = 5.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,7 +68,7 @@ class Claim:
     words: str  # the claim in words, {proposed} / {others} for the method labels
 
 
-CLAIMS: Tuple[Claim, ...] = (
+CLAIMS: tuple[Claim, ...] = (
     Claim("table-4", 4, "stationary", "prediction_error", methods.CONTROL, "below",
           "{proposed}'s reward predictor is more accurate than {others}'s"),
     Claim("table-4 zero-shot", 4, "stationary", "zero_shot_score", methods.CONTROL, "above",
@@ -54,42 +79,89 @@ CLAIMS: Tuple[Claim, ...] = (
           "stationary: {proposed}'s hypervolume is on par with {others}'s"),
     Claim("tables-5-6 zero-shot", 5, "stationary", "zero_shot_score", methods.BASELINE, "on par",
           "stationary: {proposed}'s coverage set is worth as much zero-shot as {others}'s"),
+    Claim("tables-5-6 adapted", 5, "stationary", "adaptation_score", methods.BASELINE, "on par",
+          "stationary: after adapting, {proposed}'s greedy policies are worth as much as {others}'s"),
     Claim("table-7", 7, "non-stationary", "sum_of_medians", methods.BASELINE, "above",
           "non-stationary: {proposed} collects more reward than {others}"),
     Claim("table-8", 8, "non-stationary", "hypervolume", methods.BASELINE, "above",
           "non-stationary: {proposed}'s hypervolume is larger than {others}'s"),
     Claim("tables-7-8 zero-shot", 7, "non-stationary", "zero_shot_score", methods.BASELINE, "above",
           "non-stationary: {proposed}'s coverage set is worth more zero-shot than {others}'s"),
+    Claim("tables-7-8 adapted", 7, "non-stationary", "adaptation_score", methods.BASELINE, "above",
+          "non-stationary: after adapting, {proposed}'s greedy policies are worth more than {others}'s"),
 )
 BY_NAME = {c.name: c for c in CLAIMS}
 
 
 @dataclasses.dataclass(frozen=True)
 class Judgement:
-    """A claim on one env (SPEC 7: verdicts from paired tests): ``holds``, and the paired tests
-    it rests on (``metrics.paired_test``
-    dicts, proposed minus each other method); ``decisive`` names the test nearest to deciding
-    the other way (the smallest difference for "above" and "on par", the largest for "below")."""
+    """A claim on one env (SPEC 7's verdicts, paired run by run).
 
+    ``tests``: per other method, the ``metrics.paired_test`` dict of proposed minus it, with its
+    ``verdict`` (one of ``metrics.VERDICTS``), ``margin`` and ``left_out``; ``holds``: every
+    verdict is the direction's word (``EXPECTED``); ``decisive`` names the comparison nearest to
+    deciding the other way (among those that fail, if any: the smallest difference for "above",
+    the largest for "below", the largest in size for "on par"); ``verdict`` is its word.
+    """
+
+    verdict: str
     holds: bool
-    tests: Dict[str, dict]
+    tests: dict[str, dict]
     decisive: str
+    margin: float
 
     @property
     def effect(self) -> dict:
         return self.tests[self.decisive]
 
 
-def holds(direction: str, test: dict, alpha: float = ALPHA) -> bool:
-    """Whether one paired test (proposed minus other, SPEC 7) supports ``direction``."""
-    d, p = test["mean_difference"], test["p_t"]
-    if direction == "below":
-        return d < 0 and p < alpha
-    if direction == "above":
-        return d > 0 and p < alpha
-    if direction == "on par":
-        return d >= 0 or p >= alpha
-    raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
+def holds(direction: str, verdict: str) -> bool:
+    """Whether one comparison's verdict word (``metrics.VERDICTS``) is what ``direction`` needs:
+    "above" iff "better", "below" iff "worse", "on par" iff "equivalent" (SPEC 7)."""
+    if direction not in EXPECTED:
+        raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
+    if verdict not in metrics.VERDICTS:
+        raise ValueError(f"verdict must be one of {metrics.VERDICTS}, got {verdict!r}")
+    return verdict == EXPECTED[direction]
+
+
+def margin_words(metric: str) -> str:
+    """The equivalence margin of ``metric`` in words (the report prints it beside a verdict)."""
+    if metric in compare.SCORES:
+        return f"±{SCORE_MARGIN:g} on the score scale"
+    if metric == "hypervolume":
+        return f"±{HYPERVOLUME_MARGIN:g} of the [0, 1] hypervolume"
+    if metric == "sum_of_medians":
+        return (f"±{SUM_OF_MEDIANS_SHARE:.0%} of the runs' mean oracle-minus-random range of the sum "
+                "(per env; of the objective bounds' range where a result has no random reference)")
+    if metric == "prediction_error":
+        return f"±{PREDICTION_ERROR_MARGIN:g} percentage points"
+    return "no margin defined"
+
+
+def margin(metric: str, result: dict) -> float | None:
+    """The equivalence margin of ``metric`` (see the constants above) for the runs of ``result``.
+
+    For ``sum_of_medians`` it is ``SUM_OF_MEDIANS_SHARE`` times the runs' mean of
+    ``oracle["adaptation_sum"] - random["zero_shot_sum"]``; for a result without them (an env
+    without a model) the sum's range by the objective bounds, ``sum_T (w . hi - w . lo)``.
+    None for a metric without a margin or where the range cannot be computed."""
+    if metric in compare.SCORES:
+        return SCORE_MARGIN
+    if metric == "hypervolume":
+        return HYPERVOLUME_MARGIN
+    if metric == "prediction_error":
+        return PREDICTION_ERROR_MARGIN
+    if metric != "sum_of_medians":
+        return None
+    best, rand = result.get("oracle") or {}, result.get("random") or {}
+    if best.get("adaptation_sum") is not None and rand.get("zero_shot_sum") is not None:
+        span = float(np.mean(np.asarray(best["adaptation_sum"], np.float64) - np.asarray(rand["zero_shot_sum"], np.float64)))
+    elif result.get("objective_bounds") is not None and result.get("test_preferences") is not None:
+        span = float(np.mean(np.sum(np.atleast_2d(compare.return_ranges(result)), axis=-1)))
+    else:
+        return None
+    return SUM_OF_MEDIANS_SHARE * span if span > 0 else None
 
 
 def roles(role: str):
@@ -97,38 +169,62 @@ def roles(role: str):
     return [m.name for m in methods.with_role(role)]
 
 
-def per_run(result: dict, metric: str, null: Optional[dict]) -> Optional[list]:
-    """``metric``'s per-run list of ``result``: a per-seed metric, or a normalized score (SPEC
-    7) against ``null`` (None where it cannot be computed: no null run, no oracle)."""
+def per_run(result: dict, metric: str) -> list | None:
+    """``metric``'s per-run list of ``result``: a per-seed metric, or a score of
+    ``compare.SCORES`` (SPEC 7's cell scores, each run's mean; None per run where the result
+    lacks the values). None where the result has no such metric."""
     if metric in compare.SCORES:
-        if null is None or result.get("oracle") is None:
-            return None
-        return compare.scores(result, null)[metric]
+        return compare.scores(result)[metric]
     return result["metrics"].get(metric)
 
 
-def judge(claim: Claim, runs: Mapping[Tuple[str, str, str], dict], env: str) -> Optional[Judgement]:
+def compare_pair(va, vb, margin_: float) -> dict | None:
+    """Proposed (``va``) against another method (``vb``), per-run lists paired over the runs both
+    have: ``metrics.paired_test``'s dict with ``left_out``, ``verdict``
+    (``metrics.verdict(a, b, margin_, ALPHA)``) and ``margin``; None with fewer than 2 such runs."""
+    common = compare.common_runs(va, vb)
+    if common is None:
+        return None
+    a, b, left_out = common
+    return {**metrics.paired_test(a, b), "left_out": left_out,
+            "verdict": metrics.verdict(a, b, margin_, ALPHA), "margin": float(margin_)}
+
+
+def _decisive(direction: str, tests: dict[str, dict]) -> str:
+    failing = [o for o, t in tests.items() if not holds(direction, t["verdict"])]
+    pool = failing or list(tests)
+    d = {o: tests[o]["mean_difference"] for o in pool}
+    if direction == "below":
+        return max(pool, key=d.get)
+    if direction == "above":
+        return min(pool, key=d.get)
+    return max(pool, key=lambda o: abs(d[o]))
+
+
+def judge(claim: Claim, runs: Mapping[tuple[str, str, str], dict], env: str) -> Judgement | None:
     """``claim`` (paper section 6) on ``env`` from ``runs`` (``{(env, method, condition):
-    result}``), paired run by run (SPEC 7); None when a run it needs is missing, or results of
-    other runs (not paired) meet."""
+    result}``), paired run by run (SPEC 7); None when a run it needs is missing, results of other
+    runs (not paired) meet, the metric is missing or the margin cannot be computed."""
     proposed = roles(methods.PROPOSED)[:1]
     others = roles(claim.against)
     if not proposed or not others:
         return None
     mine = runs.get((env, proposed[0], claim.condition))
-    null = runs.get((env, methods.reference(), claim.condition))
     if mine is None or any((env, o, claim.condition) not in runs for o in others):
         return None
-    va = per_run(mine, claim.metric, null)
+    m = margin(claim.metric, mine)
+    if m is None:
+        return None
+    va = per_run(mine, claim.metric)
     tests = {}
     for o in others:
         other = runs[(env, o, claim.condition)]
         if not compare.same_runs(mine, other):
             return None
-        t = compare.paired_on_common_runs(va, per_run(other, claim.metric, null))
+        t = compare_pair(va, per_run(other, claim.metric), m)
         if t is None:
             return None
         tests[o] = t
-    pick = max if claim.direction == "below" else min
-    decisive = pick(tests, key=lambda o: tests[o]["mean_difference"])
-    return Judgement(holds=all(holds(claim.direction, t) for t in tests.values()), tests=tests, decisive=decisive)
+    decisive = _decisive(claim.direction, tests)
+    return Judgement(verdict=tests[decisive]["verdict"], holds=all(holds(claim.direction, t["verdict"]) for t in tests.values()),
+                     tests=tests, decisive=decisive, margin=m)

@@ -1,5 +1,6 @@
 """The robustness study (``immorl-jax robustness``): every claim of the paper
-(``experiments.claims``) judged by the paired tests, in every env, under each setting of the
+(``experiments.claims``) judged by SPEC 7's paired verdicts ("better", "worse", "equivalent",
+"inconclusive"), in every env, under each setting of the
 decisions the paper leaves open, varied one at a time from two bases: our defaults
 (``preset("default")``) and the paper's literal budget (``preset("paper-budget")``).
 
@@ -7,7 +8,7 @@ A claim that fails in every setting fails because of the method, not because of 
 choices; one that holds only under some settings says which choice it hangs on.
 
 A *setting* is a base with at most one decision changed (``DECISIONS``). Its jobs are the
-paper's grid (every env, method and condition, null included: the scores' reference), built as
+paper's grid (every env, method and condition, null included as the untrained reference row), built as
 ``reproduce`` builds them; settings that leave a method's config unchanged share its run (one
 file: a change of ``predictor_lr`` does not rerun OLS), and settings that differ only in traced
 numbers (epsilon, the predictor's learning rate) share one compiled program
@@ -17,13 +18,14 @@ numbers (epsilon, the predictor's learning rate) share one compiled program
 from __future__ import annotations
 
 import dataclasses
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from collections.abc import Mapping, Sequence
 
 from immorl_jax import validation
 from immorl_jax.experiments import claims as claims_mod
 from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, preset
 from immorl_jax.experiments.jobs import Job
 from immorl_jax.experiments.reproduce import grid_jobs
+from immorl_jax.metrics import VERDICTS
 
 STUDY = "robustness"  # its name in a results folder's manifest
 SUMMARY = "robustness.json"  # the verdicts as data, written beside the report
@@ -43,15 +45,15 @@ class Decision:
     the study tries."""
 
     field: str
-    values: Tuple
+    values: tuple
     doc: str
-    quick_values: Optional[Tuple] = None  # where --quick's budgets need others
+    quick_values: tuple | None = None  # where --quick's budgets need others
 
-    def tried(self, quick: bool) -> Tuple:
+    def tried(self, quick: bool) -> tuple:
         return self.quick_values if quick and self.quick_values is not None else self.values
 
 
-DECISIONS: Tuple[Decision, ...] = (
+DECISIONS: tuple[Decision, ...] = (
     Decision("q_init", ("zeros", "optimistic"), "a fresh Q-table's entries (SPEC 3)"),
     Decision("layout", ("canonical", "random"), "one map for every run, or a random layout per run (SPEC 2)"),
     Decision("warmup_budget", ("inside", "outside"), "the warm-up inside the 2,500 episodes, or before them (section 4.2)"),
@@ -70,7 +72,7 @@ class Setting:
     """A base with at most one decision changed; ``name`` labels its jobs."""
 
     base: str
-    field: Optional[str] = None
+    field: str | None = None
     value: object = None
 
     @property
@@ -104,7 +106,7 @@ def vary(config: IMMORLConfig, field: str, value) -> IMMORLConfig:
 
 
 def settings(quick: bool = False, bases: Sequence[str] = BASES,
-             decisions: Sequence[str] = FIELDS) -> List[Setting]:
+             decisions: Sequence[str] = FIELDS) -> list[Setting]:
     """Every base, then each of its variants: every tried value of every decision but the
     base's own."""
     out = []
@@ -127,13 +129,13 @@ def study_jobs(
     quick: bool = False,
     seeds: int = 15,
     key: int = 0,
-    envs: Optional[Sequence[str]] = None,
-    methods: Optional[Sequence[str]] = None,
+    envs: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
     conditions: Sequence[str] = CONDITIONS,
     bases: Sequence[str] = BASES,
     decisions: Sequence[str] = FIELDS,
     **overrides,
-) -> List[Job]:
+) -> list[Job]:
     """The study's jobs: for every setting, the paper's grid (``envs`` x ``methods`` x
     ``conditions``; None: every registered env or method, as ``reproduce``), each labelled
     with its setting's name. Jobs of the same run (same hash)
@@ -154,67 +156,75 @@ def study_jobs(
 
 
 # ------------------------------------------------------------------------------ the verdicts
-def by_setting(results: Sequence[dict]) -> Dict[str, Dict[Tuple[str, str, str], dict]]:
+def by_setting(results: Sequence[dict]) -> dict[str, dict[tuple[str, str, str], dict]]:
     """Results (each ``label`` a setting's name) as ``{setting: {(env, method, condition): result}}``,
     in first-seen order."""
-    out: Dict[str, Dict[Tuple[str, str, str], dict]] = {}
+    out: dict[str, dict[tuple[str, str, str], dict]] = {}
     for r in results:
         out.setdefault(r["label"], {})[(r["env"], r["method"], r["condition"])] = r
     return out
 
 
-def judge_all(results: Sequence[dict], envs: Optional[Sequence[str]] = None
-              ) -> Dict[str, Dict[str, Dict[str, Optional[claims_mod.Judgement]]]]:
+def judge_all(results: Sequence[dict], envs: Sequence[str] | None = None
+              ) -> dict[str, dict[str, dict[str, claims_mod.Judgement | None]]]:
     """``{claim: {setting: {env: Judgement or None}}}`` for every claim of ``claims.CLAIMS``, judged by
-    SPEC 7's paired tests."""
+    SPEC 7's paired verdicts."""
     grouped = by_setting(results)
     envs = list(envs or dict.fromkeys(r["env"] for r in results))
     return {c.name: {s: {e: claims_mod.judge(c, runs, e) for e in envs} for s, runs in grouped.items()}
             for c in claims_mod.CLAIMS}
 
 
-def _where(names: List[str]) -> str:
+def _where(names: list[str]) -> str:
     return ", ".join(f"`{n}`" for n in names)
 
 
-def verdict(claim_judged: Mapping[str, Mapping[str, Optional[claims_mod.Judgement]]]) -> str:
+def verdict(claim_judged: Mapping[str, Mapping[str, claims_mod.Judgement | None]]) -> str:
     """One sentence per env on where a claim holds across the settings
     (``judge_all(...)[claim]``): "holds in every setting", "fails in every setting", or "holds
-    only under ..." / "fails only under ..." (whichever list is shorter)."""
+    only under ..." / "fails only under ..." (whichever list is shorter), with how many
+    settings gave each of SPEC 7's verdict words (``metrics.VERDICTS``)."""
     envs = list(dict.fromkeys(e for per_env in claim_judged.values() for e in per_env))
     parts = []
     for env in envs:
-        held = [s for s, per_env in claim_judged.items() if per_env.get(env) is not None and per_env[env].holds]
-        failed = [s for s, per_env in claim_judged.items() if per_env.get(env) is not None and not per_env[env].holds]
+        judged = {s: per_env[env] for s, per_env in claim_judged.items() if per_env.get(env) is not None}
+        held = [s for s, j in judged.items() if j.holds]
+        failed = [s for s, j in judged.items() if not j.holds]
+        words = [j.verdict for j in judged.values()]
+        tally = ", ".join(f"{w} {words.count(w)}" for w in VERDICTS if w in words)
         if not held and not failed:
-            parts.append(f"{env.upper()}: not testable (runs missing)")
+            parts.append(f"{env.upper()}: not testable (runs or values missing)")
         elif not failed:
-            parts.append(f"{env.upper()}: holds in every setting ({len(held)})")
+            parts.append(f"{env.upper()}: holds in every setting ({len(held)}: {tally})")
         elif not held:
-            parts.append(f"{env.upper()}: fails in every setting ({len(failed)})")
+            parts.append(f"{env.upper()}: fails in every setting ({len(failed)}: {tally})")
         elif len(held) <= len(failed):
-            parts.append(f"{env.upper()}: holds only under {_where(held)} ({len(held)} of {len(held) + len(failed)})")
+            parts.append(f"{env.upper()}: holds only under {_where(held)} ({len(held)} of {len(judged)}: {tally})")
         else:
-            parts.append(f"{env.upper()}: fails only under {_where(failed)} ({len(failed)} of {len(held) + len(failed)})")
+            parts.append(f"{env.upper()}: fails only under {_where(failed)} ({len(failed)} of {len(judged)}: {tally})")
     return "; ".join(parts) + "."
 
 
 def summary(results: Sequence[dict]) -> dict:
     """The study's verdicts as JSON-ready data: ``{"claims": [{name, table, condition, metric,
-    against, direction, words, verdict, cells: [{setting, env, holds, against, mean_difference,
-    ci95, p_t, p_wilcoxon, n}]}]}`` (a cell is None-valued where the runs are missing)."""
+    against, direction, words, verdict (a sentence: ``verdict``), margin (in words), cells:
+    [{setting, env, verdict, holds, against, margin, mean_difference, ci95, p_t, p_wilcoxon,
+    n}]}]}``. A cell's ``verdict`` is its decisive comparison's word (``metrics.VERDICTS``;
+    SPEC 7) and ``holds`` whether every comparison gave the claim's word; both None where the
+    runs are missing."""
     judged = judge_all(results)
     out = []
     for c in claims_mod.CLAIMS:
         cells = []
         for s, per_env in judged[c.name].items():
             for env, j in per_env.items():
-                cell = {"setting": s, "env": env, "holds": None if j is None else j.holds}
+                cell = {"setting": s, "env": env, "verdict": None if j is None else j.verdict,
+                        "holds": None if j is None else j.holds}
                 if j is not None:
                     t = j.effect
-                    cell.update(against=j.decisive, mean_difference=t["mean_difference"], ci95=list(t["ci95"]),
-                                p_t=t["p_t"], p_wilcoxon=t["p_wilcoxon"], n=t["n"])
+                    cell.update(against=j.decisive, margin=j.margin, mean_difference=t["mean_difference"],
+                                ci95=list(t["ci95"]), p_t=t["p_t"], p_wilcoxon=t["p_wilcoxon"], n=t["n"])
                 cells.append(cell)
-        out.append({**dataclasses.asdict(c), "verdict": verdict(judged[c.name]), "cells": cells})
+        out.append({**dataclasses.asdict(c), "verdict": verdict(judged[c.name]),
+                    "margin": claims_mod.margin_words(c.metric), "cells": cells})
     return {"claims": out}
-

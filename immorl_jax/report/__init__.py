@@ -1,7 +1,7 @@
 """The reproduction report: ``render(DIR)`` writes ``DIR/report.md`` and ``DIR/figures/*.png``
 from a results folder (``experiments.store``), for every study its manifest names: the paper's
-Tables 4-8 beside SPEC 8's numbers with p-values and a verdict per table, and each ablation's
-table. A folder can be rendered again at any time (``immorl-jax report DIR``), also while a
+Tables 4-8 beside SPEC 8's numbers with p-values and a verdict per table (SPEC 7's four words),
+the cell scores with their aggregates (SPEC 7, docs/scores.md), and each ablation's table. A folder can be rendered again at any time (``immorl-jax report DIR``), also while a
 run is still filling it; missing configurations are listed, not guessed.
 """
 
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import datetime
 import os
-from typing import Dict, List, Tuple
 
 from immorl_jax.experiments import store
 from immorl_jax.report import figures, tables
@@ -23,7 +22,7 @@ DIFFERENCES = (
 )
 
 
-def _load(out_dir: str, study: dict) -> Tuple[List[dict], List[dict]]:
+def _load(out_dir: str, study: dict) -> tuple[list[dict], list[dict]]:
     done, missing = [], []
     for j in study["jobs"]:
         path = store.find(out_dir, j["hash"])
@@ -36,7 +35,7 @@ def _load(out_dir: str, study: dict) -> Tuple[List[dict], List[dict]]:
     return done, missing
 
 
-def _settings(results: List[dict], options: dict) -> str:
+def _settings(results: list[dict], options: dict) -> str:
     r = results[0]
     cfg = r["config"]
     budget = (f"{cfg['n_episodes']} training episodes per run, {cfg['test_preferences']} test preferences x "
@@ -46,12 +45,12 @@ def _settings(results: List[dict], options: dict) -> str:
     return f"- Budget: {budget}.\n- Options: {extra or 'defaults'}.\n- Versions: {versions}."
 
 
-def _figure(lines: List[str], draw, rel: str, out_dir: str, *args) -> None:
+def _figure(lines: list[str], draw, rel: str, out_dir: str, *args) -> None:
     draw(*args, os.path.join(out_dir, rel))
     lines += [f"![{rel}]({rel})", ""]
 
 
-def _missing(lines: List[str], missing: List[dict]) -> None:
+def _missing(lines: list[str], missing: list[dict]) -> None:
     if missing:
         lines += [f"**{len(missing)} configuration(s) not run yet:** " +
                   ", ".join(f"{j['env']} {j['method']} {j['condition']}" + (f" [{j['label']}]" if j["label"] else "")
@@ -60,14 +59,19 @@ def _missing(lines: List[str], missing: List[dict]) -> None:
 
 SCORES_TEXT = (
     "The paper's metric runs 250 episodes of S-QL at every test preference, which can wash out "
-    "what a method's coverage set held; so each test preference is also scored *zero-shot*: the "
-    "greedy value (epsilon 0, no learning) of the policy the method starts from. Both measures are "
-    "also given normalized, per test preference, as (method − null) / (oracle − null) averaged "
-    "over the preferences: 0 is no better than the null method (no training at all, a fresh "
-    "table), 1 is the oracle (the exact optimum of the layout in force, by dynamic programming; "
-    "for SAR a bound, as it sees the step count). Paired differences: the proposed method minus "
-    "the row's method, run by run (every method of run i shares its layout, moves and test "
-    "preferences), with a 95 % bootstrap interval and the paired t-test's and Wilcoxon's p."
+    "what a method's coverage set held; so each (run, test preference) cell is also scored on two "
+    "greedy values (epsilon 0, no learning): *zero-shot*, of the policy the method starts from, "
+    "and *adapted*, of its table after the 250 episodes. The cell score is (v − random) / "
+    "(oracle − random): 0 is the uniform random policy's exact value on that layout, 1 the "
+    "optimum (exact dynamic programming on the layout in force; for SAR a bound, as it sees the "
+    "step count), with no floor and no clipping (SPEC 7, docs/scores.md). The aggregates are "
+    "Agarwal et al. 2021's, as rliable computes them, over all (run, preference) cells: the "
+    "interquartile mean (IQM) with a stratified bootstrap 95 % interval (runs resampled within "
+    "each preference), the mean and the optimality gap (the mean shortfall below 1); the "
+    "probability of improvement P(X > Y); performance profiles (the share of cells scoring above "
+    "each threshold). The paired verdicts (X − Y on the per-run mean scores; every method of run i "
+    "shares its layout, moves and test preferences) are SPEC 7's four words: better, worse, "
+    "equivalent (within ±0.05) or inconclusive."
 )
 
 
@@ -80,16 +84,16 @@ EXPERIENCE_TEXT = (
 )
 
 
-def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
+def _paper_section(out_dir: str, study: dict, draw: bool) -> list[str]:
     results, missing = _load(out_dir, study)
     lines = ["## The paper's experiments", ""]
     _missing(lines, missing)
     if not results:
         return lines
-    runs: Dict[tuple, dict] = {(r["env"], r["method"], r["condition"]): r for r in results}
+    runs: dict[tuple, dict] = {(r["env"], r["method"], r["condition"]): r for r in results}
     lines += [_settings(results, study["options"]), "", DIFFERENCES, "",
-              "Table 4 comes from the training phase of Experiment 2's stationary IM-MORL and "
-              "RM-MORL runs: the same config and run keys as `experiment1`, hence the same runs.", ""]
+              ("Table 4 comes from the training phase of Experiment 2's stationary IM-MORL and "
+               "RM-MORL runs: the same config and run keys as `experiment1`, hence the same runs."), ""]
     for number, title, table, verdict in tables.paper_tables(runs):
         lines += [f"### {title}", "", table, "", verdict, ""]
         if not draw:
@@ -109,24 +113,28 @@ def _paper_section(out_dir: str, study: dict, draw: bool) -> List[str]:
     used = tables.experience_table(runs)
     if used:
         lines += ["### Experience: the episodes each method's training used", "", EXPERIENCE_TEXT, "", used, ""]
-    quality = tables.quality_tables(runs)
+    summaries = tables.score_summaries(runs)
+    quality = tables.quality_tables(runs, summaries)
     if quality:
-        lines += ["## What the coverage sets are worth: zero-shot and adaptation against null and the oracle", "",
+        lines += ["## What the coverage sets are worth: cell scores between a random walk (0) and the oracle (1)", "",
                   SCORES_TEXT, ""]
         for title, table in quality:
             lines += [f"### {title}", "", table, ""]
         if draw:
-            _figure(lines, figures.normalized_scores, "figures/normalized_scores.png", out_dir, runs)
+            _figure(lines, figures.normalized_scores, "figures/normalized_scores.png", out_dir, summaries)
+            for measure in figures.profile_measures(summaries):
+                _figure(lines, figures.performance_profiles, f"figures/performance_profiles_{measure}.png", out_dir,
+                        summaries, measure)
     return lines
 
 
-def _ablation_section(out_dir: str, name: str, study: dict, draw: bool) -> List[str]:
+def _ablation_section(out_dir: str, name: str, study: dict, draw: bool) -> list[str]:
     from immorl_jax.experiments.ablations import ABLATIONS
 
     results, missing = _load(out_dir, study)
     ab = ABLATIONS.get(name)
-    lines = [f"## Ablation: {name}", "", f"{ab.doc if ab else ''}; {study['options'].get('method', '')} on "
-             f"{study['options'].get('env', '').upper()}, {study['options'].get('condition', '')}.", ""]
+    lines = [f"## Ablation: {name}", "", (f"{ab.doc if ab else ''}; {study['options'].get('method', '')} on "
+                                          f"{study['options'].get('env', '').upper()}, {study['options'].get('condition', '')}."), ""]
     _missing(lines, missing)
     if not results:
         return lines
@@ -146,13 +154,17 @@ ROBUSTNESS_TEXT = (
     "defaults (`default`) and from the paper's literal budget (`paper-budget`: the 200-proposal "
     "warm-up before the 2,500 training episodes, 100 episodes per proposal, the predictor's "
     "learning rate 0.09, Eq. 4 on the raw returns, OLS spending its whole budget). Each claim is "
-    "judged on the paper's metric and on the zero-shot coverage-set score. A cell gives the "
+    "judged on the paper's metric and on the zero-shot and adapted cell scores. Each comparison "
+    "gets one of SPEC 7's four words: better / worse (the paired 95 % t interval of IM-MORL minus "
+    "the other method excludes 0), equivalent (a paired TOST within the claim's margin) or "
+    "inconclusive; \"above\" needs better, \"below\" worse and \"on par\" equivalent against "
+    "every method. A cell gives the word of the decisive comparison, whether the claim holds, the "
     "decisive paired difference (IM-MORL minus the named method), its 95 % bootstrap interval and "
     "p (t / Wilcoxon)."
 )
 
 
-def _robustness_section(out_dir: str, study: dict, draw: bool) -> List[str]:
+def _robustness_section(out_dir: str, study: dict, draw: bool) -> list[str]:
     from immorl_jax.experiments import robustness
 
     results, missing = _load(out_dir, study)
@@ -165,7 +177,7 @@ def _robustness_section(out_dir: str, study: dict, draw: bool) -> List[str]:
     lines += [_settings(results, study["options"]), f"- The verdicts as data: `{robustness.SUMMARY}`.", ""]
     if draw:
         _figure(lines, figures.robustness_heatmap, "figures/robustness.png", out_dir, data)
-    lines += ["### Verdicts", ""] + [f"- **{c['name']}**: {c['verdict']}" for c in data["claims"]] + [""]
+    lines += ["### Verdicts", ""] + [f"- **{c['name']}** (margin {c['margin']}): {c['verdict']}" for c in data["claims"]] + [""]
     for c in data["claims"]:
         lines += [f"### {tables.claim_title(c)}", "", tables.robustness_table(c), ""]
     return lines

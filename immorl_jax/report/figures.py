@@ -5,22 +5,30 @@
 - ``hypervolume_bars``: each method's scaled hypervolume, mean ± std (Figures 12, 14);
 - ``coverage_sets``: each method's test-phase mean vector returns in objective space, the
   points its hypervolume is measured on;
-- ``normalized_scores``: every method's zero-shot and adaptation scores, 0 = the null method
-  (no training), 1 = the oracle (SPEC 7);
-- ``ablation_bars``: an ablation's variants side by side.
+- ``normalized_scores``: every method's zero-shot and adapted cell scores (0 = a random walk,
+  1 = the oracle; SPEC 7), IQM over the (run, preference) cells with its stratified bootstrap
+  95 % interval;
+- ``performance_profiles``: per (env, condition) the share of a method's cells scoring above
+  each threshold, with its 95 % band (Agarwal et al. 2021);
+- ``ablation_bars``: an ablation's variants side by side;
+- ``robustness_heatmap``: the robustness study's verdict words.
 
-Each function takes ``runs`` (``{(env, method, condition): result}``) or a list of results and
-a file path, and writes one PNG.
+Each function takes ``runs`` (``{(env, method, condition): result}``), a list of results, the
+score summaries (``tables.score_summaries``) or the robustness data, and a file path, and
+writes one PNG.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
+from immorl_jax import aggregate
 from immorl_jax import methods as registry
-from immorl_jax.report.tables import env_order, label, method_order, metric_names, scored
+from immorl_jax.experiments.compare import MEASURE_LABELS, MEASURES
+from immorl_jax.metrics import VERDICTS
+from immorl_jax.report.tables import env_order, label, method_order, metric_names
 
 
 def colour(name: str) -> str:
@@ -167,48 +175,111 @@ def ablation_bars(results: Sequence[dict], title: str, path: str) -> str:
     return _save(fig, path)
 
 
-def normalized_scores(runs, path: str) -> str:
-    """Every method's normalized scores (mean ± std over runs; SPEC 7's zero-shot and
-    adaptation), one panel per (condition, score), envs side by side: 0 is the null method (no
-    training), 1 the oracle."""
-    from immorl_jax.experiments.compare import SCORE_LABELS
+def _conditions(summaries):
+    return [c for c in ("stationary", "non-stationary") if any(k[1] == c for k in summaries)]
 
-    conditions = [c for c in ("stationary", "non-stationary") if any(k[2] == c for k in runs)]
+
+def _summary_envs(summaries, condition):
+    return env_order({e for e, c in summaries if c == condition})
+
+
+def normalized_scores(summaries, path: str) -> str:
+    """Every method's cell scores (SPEC 7; ``summaries`` from ``tables.score_summaries``): the IQM
+    over its (run, preference) cells with the stratified bootstrap 95 % interval, one panel per
+    (condition, measure), envs side by side; 0 is a random walk, 1 the oracle. No bar where a
+    result lacks the values, no panel for a measure none has (``profile_measures``). (The file
+    keeps its name, ``normalized_scores.png``, which the README shows.)"""
+    conditions = _conditions(summaries)
+    measures = profile_measures(summaries)
     plt = _plt()
-    fig, axes = plt.subplots(len(conditions), len(SCORE_LABELS), figsize=(6.0 * len(SCORE_LABELS), 3.4 * len(conditions)),
+    fig, axes = plt.subplots(len(conditions), len(measures), figsize=(6.0 * len(measures), 3.4 * len(conditions)),
                              squeeze=False)
     for row, condition in zip(axes, conditions):
-        envs = _envs(runs, condition)
-        groups = {env: scored(runs, env, condition) for env in envs}
-        names = method_order({m for g in groups.values() for m, r in g.items() if "zero_shot_score" in r["mean"]})
+        envs = _summary_envs(summaries, condition)
+        names = method_order({m for e in envs for m in summaries[e, condition]["aggregates"]})
         width = 0.8 / max(1, len(names))
-        for ax, (score, title) in zip(row, SCORE_LABELS.items()):
+        for ax, measure in zip(row, measures):
             for i, m in enumerate(names):
-                vals = [np.asarray([v for v in groups[e][m]["metrics"][score] if v is not None], float)
-                        if m in groups[e] and score in groups[e][m]["metrics"] else np.array([]) for e in envs]
+                aggs = [summaries[e, condition]["aggregates"].get(m, {}).get(measure) for e in envs]
                 x = np.arange(len(envs)) + (i - (len(names) - 1) / 2) * width
-                # no bar where no preference could be scored (null within 1 % of the optimum)
-                ax.bar(x, [v.mean() if v.size else 0.0 for v in vals], width,
-                       yerr=[v.std(ddof=1) if v.size > 1 else 0 for v in vals],
-                       capsize=2, label=label(m), color=colour(m))
+                est = np.array([a["iqm"] if a else np.nan for a in aggs])
+                err = np.array([[a["iqm"] - a["iqm_ci"][0], a["iqm_ci"][1] - a["iqm"]] if a else [0.0, 0.0] for a in aggs]).T
+                ax.bar(x, np.nan_to_num(est), width, yerr=err, capsize=2, label=label(m), color=colour(m))
             ax.axhline(0.0, color="black", lw=0.8)
             ax.axhline(1.0, color="black", lw=0.8, ls="--")
             ax.set_xticks(np.arange(len(envs)), [e.upper() for e in envs])
-            # below -3 a bar is cut: there the method lies far below null (the tables give the number)
-            ax.set(title=f"{title}, {condition}", ylabel="0 = null, 1 = oracle", ylim=(-3.0, 1.5))
+            ax.set(title=f"{MEASURE_LABELS[measure]}, {condition}", ylabel="IQM score: 0 random walk, 1 oracle")
         row[0].legend(fontsize="small")
-    fig.suptitle("Normalized scores: (method - null) / (oracle - null), per test preference, mean over runs")
+    fig.suptitle("Cell scores (v − random) / (oracle − random): IQM over (run, preference) cells, 95 % stratified "
+                 "bootstrap interval")
     fig.tight_layout()
     return _save(fig, path)
 
 
+PROFILE_TAUS = np.linspace(-1.0, 1.25, 91)  # the thresholds of the profiles: a random walk is 0, the optimum 1
+
+
+def profile_measures(summaries):
+    """The measures (``compare.MEASURES``) some result of ``summaries`` has cell scores for: each
+    gets a panel of ``normalized_scores`` and a ``performance_profiles`` figure."""
+    return [k for k in MEASURES if any(cs[k] is not None for s in summaries.values() for cs in s["cells"].values())]
+
+
+def _profile_band(cells: np.ndarray):
+    """``aggregate.performance_profile_ci`` at ``PROFILE_TAUS`` (the same stratified bootstrap
+    and percentile interval; the thresholds compared in one array operation per resample, not
+    one by one, so that the report's 60 profiles take seconds, not a minute)."""
+    return aggregate.stratified_bootstrap_ci(cells, lambda s: (s.reshape(-1, 1) > PROFILE_TAUS).mean(axis=0))
+
+
+def performance_profiles(summaries, measure: str, path: str) -> str:
+    """Performance profiles (Agarwal et al. 2021; SPEC 7) of one measure's cell scores: per
+    (condition, env) panel, each method's share of (run, preference) cells scoring above each
+    threshold tau, with its stratified bootstrap 95 % band; degenerate preferences left out as
+    in the aggregates."""
+    conditions = _conditions(summaries)
+    envs = env_order({e for e, _ in summaries})
+    plt = _plt()
+    fig, axes = plt.subplots(len(conditions), len(envs), figsize=(4.2 * len(envs), 3.3 * len(conditions)), squeeze=False)
+    for row, condition in zip(axes, conditions):
+        for ax, env in zip(row, envs):
+            summ = summaries.get((env, condition))
+            if summ is None:
+                ax.set_axis_off()
+                continue
+            for m in method_order(summ["cells"]):
+                cells = summ["cells"][m][measure]
+                if cells is None:
+                    continue
+                cells = cells[:, ~np.isnan(cells).any(axis=0)]
+                if not cells.size:
+                    continue
+                band = _profile_band(cells)
+                ax.plot(PROFILE_TAUS, band.estimate, label=label(m), color=colour(m))
+                ax.fill_between(PROFILE_TAUS, band.low, band.high, color=colour(m), alpha=0.2, lw=0)
+            ax.axvline(0.0, color="black", lw=0.6, ls=":")
+            ax.axvline(1.0, color="black", lw=0.6, ls="--")
+            ax.set(title=f"{env.upper()}, {condition}", xlabel="score threshold τ", ylabel="share of cells > τ", ylim=(0, 1.02))
+        row[0].legend(fontsize="small")
+    fig.suptitle(f"Performance profiles of the {MEASURE_LABELS[measure]} cell scores (0 random walk, 1 oracle), "
+                 "95 % stratified bootstrap bands")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+# The robustness heatmap's colours: one per verdict word (SPEC 7), grey where the runs are missing.
+VERDICT_COLOURS = {"better": "#2166ac", "worse": "#b2182b", "equivalent": "#1b7837", "inconclusive": "#fee08b"}
+MISSING_COLOUR = "#cccccc"
+
+
 def robustness_heatmap(data: dict, path: str) -> str:
     """The robustness study (``experiments.robustness.summary``'s ``data``; SPEC 7's verdicts
-    under each open decision): one row per setting,
-    one column per claim and env; green where the claim holds, red where it fails, grey where
-    its runs are missing. The mark in a cell is the sign of the decisive paired difference."""
+    under each open decision): one row per setting, one column per claim and env; each cell
+    coloured by its verdict word (``VERDICT_COLOURS``; grey where its runs or values are missing) and
+    marked ✓ where the claim holds there (its direction's word), ✗ where it fails."""
     plt = _plt()
     from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
 
     claims = data["claims"]
     settings = list(dict.fromkeys(cell["setting"] for c in claims for cell in c["cells"]))
@@ -219,20 +290,23 @@ def robustness_heatmap(data: dict, path: str) -> str:
     for j, (name, env) in enumerate(cols):
         claim = next(c for c in claims if c["name"] == name)
         for cell in claim["cells"]:
-            if cell["env"] != env or cell["holds"] is None:
+            if cell["env"] != env or cell.get("verdict") is None:
                 continue
             i = settings.index(cell["setting"])
-            grid[i, j] = float(cell["holds"])
-            marks[i, j] = "+" if cell["mean_difference"] > 0 else "−" if cell["mean_difference"] < 0 else "0"
-    fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3.5, 0.3 * len(settings) + 2.2))
-    cmap = ListedColormap(["#d6604d", "#4dac26"]).with_extremes(bad="#cccccc")
-    ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto")
+            grid[i, j] = VERDICTS.index(cell["verdict"])
+            marks[i, j] = "✓" if cell["holds"] else "✗"
+    fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3.5, 0.3 * len(settings) + 2.6))
+    cmap = ListedColormap([VERDICT_COLOURS[w] for w in VERDICTS]).with_extremes(bad=MISSING_COLOUR)
+    ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=-0.5, vmax=len(VERDICTS) - 0.5, aspect="auto")
     for (i, j), m in marks.items():
-        ax.text(j, i, m, ha="center", va="center", fontsize=7, color="white")
+        dark = VERDICTS[int(grid[i, j])] != "inconclusive"
+        ax.text(j, i, m, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     ax.set_yticks(range(len(settings)), settings, fontsize=7)
     ax.set_xticks(range(len(cols)), [f"{n} · {e.upper()}" for n, e in cols], rotation=70, ha="right", fontsize=7)
     for j in range(len(envs), len(cols), len(envs)):
         ax.axvline(j - 0.5, color="white", lw=2)
-    ax.set_title("The paper's claims under every setting: green holds, red fails (mark: sign of the paired difference)",
-                 fontsize=8)
+    handles = [Patch(color=VERDICT_COLOURS[w], label=w) for w in VERDICTS] + [Patch(color=MISSING_COLOUR, label="not testable (runs or values missing)")]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+    ax.set_title("The paper's claims under every setting: the verdict of IM-MORL against the decisive method "
+                 "(✓ the claim holds, ✗ it fails)", fontsize=8)
     return _save(fig, path)

@@ -1,26 +1,30 @@
 """The reproduction report's tables in Markdown: ours beside the paper's (SPEC 8), and one
 sentence per table on whether the paper's claim holds in our runs.
 
-The verdicts come from paired comparisons (SPEC 7; ``experiments.compare``): run i of every
+The verdicts come from paired comparisons (SPEC 7; ``experiments.claims``): run i of every
 method shares its key, so the proposed method is compared with each other method on the per-run
-differences (mean difference, 95 % bootstrap interval, paired t-test and Wilcoxon signed-rank
-p-values). Welch's test appears only beside the paper's own numbers, as the paper reports it.
-Two tables of our own score what the paper's metric cannot tell apart (``quality_tables``):
-the coverage set's zero-shot value and the adaptation from it, raw and normalized between the
-null method (0) and the oracle (1).
+differences, and each comparison gets one of four words, "better", "worse", "equivalent"
+(within the claim's margin) or "inconclusive"; the tables print the mean difference, its 95 %
+bootstrap interval and the paired t-test's and Wilcoxon's p beside the word. Welch's test
+appears only beside the paper's own numbers, as the paper reports it. Tables of our own score
+what the paper's metric cannot tell apart (``quality_tables``; SPEC 7, docs/scores.md): the
+cell scores of the zero-shot and the adapted greedy values between a random walk (0) and the
+oracle (1), as IQM with a stratified bootstrap interval, mean and optimality gap; the
+probability of improvement between methods; the utility losses against the exact coverage set.
 
 Input everywhere: ``runs``, a dict ``{(env, method, condition): result}`` of ``jobs`` results.
 """
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence, Tuple
+from collections.abc import Sequence
 
 import numpy as np
 
 from immorl_jax import envs, methods, metrics
 from immorl_jax.experiments import claims
 from immorl_jax.experiments import compare as compare_mod
+from immorl_jax.experiments.config import CONDITIONS
 from immorl_jax.experiments.exp1 import PAPER_TABLE_4, predicting_methods
 from immorl_jax.experiments.exp2 import PAPER_TABLES, TABLE_NUMBERS
 from immorl_jax.experiments.protocol import TEST_METRICS
@@ -28,14 +32,14 @@ from immorl_jax.experiments.protocol import TEST_METRICS
 ALPHA = claims.ALPHA  # the significance level of every verdict
 
 
-def env_order(present) -> List[str]:
+def env_order(present) -> list[str]:
     """``present`` env names in the registry's table order (``envs.names()``); envs a results
     folder holds but this installation has not registered come last, by name."""
     known = [e for e in envs.names() if e in present]
     return known + sorted(set(present) - set(known))
 
 
-def oracle_bound(env: str) -> Optional[str]:
+def oracle_bound(env: str) -> str | None:
     """Why ``env``'s oracle is only an upper bound of a tabular learner's optimum
     (``GridEnv.oracle_exact`` and ``oracle_bound_reason``; "" when it names no reason), None
     when it is exact or ``env`` is not registered here. SPEC 7: for SAR the oracle is a bound."""
@@ -50,7 +54,7 @@ def oracle_label(env: str) -> str:
     return "oracle" if why is None else f"oracle (a bound: {why})" if why else "oracle (a bound)"
 
 
-def metric_names() -> Dict[str, str]:
+def metric_names() -> dict[str, str]:
     """Every metric's printed name, in table order: the test phase's (``protocol.TEST_METRICS``),
     then the registered methods' own (``Method.metric_labels``)."""
     names = {name: m.label for name, m in TEST_METRICS.items()}
@@ -69,16 +73,19 @@ CLAIMS = {
     7: "in a non-stationary world {proposed} collects more reward than {baselines}",
     8: "in a non-stationary world {proposed}'s coverage set has a larger hypervolume than {baselines_s}",
 }
-TESTS = {
-    4: "{proposed} below {control} run by run, paired t-test p < {alpha}",
-    5: "{proposed} not significantly below either baseline run by run (mean paired difference >= 0, or paired t-test p >= {alpha})",
-    7: "{proposed} above both baselines run by run, mean paired difference > 0 with paired t-test p < {alpha} against each",
+# How a direction is tested (SPEC 7's verdict words; ``claims.EXPECTED``), for the table
+# verdicts and the robustness study's claims.
+DIRECTION_TESTS = {
+    "below": "\"worse\" against each, i.e. lower (the paired 95 % t interval of the mean difference below 0)",
+    "above": "\"better\" against each (the paired 95 % t interval of the mean difference above 0)",
+    "on par": "\"equivalent\" to each (paired TOST at alpha {alpha}: the 90 % t interval of the mean difference "
+              "inside ±margin, and the 95 % one not excluding 0)",
 }
-TESTS[6], TESTS[8] = TESTS[5], TESTS[7]
 
 
-# the claim (experiments.claims) each of Tables 5-8 tests
+# the claim (experiments.claims) each of Tables 4-8 tests
 CLAIM_OF = {(c.condition, c.metric): c.name for c in claims.CLAIMS if c.metric in ("sum_of_medians", "hypervolume")}
+TABLE_CLAIM = {4: "table-4", **{n: CLAIM_OF[k] for k, n in TABLE_NUMBERS.items()}}
 
 
 def label(name: str) -> str:
@@ -87,13 +94,13 @@ def label(name: str) -> str:
     return methods.get(name).label if name in methods.names() else name
 
 
-def method_order(present) -> List[str]:
+def method_order(present) -> list[str]:
     """``present`` method names in the registry's table order (unregistered ones last)."""
     known = [m for m in methods.names() if m in present]
     return known + sorted(set(present) - set(known))
 
 
-def _words() -> Dict[str, str]:
+def _words() -> dict[str, str]:
     proposed, control, baselines = claims.roles("proposed")[:1], claims.roles("control")[:1], claims.roles("baseline")
     names = [label(b) for b in baselines]
     both = " and ".join(names)
@@ -102,7 +109,7 @@ def _words() -> Dict[str, str]:
             "baselines": both, "baselines_s": " and ".join(f"{n}'s" for n in names), "alpha": ALPHA}
 
 
-def fmt(mean: float, std: Optional[float]) -> str:
+def fmt(mean: float, std: float | None) -> str:
     big = abs(mean) if np.isfinite(mean) else 0.0
     d = 0 if big >= 100 else 1 if big >= 10 else 2 if big >= 0.1 else 3
     return f"{mean:.{d}f}" + ("" if std is None else f" ± {std:.{d}f}")
@@ -113,7 +120,7 @@ def _p(a: dict, b: dict, metric: str) -> float:
     return metrics.welch_t_test(a["metrics"][metric], b["metrics"][metric])
 
 
-def paired(a: dict, b: dict, metric: str) -> Optional[dict]:
+def paired(a: dict, b: dict, metric: str) -> dict | None:
     """``metrics.paired_test`` of ``a`` against ``b`` on ``metric`` (per-run lists; SPEC 7's paired
     statistics) over the runs both have a value for; None when they are not results of the same
     runs, or share fewer than 2 such runs."""
@@ -122,40 +129,59 @@ def paired(a: dict, b: dict, metric: str) -> Optional[dict]:
     return compare_mod.paired_on_common_runs(a["metrics"].get(metric), b["metrics"].get(metric))
 
 
-def fmt_paired(t: Optional[dict]) -> str:
-    """``+1.2 [0.3, 2.1], p 0.01 / 0.02``: mean paired difference, its 95 % interval, the
-    paired t-test's and the Wilcoxon test's p."""
+def fmt_paired(t: dict | None) -> str:
+    """``+1.2 [0.3, 2.1], p 0.01 / 0.02``: mean paired difference, its 95 % bootstrap interval,
+    the paired t-test's and the Wilcoxon test's p; then, for a comparison with a ``verdict``
+    (``claims.compare_pair``), ``: better``."""
     if t is None:
         return "–"
     lo, hi = t["ci95"]
     d = fmt(t["mean_difference"], None)
     runs = f" ({t['n']} runs)" if t.get("left_out") else ""
-    return f"{d} [{fmt(lo, None)}, {fmt(hi, None)}], p {t['p_t']:.2g} / {t['p_wilcoxon']:.2g}{runs}"
+    word = f": **{t['verdict']}**" if t.get("verdict") else ""
+    return f"{d} [{fmt(lo, None)}, {fmt(hi, None)}], p {t['p_t']:.2g} / {t['p_wilcoxon']:.2g}{runs}{word}"
 
 
-def _envs(runs) -> List[str]:
+def _envs(runs) -> list[str]:
     return env_order({e for e, _, _ in runs})
 
 
-def _verdict(table: int, holds: Dict[str, bool]) -> str:
-    claim, test = CLAIMS[table].format(**_words()), TESTS[table].format(**_words())
-    if not holds:
-        return f"*Claim ({claim}): not testable, the runs it needs are missing.*"
-    yes = [e.upper() for e, h in holds.items() if h]
-    no = [e.upper() for e, h in holds.items() if not h]
+def test_words(claim: claims.Claim) -> str:
+    """How ``claim`` is decided, in words: the word it needs from every comparison and its margin."""
+    others = " and ".join(label(m) for m in claims.roles(claim.against)) or claim.against
+    proposed = (claims.roles(methods.PROPOSED) or ["the proposed method"])[0]
+    return (f"{label(proposed)} against {others}, paired run by run: the claim needs "
+            + DIRECTION_TESTS[claim.direction].format(alpha=ALPHA)
+            + f"; margin {claims.margin_words(claim.metric)}")
+
+
+def fmt_judgement(j: claims.Judgement) -> str:
+    """``**equivalent** vs TLO (margin 0.05), holds``: the decisive comparison's word."""
+    return f"**{j.verdict}** vs {label(j.decisive)} (margin {fmt(j.margin, None)}), {'holds' if j.holds else 'fails'}"
+
+
+def _verdict(table: int, judged: dict[str, claims.Judgement]) -> str:
+    claim = CLAIMS[table].format(**_words())
+    if not judged:
+        return f"*Claim ({claim}): not testable, the runs or values it needs are missing.*"
+    yes = [e.upper() for e, j in judged.items() if j.holds]
+    no = [e.upper() for e, j in judged.items() if not j.holds]
     status = "holds" if not no else "does not hold" if not yes else "holds in part"
     where = "; ".join(([f"it holds on {', '.join(yes)}"] if yes else []) + ([f"it fails on {', '.join(no)}"] if no else []))
-    return f"**The paper's claim {status}** in our runs: {claim}. Test: {test}; {where}."
+    words = "; ".join(f"{e.upper()}: {fmt_judgement(j)}" for e, j in judged.items())
+    return (f"**The paper's claim {status}** in our runs: {claim}. Test: {test_words(claims.BY_NAME[TABLE_CLAIM[table]])}. "
+            f"Verdicts: {words}; {where}.")
 
 
-def table4(runs) -> Tuple[str, Dict[str, bool]]:
+def table4(runs) -> tuple[str, dict[str, claims.Judgement]]:
     """Table 4 from the stationary runs of every predicting method (Experiment 1): each one's
-    prediction error, and the first (the proposed method) against each other, paired."""
-    holds = {}
+    prediction error, and the first (the proposed method) against each other, paired; with the
+    claim's judgement per env (``claims.judge``)."""
+    judged: dict[str, claims.Judgement] = {}
     present = {m for _, m, c in runs if c == "stationary"}
     names = [m for m in predicting_methods() if m in present]
     if len(names) < 2:
-        return "", holds
+        return "", judged
     first, others = names[0], names[1:]
     lf = label(first)
     welch = ["p (Welch, ours)"] if len(others) == 1 else [f"p (Welch, {lf} vs {label(m)})" for m in others]
@@ -167,19 +193,21 @@ def table4(runs) -> Tuple[str, Dict[str, bool]]:
         if any(r is None for r in rs.values()):
             continue
         paper = PAPER_TABLE_4.get(env, {})
-        cell = lambda r: fmt(r["mean"]["prediction_error"], r["std"]["prediction_error"])  # noqa: E731
-        pap = lambda m: fmt(*paper[m]) if m in paper else "–"  # noqa: E731
-        row = ([cell(rs[m]) for m in names] + [fmt_paired(paired(rs[first], rs[m], "prediction_error")) for m in others]
-               + [pap(m) for m in names] + [f"{_p(rs[first], rs[m], 'prediction_error'):.2g}" for m in others])
-        lines.append(f"| {env.upper()} | " + " | ".join(row) + " |")
         j = claims.judge(claims.BY_NAME["table-4"], runs, env)  # the verdict: experiments.claims
+        tests = {m: (j.tests.get(m) if j else None) or paired(rs[first], rs[m], "prediction_error") for m in others}
+        row = ([fmt(rs[m]["mean"]["prediction_error"], rs[m]["std"]["prediction_error"]) for m in names]
+               + [fmt_paired(tests[m]) for m in others]
+               + [fmt(*paper[m]) if m in paper else "–" for m in names]
+               + [f"{_p(rs[first], rs[m], 'prediction_error'):.2g}" for m in others])
+        lines.append(f"| {env.upper()} | " + " | ".join(row) + " |")
         if j is not None:
-            holds[env] = j.holds
-    return "\n".join(lines), holds
+            judged[env] = j
+    return "\n".join(lines), judged
 
 
-def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]:
-    """Table 5, 6, 7 or 8: every method's ``metric`` in ``condition``."""
+def table_exp2(runs, condition: str, metric: str) -> tuple[str, dict[str, claims.Judgement]]:
+    """Table 5, 6, 7 or 8: every method's ``metric`` in ``condition``, and the claim's judgement
+    per env (``claims.judge``)."""
     present = method_order({k[1] for k in runs if k[2] == condition})
     paper_methods = [m for m in methods.names() if metric in methods.get(m).paper]
     proposed = claims.roles("proposed")[:1]
@@ -191,7 +219,7 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
         [f"{label(m)} (paper)" for m in paper_methods] + \
         [f"{label(p)} − {label(b)}, paired [95 % CI], p t / Wilcoxon" for p in proposed for b in baselines]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    holds = {}
+    judged: dict[str, claims.Judgement] = {}
     for env in _envs(runs):
         rs = {m: runs.get((env, m, condition)) for m in present}
         if not any(rs.values()):
@@ -204,27 +232,28 @@ def table_exp2(runs, condition: str, metric: str) -> Tuple[str, Dict[str, bool]]
         paper = (PAPER_TABLES[condition].get(metric) or {}).get(env, {})
         theirs = [fmt(paper[m], None) if m in paper else "–" for m in paper_methods]
         im = rs.get(proposed[0]) if proposed else None
-        ts = {b: paired(im, rs[b], metric) if im and rs.get(b) else None for b in baselines}
-        lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [fmt_paired(ts[b]) for b in baselines]) + " |")
         # the verdict: experiments.claims, the one place a claim is decided
         j = claims.judge(claims.BY_NAME[CLAIM_OF[(condition, metric)]], runs, env)
+        ts = {b: (j.tests.get(b) if j else None) or (paired(im, rs[b], metric) if im and rs.get(b) else None)
+              for b in baselines}
+        lines.append("| " + " | ".join([env.upper(), *ours, *theirs] + [fmt_paired(ts[b]) for b in baselines]) + " |")
         if j is not None:
-            holds[env] = j.holds
-    return "\n".join(lines), holds
+            judged[env] = j
+    return "\n".join(lines), judged
 
 
-def paper_tables(runs) -> List[Tuple[int, str, str, str]]:
+def paper_tables(runs) -> list[tuple[int, str, str, str]]:
     """``[(number, title, markdown table, verdict sentence)]`` for Tables 4-8 (those with runs)."""
     out = []
-    t, holds = table4(runs)
-    if holds:
-        out.append((4, "Table 4: prediction error, % (mean ± std over runs; Experiment 1)", t, _verdict(4, holds)))
+    t, judged = table4(runs)
+    if judged:
+        out.append((4, "Table 4: prediction error, % (mean ± std over runs; Experiment 1)", t, _verdict(4, judged)))
     for (condition, metric), number in TABLE_NUMBERS.items():
         if not any(k[2] == condition for k in runs):
             continue
-        t, holds = table_exp2(runs, condition, metric)
+        t, judged = table_exp2(runs, condition, metric)
         title = f"Table {number}: {metric_names()[metric]}, {condition} (mean ± std over runs; Experiment 2)"
-        out.append((number, title, t, _verdict(number, holds)))
+        out.append((number, title, t, _verdict(number, judged)))
     return out
 
 
@@ -241,74 +270,159 @@ def ablation_table(results: Sequence[dict], baseline: int = 0) -> str:
     return "\n".join(lines)
 
 
-# ------------------------------------------------------------------ coverage-set quality
-QUALITY = {
-    "coverage": ("Coverage-set quality: the zero-shot value of the start policies (greedy, no learning)",
-                 "zero_shot", "zero_shot_score", "zero_shot"),
-    "adaptation": ("Adaptation: the paper's 250 episodes of continued learning from them (sum of medians)",
-                   "sum_of_medians", "adaptation_score", "adaptation"),
-}
+# ------------------------------------------------------------------ cell scores (SPEC 7)
+def fmt_score(x: float | None) -> str:
+    """A score, an aggregate of scores or a probability: two decimals (the margin is 0.05)."""
+    return "–" if x is None else f"{x:.2f}"
 
 
-def scored(runs, env: str, condition: str) -> Dict[str, dict]:
-    """The results of one (env, condition), each with its normalized scores added to its
-    ``metrics`` and ``mean`` (``experiments.compare``; none without a null run)."""
-    rs = {m: r for (e, m, c), r in runs.items() if e == env and c == condition}
-    null_name = methods.reference()
-    if null_name not in rs or rs[null_name].get("oracle") is None:
-        return rs
-    null = rs[null_name]
-    out = dict(rs)
-    for m, r in rs.items():
-        if not compare_mod.same_runs(r, null):
-            continue
-        sc = compare_mod.scores(r, null)  # the scores only: no paired test is needed here
-        stats = {k: compare_mod.mean_std(v) for k, v in sc.items()}
-        out[m] = {**r, "metrics": {**r["metrics"], **sc},
-                  "mean": {**r["mean"], **{k: float("nan") if s[0] is None else s[0] for k, s in stats.items()}},
-                  "std": {**r["std"], **{k: s[1] for k, s in stats.items()}}}
+def _fmt_interval(estimate, low, high) -> str:
+    return f"{fmt_score(estimate)} [{fmt_score(low)}, {fmt_score(high)}]"
+
+
+def _mean_std(values) -> str:
+    v = np.asarray(values, np.float64)
+    return fmt(float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else None)
+
+
+def score_summaries(runs) -> dict[tuple[str, str], dict]:
+    """``{(env, condition): compare.score_summary(...)}`` for every (env, condition) of ``runs``
+    in which some result has cell scores (SPEC 7), in table order."""
+    out = {}
+    for env in _envs(runs):
+        for condition in CONDITIONS:
+            rs = {m: runs[(e, m, c)] for e, m, c in runs if e == env and c == condition}
+            rs = {m: rs[m] for m in method_order(rs)}
+            if any(compare_mod.measure_values(r, k) is not None for r in rs.values() for k in compare_mod.MEASURES):
+                out[(env, condition)] = compare_mod.score_summary(rs)
     return out
 
 
-def quality_table(runs, kind: str) -> str:
-    """Every env, condition and method, for one of SPEC 7's two measures (zero-shot, adaptation):
-    the raw sum over the test preferences (mean ± std), the normalized score (0 null, 1 oracle),
-    and the proposed method's paired difference to each other method on the score; the oracle's
-    sum as the reference row (``oracle_label``: "a bound" for an env whose oracle is not exact,
-    SAR's, which sees the step count)."""
-    _, raw, score, best = QUALITY[kind]
-    proposed = (claims.roles("proposed") or [None])[0]
-    lines = ["| env | condition | method | sum (mean ± std) | normalized score (mean ± std) | "
-             f"{label(proposed) if proposed else 'proposed'} − method on the score, paired [95 % CI], p t / Wilcoxon |",
-             "|---|---|---|---|---|---|"]
-    for env in _envs(runs):
-        for condition in ("stationary", "non-stationary"):
-            rs = scored(runs, env, condition)
-            if not rs:
+def _reference_rows(env: str, condition: str, rs: dict[str, dict], measure: str) -> list[str]:
+    """The oracle's row (score 1) and the random policy's (score 0): their value sums."""
+    vals = next((v for v in (compare_mod.measure_values(r, measure) for r in rs.values()) if v is not None), None)
+    if vals is None:
+        return []
+    _, best, rand = vals
+    return [f"| {env.upper()} | {condition} | {oracle_label(env)} | {_mean_std(best.sum(1))} | 1 | 1 | 0 | | |",
+            f"| {env.upper()} | {condition} | random walk | {_mean_std(rand.sum(1))} | 0 | 0 | 1 | | |"]
+
+
+def score_table(runs, summaries: dict[tuple[str, str], dict], measure: str) -> str:
+    """Every env, condition and method for one of ``compare.MEASURES`` (SPEC 7): the sum of its
+    values over the test preferences (mean ± std over runs), then over all (run, preference)
+    cell scores the IQM with its stratified bootstrap 95 % interval, the mean, the optimality
+    gap, and how many cells lie below 0 and outside [-1.5, 1.5]; the oracle's and the random
+    walk's rows (scores 1 and 0; ``oracle_label``: "a bound" for SAR's). "–" where a result lacks
+    the values."""
+    head = (f"| env | condition | method | {compare_mod.MEASURE_LABELS[measure]} value, sum over the preferences "
+            f"(mean ± std) | IQM [95 % CI] | mean | optimality gap | cells < 0 | cells outside ±{compare_mod.OUTSIDE:g} |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+    for (env, condition), summ in summaries.items():
+        rs = {m: runs[(env, m, condition)] for m in summ["cells"]}
+        for m, r in rs.items():
+            vals = compare_mod.measure_values(r, measure)
+            agg = summ["aggregates"][m][measure]
+            if vals is None or agg is None:
+                lines.append(f"| {env.upper()} | {condition} | {label(m)} | – | – | – | – | – | – |")
                 continue
-            for m in method_order(rs):
-                r = rs[m]
-                if score not in r["mean"]:
-                    sc = "–"
-                elif not np.isfinite(r["mean"][score]):
-                    sc = "– (null within 1 % of the optimum at every preference)"
-                else:
-                    sc = fmt(r["mean"][score], r["std"].get(score))
-                vs = fmt_paired(paired(rs[proposed], r, score)) if proposed in rs and m != proposed else ""
-                lines.append(f"| {env.upper()} | {condition} | {label(m)} | {fmt(r['mean'][raw], r['std'][raw])} | {sc} | {vs} |")
-            any_r = next(iter(rs.values()))
-            if any_r.get("oracle") is None:
-                continue
-            o = np.asarray(any_r["oracle"][f"{best}_sum"], np.float64)
-            lines.append(f"| {env.upper()} | {condition} | {oracle_label(env)} | {fmt(float(o.mean()), float(o.std(ddof=1)) if o.size > 1 else None)} | 1 | |")
+            lines.append(f"| {env.upper()} | {condition} | {label(m)} | {_mean_std(vals[0].sum(1))} | "
+                         f"{_fmt_interval(agg['iqm'], *agg['iqm_ci'])} | {fmt_score(agg['mean'])} | "
+                         f"{fmt_score(agg['optimality_gap'])} | {agg['below_zero']} of {agg['cells']} | {agg['outside']} |")
+        lines += _reference_rows(env, condition, rs, measure)
     return "\n".join(lines)
 
 
-def quality_tables(runs) -> List[Tuple[str, str]]:
-    """``[(title, markdown table)]``: coverage-set quality and adaptation (SPEC 7)."""
-    if not any(r.get("oracle") for r in runs.values()):
+def _score_notes(summaries: dict[tuple[str, str], dict], measure: str) -> str:
+    aggs = [a for s in summaries.values() for per in s["aggregates"].values() for a in [per[measure]] if a is not None]
+    missing = any(per[measure] is None for s in summaries.values() for per in s["cells"].values())
+    gaps = [s["min_gap"][measure] for s in summaries.values() if s["min_gap"][measure] is not None]
+    notes = []
+    if gaps:
+        degenerate = sum(a["degenerate"] for a in aggs)
+        notes.append(f"Degenerate cells (oracle − random ≤ {compare_mod.DEGENERATE_GAP:g} of the preference's "
+                     f"return range; left out and counted): {degenerate}. The smallest oracle − random gap of any cell: "
+                     f"{min(gaps):.3g} of its preference's return range.")
+    if missing:
+        notes.append("– : the result holds no such values"
+                     + (" (a results file written before the adapted greedy values were recorded)" if measure == "adapted" else "")
+                     + ".")
+    return " ".join(notes)
+
+
+def _pair_label(pair: str) -> str:
+    a, b = pair.split(" vs ")
+    return f"{label(a)} vs {label(b)}"
+
+
+def improvement_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
+    """Every pair of methods in every env and condition (SPEC 7): for each measure, P(X > Y)
+    with its 95 % interval (``compare.improvement``, rliable's probability of improvement: a run
+    of X against a run of Y at the same preference, over all pairs of runs) and the paired
+    verdict on the per-run scores (X − Y, ``claims.compare_pair`` with ``claims.SCORE_MARGIN``)."""
+    head = ["env", "condition", "X vs Y"]
+    for k in compare_mod.MEASURES:
+        head += [f"{compare_mod.MEASURE_LABELS[k]}: P(X > Y) [95 % CI]",
+                 f"{compare_mod.MEASURE_LABELS[k]}: paired verdict (mean X − Y)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (env, condition), summ in summaries.items():
+        per_run = {m: compare_mod.scores(runs[(env, m, condition)]) for m in summ["cells"]}
+        for pair, by_measure in summ["improvement"].items():
+            a, b = pair.split(" vs ")
+            row = [env.upper(), condition, _pair_label(pair)]
+            for k, score in zip(compare_mod.MEASURES, compare_mod.SCORES):
+                poi = by_measure[k]
+                row.append("–" if poi is None else _fmt_interval(*poi))
+                t = claims.compare_pair(per_run[a][score], per_run[b][score], claims.SCORE_MARGIN)
+                row.append("–" if t is None else f"{t['verdict']} ({t['mean_difference']:+.2f})")
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def utility_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
+    """Every env, condition and method: the expected and maximum utility loss (Zintgraf et al.
+    2015; ``compare.utility_losses``) of the zero-shot value vectors against the exact coverage
+    set of the run's layout, mean ± std over runs; "–" in the non-stationary condition and where
+    a result holds no coverage set."""
+    lines = ["| env | condition | method | expected utility loss (mean ± std) | maximum utility loss (mean ± std) |",
+             "|---|---|---|---|---|"]
+    for (env, condition), summ in summaries.items():
+        for m, loss in summ["utility_loss"].items():
+            cells = ["–", "–"] if loss is None else [_mean_std(loss["expected"]), _mean_std(loss["maximum"])]
+            lines.append(f"| {env.upper()} | {condition} | {label(m)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+UTILITY_NOTE = (
+    "Against the exact convex coverage set of the run's layout (`oracle.coverage_set`, over "
+    "`oracle.weight_grid(M)`: 11 weights for two objectives, 66 for three), with the method's "
+    "zero-shot value vectors (the policies it started the test preferences from) as its values, "
+    "in reward units; 0 means it holds an optimal policy for every weight. Non-stationary: – , "
+    "the layout moves during the test phase, so no one coverage set is exact for all its "
+    "preferences.")
+
+
+def quality_tables(runs, summaries: dict[tuple[str, str], dict] | None = None) -> list[tuple[str, str]]:
+    """``[(title, markdown)]`` (SPEC 7; docs/scores.md): the zero-shot and the adapted cell scores
+    (``score_table``), the probability of improvement and paired verdicts between methods
+    (``improvement_table``) and the utility losses (``utility_table``); each table with its notes
+    below it. ``summaries``: ``score_summaries(runs)``, computed here when not given. Empty when
+    no result has cell scores."""
+    summaries = score_summaries(runs) if summaries is None else summaries
+    if not summaries:
         return []
-    return [(QUALITY[k][0], quality_table(runs, k)) for k in QUALITY]
+    out = []
+    titles = {"zero_shot": "Zero-shot cell scores: the greedy value of the start policies (no learning)",
+              "adapted": "Adapted cell scores: the greedy value after the 250 episodes of continued learning"}
+    for k in compare_mod.MEASURES:
+        notes = _score_notes(summaries, k)
+        out.append((titles[k], score_table(runs, summaries, k) + (f"\n\n{notes}" if notes else "")))
+    out.append(("Probability of improvement and paired verdicts between methods, on the cell scores",
+                improvement_table(runs, summaries)
+                + f"\n\nPaired verdict: margin {claims.margin_words('zero_shot_score')}, alpha {ALPHA}."))
+    out.append(("Utility loss against the exact coverage set (stationary)", utility_table(runs, summaries)
+                + f"\n\n{UTILITY_NOTE}"))
+    return out
 
 
 def experience_table(runs) -> str:
@@ -334,27 +448,22 @@ def experience_table(runs) -> str:
                       "|---|---|---|---|---|---|", *rows])
 
 
-DIRECTION_TESTS = {
-    "below": "below each, mean paired difference < 0 with paired t-test p < {alpha}",
-    "above": "above each, mean paired difference > 0 with paired t-test p < {alpha}",
-    "on par": "significantly below neither, mean paired difference >= 0 or paired t-test p >= {alpha}",
-}
-
-
 def claim_title(claim: dict) -> str:
     """A claim (``robustness.summary``'s) in words, with the test that decides it."""
     others = " and ".join(label(m) for m in claims.roles(claim["against"])) or claim["against"]
     proposed = (claims.roles(methods.PROPOSED) or ["the proposed method"])[0]
     words = claim["words"].format(proposed=label(proposed), others=others)
     metric = metric_names().get(claim["metric"], claim["metric"])
-    return (f"{claim['name']} ({metric}): {words}. Test: {label(proposed)} against {others}, "
-            + DIRECTION_TESTS[claim["direction"]].format(alpha=ALPHA))
+    return (f"{claim['name']} ({metric}): {words}. Test: {label(proposed)} against {others}, paired run by run: "
+            f"the claim needs " + DIRECTION_TESTS[claim["direction"]].format(alpha=ALPHA)
+            + f"; margin {claims.margin_words(claim['metric'])}")
 
 
 def robustness_table(claim: dict) -> str:
-    """One claim across the study: a row per setting, a column per env; each cell holds /
-    fails with the decisive paired difference (the proposed method minus the named method),
-    its 95 % interval and p (t / Wilcoxon)."""
+    """One claim across the study: a row per setting, a column per env; each cell gives the
+    decisive comparison's verdict word (SPEC 7), whether the claim holds, the decisive paired
+    difference (the proposed method minus the named method), its 95 % interval and p (t /
+    Wilcoxon), and for the sum of medians the margin (it depends on the env's range)."""
     envs = list(dict.fromkeys(c["env"] for c in claim["cells"]))
     settings = list(dict.fromkeys(c["setting"] for c in claim["cells"]))
     cell = {(c["setting"], c["env"]): c for c in claim["cells"]}
@@ -363,11 +472,12 @@ def robustness_table(claim: dict) -> str:
         row = []
         for e in envs:
             c = cell.get((s, e))
-            if c is None or c["holds"] is None:
+            if c is None or c.get("verdict") is None:
                 row.append("–")
                 continue
             lo, hi = c["ci95"]
-            row.append(f"{'**holds**' if c['holds'] else 'fails'}: {fmt(c['mean_difference'], None)} "
-                       f"[{fmt(lo, None)}, {fmt(hi, None)}] vs {label(c['against'])}, p {c['p_t']:.2g} / {c['p_wilcoxon']:.2g}")
+            m = f", margin {fmt(c['margin'], None)}" if claim["metric"] == "sum_of_medians" else ""
+            row.append(f"{c['verdict']}, {'**holds**' if c['holds'] else 'fails'}: {fmt(c['mean_difference'], None)} "
+                       f"[{fmt(lo, None)}, {fmt(hi, None)}] vs {label(c['against'])}, p {c['p_t']:.2g} / {c['p_wilcoxon']:.2g}{m}")
         lines.append(f"| `{s}` | " + " | ".join(row) + " |")
     return "\n".join(lines)
