@@ -42,8 +42,8 @@ for _m in methods.all_methods():
 
 def default_methods() -> tuple:
     """``experiment2``'s methods when none are named: the ones the paper reports Tables 5-8
-    for (OLS, TLO, IM-MORL) and the reference row (null), which the normalized scores are
-    measured from (SPEC 7). Any registered method may be asked for."""
+    for (OLS, TLO, IM-MORL) and the reference row (null: a fresh table, whose greedy policy is
+    the random walk the cell scores start from; SPEC 7). Any registered method may be asked for."""
     ref = methods.reference()
     return methods.paper_methods("sum_of_medians") + ((ref,) if ref else ())
 
@@ -68,8 +68,7 @@ def experiment2(
         seeds: runs per method (paper: 15).
         key: master PRNG seed; run i of every method uses ``split(key(key), seeds)[i]``.
         methods: registered method names (``immorl_jax.methods.names()``; default:
-            ``default_methods()``, the paper's three and null; without null there are no
-            normalized scores).
+            ``default_methods()``, the paper's three and null).
         devices: ``"all"`` local devices or a count (results do not depend on it).
         **overrides: ``IMMORLConfig`` field names (``n_episodes``, ``test_preferences``,
             ``episodes_per_weight``, ``coverage_set_size``, ``ols_epsilon``, ``layout``, ...).
@@ -86,8 +85,10 @@ def experiment2(
         means for this env and condition) and, per method: ``sum_of_medians``,
         ``hypervolume``, ``expected_utility``, ``zero_shot`` (the sum over the test
         preferences of the start policies' greedy values), ``early_adaptation`` (of the mean
-        of their first 25 episodes) and, with null among the methods, ``zero_shot_score`` and
-        ``adaptation_score`` (normalized: 0 null, 1 the oracle) (lists of per-run floats);
+        of their first 25 episodes) and, for an env with an oracle, ``zero_shot_score`` and
+        ``adaptation_score`` (the mean cell score of the start policies' and the adapted tables'
+        greedy values: 0 the random walk, 1 the oracle; ``experiments.compare``) (lists of
+        per-run floats);
         ``bank_replacements`` for IM-MORL and RM-MORL (per run); ``mean`` and ``std``
         (``{metric: float}``, std with ddof 1), ``per_preference_median`` ((seeds, T) list;
         Figures 11 and 13), ``records`` (``{"train", "test", "held"}``: the result's records
