@@ -63,6 +63,41 @@ def test_no_start_policy_beats_the_oracle(env):
 
 
 @pytest.mark.parametrize("env", ["dst", "rg", "sar"])
+def test_the_worlds_keep_a_trade_off_at_the_test_preferences(env):
+    """SPEC 2: in at least 14 of the 15 stationary runs on random layouts the oracle is not
+    linear in w at the 10 test preferences, so no one value vector is optimal at all of them.
+    The check: fit oracle(w) ~ w . v by least squares per run; linear means every residual is
+    under 1e-3 of the preference's return range. And every run's layout has at least 2 exact
+    coverage-set points (``result["coverage_set"]``)."""
+    for r in (r for r in RUNS if r["env"] == env and r["condition"] == "stationary"):
+        assert r["config"]["layout"] == "random"
+        w = np.asarray(r["test_preferences"], float)
+        lo, hi = (np.asarray(b, float) for b in r["objective_bounds"])
+        span = w @ hi - w @ lo
+        best = np.asarray(r["oracle"]["zero_shot"], float)
+        linear = 0
+        for row in best:
+            v, *_ = np.linalg.lstsq(w, row, rcond=None)
+            linear += int(np.all(np.abs(w @ v - row) < 1e-3 * span))
+        assert linear <= 1, (r["method"], linear)
+        assert all(len(c) >= 2 for c in r["coverage_set"]), r["method"]
+
+
+def test_the_random_walk_scores_0_and_the_oracle_1():
+    """SPEC 7's reference points on the committed runs: null's zero-shot policy is the random walk
+    (a fresh table's greedy ties), so its zero-shot IQM lies within 0.05 of 0 in every env and
+    condition; the oracle's own values score exactly 1."""
+    from immorl_jax import aggregate
+    from immorl_jax.experiments import compare
+
+    for r in (r for r in RUNS if r["method"] == "null"):
+        cells = compare.cell_scores(r, "zero_shot")
+        assert abs(aggregate.iqm(cells)) <= 0.05, (r["env"], r["condition"], aggregate.iqm(cells))
+        oracle = dict(r, per_preference_zero_shot=r["oracle"]["zero_shot"])
+        np.testing.assert_allclose(compare.cell_scores(oracle, "zero_shot"), 1.0, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("env", ["dst", "rg", "sar"])
 def test_the_bank_replaces_policies_in_every_env(env):
     for r in RUNS:
         if r["env"] == env and r["method"] in ("im-morl", "rm-morl"):

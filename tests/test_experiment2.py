@@ -29,7 +29,6 @@ SMALL = dict(
     # defaults before SPEC 3, 4 and 7 changed them), so the tests below are of the code paths
     # the pinned numbers come from.
     layout="canonical", q_init="zeros", robustness_returns="raw", test_preference_draw="per-run",
-    tlo_test_rule="linear",
 )
 METHODS = ("ols", "tlo", "im-morl")
 N_SEEDS = 3

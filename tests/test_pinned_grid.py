@@ -27,9 +27,6 @@ SMALL = dict(
     # The defaults of the code the grid was pinned with (issue 16 changed them: SPEC 3, 4, 7):
     # every choice it made is still an option, and keeps its numbers.
     layout="canonical", q_init="zeros", robustness_returns="raw", test_preference_draw="per-run",
-    # TLO's tables acted on w . Q at test time then; its own order is the default since
-    # selection and execution agree under it (methods/tlo.py, docs/decisions.md)
-    tlo_test_rule="linear",
 )
 METHODS = ("ols", "tlo", "im-morl", "rm-morl")  # the methods that existed when the grid was pinned
 ISA_ROUNDED_METRICS = ("prediction_error",)  # see the comment in the test

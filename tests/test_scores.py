@@ -205,3 +205,17 @@ def test_compare_refuses_results_of_other_runs():
     b["key"] = 1
     with pytest.raises(ValueError, match="different runs"):
         compare.compare({"null": a, "ols": b})
+
+
+def test_the_selection_gap_by_hand():
+    # Two slots valued (-1, 10) and (-5, 50). Run 0 picks slot 1 at w = (0.5, 0.5): selected on
+    # 0.5 * -5 + 0.5 * 50 = 22.5, did 5, gap (22.5 - 5) / (9 - 1) = 2.1875; at w = (0.2, 0.8) slot 0:
+    # 0.2 * -1 + 0.8 * 10 = 7.8, did 2, (7.8 - 2) / (4 - 2) = 2.9. Run 1 did exactly what its
+    # slots were valued at: gap 0.
+    r = result("ols", [[5.0, 2.0], [22.5, 7.8]], [[9.0, 4.0], [30.0, 40.0]], [[1.0, 2.0], [0.0, 0.0]])
+    r["records"] = {"held": {"value": [[[-1.0, 10.0], [-5.0, 50.0]]] * 2},
+                    "test": {"source": [[1, 0], [1, 0]]}}
+    np.testing.assert_allclose(compare.selection_gaps(r), [[2.1875, 2.9], [0.0, 0.0]])
+    r["records"]["test"]["source"] = [[-1, 0], [1, 0]]  # a fresh table somewhere: no slot to compare
+    assert compare.selection_gaps(r) is None
+    assert compare.selection_gaps(result("null", [[1.0, 1.0]], [[2.0, 2.0]], [[0.0, 0.0]])) is None

@@ -224,6 +224,29 @@ def utility_losses(result: dict) -> dict[str, list[float]] | None:
             "maximum": [metrics.maximum_utility_loss(v, s, weights) for v, s in zip(vectors, sets)]}
 
 
+def selection_gaps(result: dict) -> np.ndarray | None:
+    """(runs, T) on the cell-score scale: what a coverage-set method chose its start policy by
+    minus what that policy then did, ``(w . value[slot] - v_zero_shot) / (oracle - random)``
+    (SPEC 7; ``records.held.value`` are the slots' measured vector values, ``records.test.source``
+    the slot picked at each preference). About 0, up to rollout noise, when the slot is executed
+    as it was measured (OLS's scalar tables act the same under any w); TLO's slots were
+    measured under TLO's order at their own training preference and are executed at the test
+    preference. None for a method without slots, per-run test preferences, or missing data."""
+    held = (result.get("records") or {}).get("held") or {}
+    source = ((result.get("records") or {}).get("test") or {}).get("source")
+    vals = measure_values(result, "zero_shot")
+    w = np.asarray(result["test_preferences"], np.float64)
+    if "value" not in held or source is None or vals is None or w.ndim != 2:
+        return None
+    value = np.asarray(held["value"], np.float64)  # (runs, slots, M)
+    slot = np.asarray(source, np.int64)  # (runs, T), -1 where no slot was filled
+    if value.ndim != 3 or np.any(slot < 0):
+        return None
+    picked = np.take_along_axis(value, slot[:, :, None], axis=1)  # (runs, T, M)
+    v, best, rand = vals
+    return (np.einsum("stm,tm->st", picked, w) - v) / (best - rand)
+
+
 def score_summary(results: Mapping[str, dict], *, reps: int = aggregate.BOOTSTRAP_REPS, seed: int = 0) -> dict:
     """Everything the report prints and draws of one (env, condition)'s cell scores (SPEC 7),
     from its results ``{method: result}``:
@@ -231,13 +254,15 @@ def score_summary(results: Mapping[str, dict], *, reps: int = aggregate.BOOTSTRA
     ``{"cells": {method: {measure: (runs, T) array or None}}, "aggregates": {method: {measure:
     aggregates(...) or None}}, "improvement": {"a vs b": {measure: Interval or None}} (every pair
     in ``pair_order``, on the runs they share), "utility_loss": {method: utility_losses(...) or
-    None}, "min_gap": {measure: the smallest relative_gaps over all cells, or None}}``.
+    None}, "min_gap": {measure: the smallest relative_gaps over all cells, or None},
+    "selection_gap": {method: selection_gaps(...) or None}}``.
     """
     cells = {m: {k: cell_scores(r, k) for k in MEASURES} for m, r in results.items()}
     out = {"cells": cells,
            "aggregates": {m: {k: None if c is None else aggregates(c, reps=reps, seed=seed) for k, c in cs.items()}
                           for m, cs in cells.items()},
-           "improvement": {}, "utility_loss": {m: utility_losses(r) for m, r in results.items()}, "min_gap": {}}
+           "improvement": {}, "utility_loss": {m: utility_losses(r) for m, r in results.items()}, "min_gap": {},
+           "selection_gap": {m: selection_gaps(r) for m, r in results.items()}}
     for a, b in itertools.combinations(pair_order(results), 2):
         if not same_runs(results[a], results[b]):
             continue

@@ -63,6 +63,9 @@ DECISIONS: tuple[Decision, ...] = (
     Decision("epsilon", (0.05, 0.1, 0.2), "S-QL's exploration rate (unpublished)"),
     Decision("predictor_lr", (1e-3, 0.09), "the reward predictor's learning rate (Table 2: 0.09)"),
     Decision("ols_remainder", ("stop", "refine"), "OLS's budget once its queue empties: unused, or refining its corners"),
+    Decision("q_kind", ("scalar", "vector"),
+             "how a table is carried to a new weight: its old weight's scalar values, or vector values scalarized at the new one (SPEC 3)"),
+    Decision("tlo_test_rule", ("tlo", "linear"), "TLO's action rule at a test preference: its own order, or w . Q (SPEC 6)"),
 )
 FIELDS = tuple(d.field for d in DECISIONS)
 

@@ -29,7 +29,7 @@ import platform
 import sys
 from typing import Dict, List, Optional
 
-SCHEMA = 4  # bumped when a result's content changes meaning, so old files are not reused
+SCHEMA = 5  # bumped when a result's content changes meaning, so old files are not reused (5: random layouts keep a trade-off; adapted values, coverage sets)
 
 
 def config_hash(env: str, seeds: int, key: int, config) -> str:

@@ -23,8 +23,8 @@ class Settings:
 
     tlo_preferences: int = setting(10, "TLO: uniform preferences sharing the training budget (SPEC 6)", positive=True)
     tlo_test_rule: str = setting(
-        "tlo", "TLO: how its tables act at a test preference: tlo (its own thresholded order, the rule its "
-        "policies' values were measured under) or linear (w . Q, as every other method)", choices=("tlo", "linear"))
+        "linear", "TLO: how its tables act at a test preference: linear (w . Q, as every other method) or tlo "
+        "(its own thresholded order at w)", choices=("linear", "tlo"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,12 +74,13 @@ class TLO(CoverageSetMethod):
         return Trained(records=records, held=cs, params=after)
 
     def acting(self, env, run, params, w):
-        """At a test preference TLO's tables act by TLO's thresholded order at ``w``
-        (``tlo_test_rule="tlo"``), the rule its policies' values, and so its start, were chosen
-        by (SPEC 6); ``"linear"`` acts on w . Q. Measured with ``"linear"`` on the stationary
-        runs: the start policy's selected-on value exceeded its executed greedy value by 0.11
-        (DST), 0.42 (RG) and 0.37 (SAR) on the cell-score scale, where OLS's scalar tables
-        differ by noise only (docs/decisions.md)."""
+        """How TLO's tables act at a test preference (SPEC 6, 7): on w . Q (``tlo_test_rule=
+        "linear"``, the default, as every other method), or by TLO's thresholded order at ``w``
+        (``"tlo"``). Neither is the rule its start was chosen by: a slot's value was measured
+        under TLO's order at the slot's own training preference, whose thresholds differ from
+        w's. Measured on the committed runs (docs/decisions.md, the report's selection table):
+        ``"tlo"`` widens the gap between the selected-on and the executed value and lowers
+        TLO's zero-shot and adapted scores in every env, so ``"linear"`` stays."""
         if run.own.tlo_test_rule == "linear":
             return w
         return tlo_learner.preference(w, env.objective_bounds(params))

@@ -393,6 +393,33 @@ def utility_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
     return "\n".join(lines)
 
 
+def selection_table(summaries: dict[tuple[str, str], dict]) -> str:
+    """Every env, condition and coverage-set method (``compare.selection_gaps``): how far the
+    value its start policies were chosen by lies above what they did zero-shot, on the
+    cell-score scale: the mean, and the share of cells more than 0.05 above. Empty when no
+    method has slots."""
+    lines = []
+    for (env, condition), summ in summaries.items():
+        for m, gap in summ.get("selection_gap", {}).items():
+            if gap is not None:
+                lines.append(f"| {env.upper()} | {condition} | {label(m)} | {np.mean(gap):+.2f} | "
+                             f"{100 * np.mean(gap > 0.05):.0f} % |")
+    if not lines:
+        return ""
+    return "\n".join(["| env | condition | method | selected-on minus executed, mean | cells above by > 0.05 |",
+                      "|---|---|---|---|---|"] + lines)
+
+
+SELECTION_NOTE = (
+    "A coverage-set method starts each test preference w from the slot with the highest w . value, "
+    "value measured when the slot was learned; the zero-shot value is what that table then does "
+    "greedily under w. OLS's scalar tables act the same under any w, so their gap is rollout "
+    "noise in the stationary condition (the layout moves in the other). TLO's values were "
+    "measured under TLO's thresholded order at the slot's own training preference, so its gap "
+    "is the cost of executing the slot differently from how it was chosen; "
+    "`tlo_test_rule=\"tlo\"` (its order at the test preference) widens it (docs/decisions.md).")
+
+
 UTILITY_NOTE = (
     "Against the exact convex coverage set of the run's layout (`oracle.coverage_set`, over "
     "`oracle.weight_grid(M)`: 11 weights for two objectives, 66 for three), with the method's "
@@ -422,6 +449,10 @@ def quality_tables(runs, summaries: dict[tuple[str, str], dict] | None = None) -
                 + f"\n\nPaired verdict: margin {claims.margin_words('zero_shot_score')}, alpha {ALPHA}."))
     out.append(("Utility loss against the exact coverage set (stationary)", utility_table(runs, summaries)
                 + f"\n\n{UTILITY_NOTE}"))
+    selection = selection_table(summaries)
+    if selection:
+        out.append(("Selection against execution: what the start policies were chosen by, and what they did",
+                    selection + f"\n\n{SELECTION_NOTE}"))
     return out
 
 
