@@ -203,3 +203,16 @@ def test_results_without_the_adapted_values_render_with_dashes(tmp_path):
     figs = os.listdir(os.path.join(out, "figures"))
     assert "normalized_scores.png" in figs and "performance_profiles_zero_shot.png" in figs
     assert "performance_profiles_adapted.png" not in figs  # nothing to draw
+
+
+def test_the_trade_off_line_counts_layouts_with_two_or_more_points():
+    # hand-made: two DST runs with 2 and 1 coverage-set points, one RG run with 3
+    from immorl_jax.report import tables
+
+    runs = {("dst", "ols", "stationary"): {"coverage_set": [[[0, 1], [1, 0]], [[1, 1]]], "config": {"layout": "random"}},
+            ("dst", "ols", "non-stationary"): {"coverage_set": None, "config": {"layout": "random"}},
+            ("rg", "tlo", "stationary"): {"coverage_set": [[[0, 1], [1, 0], [0.6, 0.6]]], "config": {"layout": "canonical"}}}
+    line = tables.trade_off_line(runs)
+    assert "DST 1 of 2 (random layouts; 1 points: 1, 2 points: 1)" in line
+    assert "RG 1 of 1 (canonical layouts; 3 points: 1)" in line
+    assert tables.trade_off_line({("dst", "ols", "stationary"): {"coverage_set": None, "config": {}}}) == ""

@@ -350,6 +350,26 @@ def _score_notes(summaries: dict[tuple[str, str], dict], measure: str) -> str:
     return " ".join(notes)
 
 
+def trade_off_line(runs) -> str:
+    """One sentence (SPEC 2): per env, how many of its stationary runs' layouts have a trade-off,
+    an exact coverage set (``result["coverage_set"]``) of at least 2 points, and the sizes. Empty
+    when no result records coverage sets."""
+    parts = []
+    for env in _envs(runs):
+        sets = next((r["coverage_set"] for (e, m, c), r in runs.items()
+                     if e == env and c == "stationary" and r.get("coverage_set")), None)
+        if sets is None:
+            continue
+        sizes = [len(s) for s in sets]
+        counts = ", ".join(f"{k} points: {sizes.count(k)}" for k in sorted(set(sizes)))
+        layout = next(r["config"].get("layout", "?") for (e, m, c), r in runs.items() if e == env)
+        parts.append(f"{env.upper()} {sum(k >= 2 for k in sizes)} of {len(sizes)} ({layout} layouts; {counts})")
+    if not parts:
+        return ""
+    return ("Layouts with a trade-off (an exact coverage set of at least 2 points, so no one policy is optimal "
+            "at every preference; stationary runs): " + "; ".join(parts) + ".")
+
+
 def _pair_label(pair: str) -> str:
     a, b = pair.split(" vs ")
     return f"{label(a)} vs {label(b)}"
@@ -443,6 +463,8 @@ def quality_tables(runs, summaries: dict[tuple[str, str], dict] | None = None) -
               "adapted": "Adapted cell scores: the greedy value after the 250 episodes of continued learning"}
     for k in compare_mod.MEASURES:
         notes = _score_notes(summaries, k)
+        if k == "zero_shot" and trade_off_line(runs):
+            notes = f"{trade_off_line(runs)} {notes}".strip()
         out.append((titles[k], score_table(runs, summaries, k) + (f"\n\n{notes}" if notes else "")))
     out.append(("Probability of improvement and paired verdicts between methods, on the cell scores",
                 improvement_table(runs, summaries)
