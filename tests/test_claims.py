@@ -92,9 +92,10 @@ def test_above_needs_better_against_every_baseline(ols, tlo, verdict, holds):
     assert (j.verdict, j.holds) == (verdict, holds)
 
 
-def test_below_needs_worse():
+def test_below_on_a_lower_is_better_metric_needs_better():
     # Table 4: the prediction error, margin 5 points. IM-MORL 10 points below RM-MORL on every
-    # run (+-0.1): "worse", the claim's word; the same errors: "equivalent", not below.
+    # run (+-0.1): a lower error is "better", the claim's word; 10 points above is "worse"; the
+    # same errors: "equivalent", not below.
     rm = np.array([30.0, 25.0, 40.0, 35.0, 28.0])
     jitter = np.array([0.1, -0.1, 0.0, 0.05, -0.05])
 
@@ -105,7 +106,10 @@ def test_below_needs_worse():
                     "prediction_error": list(rm)}, "seeds": 5}}
 
     below = claims.judge(claims.BY_NAME["table-4"], runs(-10.0), "dst")
-    assert (below.verdict, below.holds, below.margin) == ("worse", True, 5.0)
+    assert (below.verdict, below.holds, below.margin) == ("better", True, 5.0)
+    assert below.effect["mean_difference"] == pytest.approx(-10.0, abs=0.2)  # still proposed minus other
+    above = claims.judge(claims.BY_NAME["table-4"], runs(+10.0), "dst")
+    assert (above.verdict, above.holds) == ("worse", False)
     same = claims.judge(claims.BY_NAME["table-4"], runs(0.0), "dst")
     assert (same.verdict, same.holds) == ("equivalent", False)
 

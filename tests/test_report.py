@@ -68,13 +68,13 @@ def test_table4_verdicts():
     levels = {("dst", "im-morl", "stationary"): 10, ("dst", "rm-morl", "stationary"): 40,
               ("rg", "im-morl", "stationary"): 40, ("rg", "rm-morl", "stationary"): 10}
     text, judged = tables.table4(runs(levels))
-    assert {e: (j.verdict, j.holds) for e, j in judged.items()} == {"dst": ("worse", True), "rg": ("better", False)}
+    assert {e: (j.verdict, j.holds) for e, j in judged.items()} == {"dst": ("better", True), "rg": ("worse", False)}
     assert re.search(r"\| DST \| 10\.0+ ± 0\.\d+ \| 40\.0+ ± 0\.\d+ \|", text), text
-    assert re.search(r"\| DST \|[^\n]*, p [^|]*: \*\*worse\*\* \|", text), text  # the word beside the paired cell
+    assert re.search(r"\| DST \|[^\n]*, p [^|]*: \*\*better\*\* \|", text), text  # the word beside the paired cell
     assert "7.60 ± 2.90 | 38.7 ± 5.1" in text  # the paper's DST row (SPEC 8)
     verdict = tables._verdict(4, judged)
     assert "holds in part" in verdict and "it holds on DST" in verdict and "it fails on RG" in verdict
-    assert "DST: **worse** vs RM-MORL (margin 5.00), holds; RG: **better** vs RM-MORL (margin 5.00), fails" in verdict
+    assert "DST: **better** vs RM-MORL (margin 5.00), holds; RG: **worse** vs RM-MORL (margin 5.00), fails" in verdict
     assert "margin ±5 percentage points" in verdict
 
 

@@ -105,8 +105,11 @@ def test_settings_that_differ_in_a_traced_choice_share_one_program():
     assert jobs.Job("dst", base).program_key() != jobs.Job("dst", base.replace(layout="random")).program_key()
     # the full study: 2 programs for OLS, TLO and null per env (the two layouts), 7 for each of
     # IM-MORL and RM-MORL (default, canonical, warm-up outside, 100 episodes per proposal;
-    # paper-budget, canonical, 25 episodes per proposal), counted by hand: 3 x (6 + 14) = 60
-    assert len(jobs.groups(list({j.hash: j for j in robustness.study_jobs()}.values()))) == 60
+    # paper-budget, canonical, 25 episodes per proposal), counted by hand: 3 x (6 + 14) = 60;
+    # and the vector tables (q_kind, a static field): one more for OLS, TLO and null (their
+    # bases share a program) and two for each of IM-MORL and RM-MORL, and TLO's tlo_test_rule
+    # one: 3 x (60 / 3 + 3 + 4 + 1) = 84
+    assert len(jobs.groups(list({j.hash: j for j in robustness.study_jobs()}.values()))) == 84
 
 
 # --- the claims' verdicts on hand-made results -----------------------------------------------
@@ -133,14 +136,14 @@ def _runs(prediction_error_gap, env="dst", label="s"):
 
 
 def test_a_claim_holds_fails_or_holds_in_part_as_the_data_decide():
-    # Table 4 needs "worse" (a lower error; margin 5 points): a gap of -10 +- 0.14 is "worse", +10
-    # "better", 0 "equivalent" (its 90 % interval, +-0.1 or so, inside +-5)
+    # Table 4 needs "better" (a lower error; margin 5 points): a gap of -10 +- 0.14 is "better",
+    # +10 "worse", 0 "equivalent" (its 90 % interval, +-0.1 or so, inside +-5)
     t4 = claims.BY_NAME["table-4"]
     as_runs = lambda rs: {(r["env"], r["method"], r["condition"]): r for r in rs}  # noqa: E731
     j = claims.judge(t4, as_runs(_runs(-10.0)), "dst")
-    assert (j.verdict, j.holds) == ("worse", True)  # 10 points below: holds
+    assert (j.verdict, j.holds) == ("better", True)  # 10 points below: holds
     j = claims.judge(t4, as_runs(_runs(+10.0)), "dst")
-    assert (j.verdict, j.holds) == ("better", False)
+    assert (j.verdict, j.holds) == ("worse", False)
     assert j.decisive == "rm-morl" and j.effect["mean_difference"] == pytest.approx(10.0, abs=0.2)
     j = claims.judge(t4, as_runs(_runs(0.0)), "dst")
     assert (j.verdict, j.holds) == ("equivalent", False)  # no difference: not below
@@ -153,8 +156,8 @@ def test_a_claim_holds_fails_or_holds_in_part_as_the_data_decide():
                + _runs(-10, "rg", "a") + _runs(+10, "rg", "b"))  # RG: holds under a only
     judged = robustness.judge_all(results)["table-4"]
     text = robustness.verdict(judged)
-    assert "SAR: holds in every setting (2: worse 2)" in text
-    assert "DST: fails in every setting (2: better 2)" in text
+    assert "SAR: holds in every setting (2: better 2)" in text
+    assert "DST: fails in every setting (2: worse 2)" in text
     assert "RG: holds only under `a` (1 of 2: better 1, worse 1)" in text
     # a claim whose runs are missing everywhere (no baseline runs here)
     assert "not testable" in robustness.verdict(robustness.judge_all(results)["table-5"])
@@ -190,20 +193,20 @@ def test_the_report_has_a_table_per_claim_and_the_heatmap(tmp_path, monkeypatch)
         text = f.read()
     assert "## Robustness" in text and text.count("| `default") == 2 * len(claims.CLAIMS)
     assert "DST: holds only under `default` (1 of 2: better 1, worse 1)" in text  # table-4's verdict
-    assert "| `default` | worse, **holds**: -" in text and "| `default: q_init=zeros` | better, fails: " in text
+    assert "| `default` | better, **holds**: -" in text and "| `default: q_init=zeros` | worse, fails: " in text
     assert "**table-4** (margin ±5 percentage points)" in text
     assert os.path.getsize(os.path.join(out, "figures", "robustness.png")) > 1000
     with open(os.path.join(out, robustness.SUMMARY), encoding="utf-8") as f:
         data = json.load(f)
     cells = {c["setting"]: c for c in data["claims"][0]["cells"]}
-    assert cells["default"]["verdict"] == "worse" and cells["default"]["holds"]
+    assert cells["default"]["verdict"] == "better" and cells["default"]["holds"]
     assert cells["default"]["against"] == "rm-morl" and cells["default"]["mean_difference"] < -9
-    assert cells["default: q_init=zeros"]["verdict"] == "better" and not cells["default: q_init=zeros"]["holds"]
+    assert cells["default: q_init=zeros"]["verdict"] == "worse" and not cells["default: q_init=zeros"]["holds"]
     assert all(c["verdict"] is None and c["holds"] is None for c in data["claims"][2]["cells"])  # table-5: no baselines
     # the heatmap: one colour index per word (metrics.VERDICTS' order), masked where missing
     grid, legend, columns = drawn["robustness.png"]
     j = columns.index("table-4 · DST")
-    assert grid[0, j] == VERDICTS.index("worse") and grid[1, j] == VERDICTS.index("better")
+    assert grid[0, j] == VERDICTS.index("better") and grid[1, j] == VERDICTS.index("worse")
     assert grid.mask[:, columns.index("table-5 · DST")].all()
     assert legend[:4] == list(VERDICTS) and "not testable" in legend[4]
 
@@ -216,7 +219,7 @@ def test_the_settings_vary_one_decision_at_a_time():
     assert names[0] == "default" and "paper-budget" in names
     assert "default: epsilon=0.05" in names and "default: epsilon=0.1" not in names  # the base's own value
     assert "paper-budget: warmup_budget=inside" in names and "paper-budget: predictor_lr=0.001" in names
-    assert len(names) == 2 * (1 + 10)  # each base and 1 + 1 + 1 + 1 + 1 + 1 + 2 + 1 + 1 variants
+    assert len(names) == 2 * (1 + 12)  # each base and 1 + 1 + 1 + 1 + 1 + 1 + 2 + 1 + 1 + 1 + 1 variants
     # a warm-up moved inside the paper's budget becomes the paper preset's 5 of 25 proposals
     inside = robustness.vary(C.preset("paper-budget"), "warmup_budget", "inside")
     assert (inside.warmup_proposals, inside.n_proposals) == (5, 25)

@@ -7,13 +7,15 @@ metric in one condition. Each comparison gets one of SPEC 7's four words
 (``metrics.verdict(proposed, other, margin)``, ``metrics.VERDICTS``):
 
 - "better" / "worse": the paired 95 % t interval of the mean difference (proposed minus other)
-  lies above / below 0 (the words are numeric: for the prediction error, where lower is
-  better, "worse" means a lower error);
+  lies above / below 0; for a metric where lower is better (``LOWER_IS_BETTER``: the
+  prediction error) the words are turned round, so "better" always means the proposed method
+  did better (a lower error);
 - "equivalent": else, the paired TOST within +-margin (its 90 % interval inside the margin);
 - "inconclusive": neither.
 
-A claim's direction needs one word from every comparison (``EXPECTED``): ``"above"`` holds iff
-each is "better", ``"below"`` iff each is "worse", ``"on par"`` iff each is "equivalent"
+A claim's direction needs one word from every comparison (``expected``): ``"above"`` holds iff
+each is "better", ``"below"`` iff each is "worse" ("better" for a metric where lower is
+better: Table 4's lower error), ``"on par"`` iff each is "equivalent"
 (SPEC 7: a claim of "on par" needs "equivalent", not only "not significantly below").
 
 Each claim is judged on the paper's own metric and on the cell scores (``experiments.compare``:
@@ -33,8 +35,22 @@ from immorl_jax.experiments import compare
 
 ALPHA = 0.05  # the significance level of every verdict
 DIRECTIONS = ("below", "above", "on par")
-# The word each direction needs from every comparison (SPEC 7).
+# The word each direction needs from every comparison (SPEC 7), for a metric where higher is
+# better; where lower is better the words are of the method's quality (``expected``).
 EXPECTED = {"above": "better", "below": "worse", "on par": "equivalent"}
+# Metrics where a lower value is the better one: their verdicts compare other minus proposed,
+# so "better" reads as better.
+LOWER_IS_BETTER = frozenset({"prediction_error"})
+
+
+def expected(direction: str, metric: str | None = None) -> str:
+    """The word a claim of ``direction`` on ``metric`` needs from each comparison (SPEC 7):
+    ``EXPECTED``, but "below" on a lower-is-better metric (a lower error) needs "better"."""
+    if direction not in EXPECTED:
+        raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
+    if metric in LOWER_IS_BETTER and direction in ("below", "above"):
+        return {"below": "better", "above": "worse"}[direction]
+    return EXPECTED[direction]
 
 # The equivalence margins (SPEC 7), one per kind of metric. "equivalent" asks that the paired
 # mean difference lie within +-margin; the margin says what difference is too small to matter.
@@ -115,14 +131,14 @@ class Judgement:
         return self.tests[self.decisive]
 
 
-def holds(direction: str, verdict: str) -> bool:
-    """Whether one comparison's verdict word (``metrics.VERDICTS``) is what ``direction`` needs:
-    "above" iff "better", "below" iff "worse", "on par" iff "equivalent" (SPEC 7)."""
-    if direction not in EXPECTED:
-        raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
+def holds(direction: str, verdict: str, metric: str | None = None) -> bool:
+    """Whether one comparison's verdict word (``metrics.VERDICTS``) is what ``direction`` needs
+    on ``metric`` (``expected``): "above" iff "better", "below" iff "worse" (iff "better" on a
+    lower-is-better metric), "on par" iff "equivalent" (SPEC 7)."""
+    want = expected(direction, metric)
     if verdict not in metrics.VERDICTS:
         raise ValueError(f"verdict must be one of {metrics.VERDICTS}, got {verdict!r}")
-    return verdict == EXPECTED[direction]
+    return verdict == want
 
 
 def margin_words(metric: str) -> str:
@@ -178,20 +194,22 @@ def per_run(result: dict, metric: str) -> list | None:
     return result["metrics"].get(metric)
 
 
-def compare_pair(va, vb, margin_: float) -> dict | None:
+def compare_pair(va, vb, margin_: float, lower_is_better: bool = False) -> dict | None:
     """Proposed (``va``) against another method (``vb``), per-run lists paired over the runs both
-    have: ``metrics.paired_test``'s dict with ``left_out``, ``verdict``
-    (``metrics.verdict(a, b, margin_, ALPHA)``) and ``margin``; None with fewer than 2 such runs."""
+    have: ``metrics.paired_test``'s dict (of proposed minus other) with ``left_out``, ``verdict``
+    (``metrics.verdict(a, b, margin_, ALPHA)``, or ``verdict(b, a, ...)`` with
+    ``lower_is_better``, so that "better" is the proposed method doing better) and ``margin``;
+    None with fewer than 2 such runs."""
     common = compare.common_runs(va, vb)
     if common is None:
         return None
     a, b, left_out = common
-    return {**metrics.paired_test(a, b), "left_out": left_out,
-            "verdict": metrics.verdict(a, b, margin_, ALPHA), "margin": float(margin_)}
+    word = metrics.verdict(b, a, margin_, ALPHA) if lower_is_better else metrics.verdict(a, b, margin_, ALPHA)
+    return {**metrics.paired_test(a, b), "left_out": left_out, "verdict": word, "margin": float(margin_)}
 
 
-def _decisive(direction: str, tests: dict[str, dict]) -> str:
-    failing = [o for o, t in tests.items() if not holds(direction, t["verdict"])]
+def _decisive(direction: str, tests: dict[str, dict], metric: str | None = None) -> str:
+    failing = [o for o, t in tests.items() if not holds(direction, t["verdict"], metric)]
     pool = failing or list(tests)
     d = {o: tests[o]["mean_difference"] for o in pool}
     if direction == "below":
@@ -221,10 +239,11 @@ def judge(claim: Claim, runs: Mapping[tuple[str, str, str], dict], env: str) -> 
         other = runs[(env, o, claim.condition)]
         if not compare.same_runs(mine, other):
             return None
-        t = compare_pair(va, per_run(other, claim.metric), m)
+        t = compare_pair(va, per_run(other, claim.metric), m, claim.metric in LOWER_IS_BETTER)
         if t is None:
             return None
         tests[o] = t
-    decisive = _decisive(claim.direction, tests)
-    return Judgement(verdict=tests[decisive]["verdict"], holds=all(holds(claim.direction, t["verdict"]) for t in tests.values()),
+    decisive = _decisive(claim.direction, tests, claim.metric)
+    return Judgement(verdict=tests[decisive]["verdict"],
+                     holds=all(holds(claim.direction, t["verdict"], claim.metric) for t in tests.values()),
                      tests=tests, decisive=decisive, margin=m)

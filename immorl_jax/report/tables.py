@@ -76,7 +76,7 @@ CLAIMS = {
 # How a direction is tested (SPEC 7's verdict words; ``claims.EXPECTED``), for the table
 # verdicts and the robustness study's claims.
 DIRECTION_TESTS = {
-    "below": "\"worse\" against each, i.e. lower (the paired 95 % t interval of the mean difference below 0)",
+    "below": "\"better\" against each, i.e. lower (the paired 95 % t interval of the mean difference below 0)",
     "above": "\"better\" against each (the paired 95 % t interval of the mean difference above 0)",
     "on par": "\"equivalent\" to each (paired TOST at alpha {alpha}: the 90 % t interval of the mean difference "
               "inside ±margin, and the 95 % one not excluding 0)",
