@@ -154,9 +154,9 @@ def test_field_names_are_the_shared_fields_and_every_methods_own():
     own = {f.name for m in methods.all_methods() for f in dataclasses.fields(m.Settings)}
     shared = {f.name for f in dataclasses.fields(SharedSettings)}
     assert set(field_names()) == {"method"} | shared | own and not shared & own
-    # the built-in methods' 43 fields and the method: the namespace before settings moved
-    # into the methods' modules had these 44 names
-    assert len(field_names()) == 44
+    # the built-in methods' 44 fields and the method: the namespace before settings moved
+    # into the methods' modules had 44 names, and TLO's tlo_test_rule (issue 28) is the 45th
+    assert len(field_names()) == 45 and "tlo_test_rule" in field_names()
 
 
 def test_static_is_hashable_and_ignores_traced_numbers():

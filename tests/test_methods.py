@@ -279,7 +279,7 @@ def test_a_changed_reward_moves_every_consumer_of_the_bounds():
     # 6 rows (the keys twice), the shape of test_pinned_grid's call of this config: the same
     # compiled program, which the session's compile cache then holds; rows are independent.
     fn = program.program(env, cfg, devices=1)
-    six = program.call_seeds(fn, jnp.concatenate([keys, keys]), changed, cfg)
+    six = program.call_seeds(fn, env, jnp.concatenate([keys, keys]), changed, cfg)
     run = jax.tree_util.tree_map(lambda x: np.asarray(x)[:3], six)
     t = run.train
     w_lo, w_hi = t.preference @ lo, t.preference @ hi

@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 
 from immorl_jax import validation
 from immorl_jax.experiments import claims as claims_mod
-from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, preset
+from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, allowed, preset
 from immorl_jax.experiments.jobs import Job
 from immorl_jax.experiments.reproduce import grid_jobs
 from immorl_jax.metrics import VERDICTS
@@ -65,7 +65,8 @@ DECISIONS: tuple[Decision, ...] = (
     Decision("ols_remainder", ("stop", "refine"), "OLS's budget once its queue empties: unused, or refining its corners"),
     Decision("q_kind", ("scalar", "vector"),
              "how a table is carried to a new weight: its old weight's scalar values, or vector values scalarized at the new one (SPEC 3)"),
-    Decision("tlo_test_rule", ("tlo", "linear"), "TLO's action rule at a test preference: its own order, or w . Q (SPEC 6)"),
+    # the values from TLO's own setting (its module owns their names)
+    Decision("tlo_test_rule", allowed("tlo_test_rule"), "TLO's action rule at a test preference: w . Q, or its own order (SPEC 6)"),
 )
 FIELDS = tuple(d.field for d in DECISIONS)
 
