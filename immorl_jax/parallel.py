@@ -25,6 +25,7 @@ one-device programs on several devices) compiles once per device (``benchmarks/R
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Optional, Union
 
@@ -88,6 +89,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         self.max_rows = None if max_rows_per_device is None else max_rows_per_device * len(self.devices)
         self.compiled = jax.jit(fn)
         self._executables = {}  # argument signature -> jax.stages.Compiled
+        self._lock = threading.Lock()  # ``prepare``'s compile may finish in another thread
 
     @property
     def compilations(self) -> int:
@@ -97,14 +99,42 @@ class sharded:  # noqa: N801  (used like a function transform)
     def executable(self, *args) -> "jax.stages.Compiled":
         """The compiled program for arguments shaped like ``args``: traced and compiled on first
         use (through JAX's persistent compile cache where one is set), then reused."""
-        leaves, tree = jax.tree_util.tree_flatten(args)
-        signature = (tree, tuple(jax.typeof(leaf) for leaf in leaves))
-        exe = self._executables.get(signature)
+        signature = _signature(args)
+        with self._lock:
+            exe = self._executables.get(signature)
         if exe is None:
             with host.rng_mode():
                 exe = self.compiled.lower(*args).compile()
-            self._executables[signature] = exe
+            with self._lock:
+                exe = self._executables.setdefault(signature, exe)
         return exe
+
+    def prepare(self, *args) -> Optional[Callable[[], None]]:
+        """Traces and lowers, in the caller's thread and config, the program ``self(*args)``
+        would run, and returns ``compile()``: the XLA compilation, which may then run in any
+        thread (``experiments.jobs.run`` compiles the next programs that way while one runs:
+        XLA compiles a program on one core). None when that program is compiled already.
+        Runs nothing."""
+        n = batch_size(args)
+        d = len(self.devices)
+        if d == 1 and (self.max_rows is None or n <= self.max_rows):
+            example = to_device(args)
+        else:  # one slice, shaped as __call__ cuts them: a chunk's share, or the padded batch's
+            rows = self.max_rows // d if self.max_rows is not None and n > self.max_rows else -(-n // d)
+            example = jax.tree_util.tree_map(lambda x: _device(x[:rows]), to_host(args))
+        signature = _signature(example)
+        with self._lock:
+            if signature in self._executables:
+                return None
+        with host.rng_mode():
+            lowered = self.compiled.lower(*example)
+
+        def compile_() -> None:
+            exe = lowered.compile()
+            with self._lock:
+                self._executables.setdefault(signature, exe)
+
+        return compile_
 
     def __call__(self, *args):
         n = batch_size(args)
@@ -149,6 +179,12 @@ class sharded:  # noqa: N801  (used like a function transform)
             chunk = jax.tree_util.tree_map(lambda x, a=start, b=start + rows: x[a:b], args)
             parts.append(jax.tree_util.tree_map(lambda x, r=rows: x[:r], self._split(_pad(chunk, c - rows))))
         return jax.tree_util.tree_map(lambda *xs: _device(_concatenate(xs)), *parts)
+
+
+def _signature(args):
+    """What one compiled program serves: the arguments' tree, shapes and dtypes."""
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    return tree, tuple(jax.typeof(leaf) for leaf in leaves)
 
 
 class _Keys:

@@ -228,3 +228,33 @@ def test_a_task_compiles_its_programs_only():
     assert len(compiled.names) == len(set(compiled.names)), compiled.names
     assert not {"jit(dynamic_slice)", "jit(concatenate)", "jit(broadcast_in_dim)", "jit(reshape)"} & set(compiled.names)
     assert compiled.names.count("jit(one)") == 1
+
+
+def test_the_next_programs_compile_ahead_once_each_and_change_no_number(sweep, monkeypatch):
+    """``jobs.run`` traces and lowers the next groups' programs and compiles them in
+    ``COMPILE_AHEAD`` threads while a group runs: each program is still compiled once, a later
+    group's in one of those threads, and the results equal runs that compile each group at its
+    turn (``COMPILE_AHEAD = 0``). The programs are those the sweep and the null task above
+    compiled, so they load from the session's compile cache."""
+    import threading
+
+    js = [sweep[0][0], jobs.Job("dst", C.preset("default", method="null", **TINY), seeds=11, key=5)]
+    threads = []
+    real = jax.stages.Lowered.compile
+
+    def spy(self, *args, **kwargs):
+        threads.append(threading.current_thread().name)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(jax.stages.Lowered, "compile", spy)
+    program.clear_cache()
+    ahead = jobs.run(js)
+    assert len(threads) == 2 and all(t.startswith("immorl-compile") for t in threads), threads
+    monkeypatch.setattr(jobs, "COMPILE_AHEAD", 0)
+    program.clear_cache()
+    threads.clear()
+    at_turn = jobs.run(js)
+    assert threads == [threading.main_thread().name] * 2, threads
+    program.clear_cache()
+    for a, b in zip(ahead, at_turn):
+        assert a["metrics"] == b["metrics"] and a["records"] == b["records"], a["method"]

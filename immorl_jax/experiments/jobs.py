@@ -256,6 +256,21 @@ def run_task(task: Task):
         immorl_jax.use_host_devices()
     if task.cache_dir and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", task.cache_dir)
+    fn, args = _call_of(task)
+    start = time.perf_counter()
+    out = jax.tree_util.tree_map(np.asarray, fn(*args))
+    return out, time.perf_counter() - start
+
+
+def prepare_task(task: Task) -> Optional[Callable[[], None]]:
+    """Traces and lowers, here, the program ``run_task(task)`` runs; returns its XLA
+    compilation as a function for any thread (None: compiled already). Runs nothing."""
+    fn, args = _call_of(task)
+    return fn.prepare(*args)
+
+
+def _call_of(task: Task):
+    """``(fn, args)``: the compiled batch program of ``task``'s rows and its host inputs."""
     first = task.parts[0].config
     env, params = envs.make(task.env, layout=first.layout)
     # The rows are put together on the host: cutting and joining device arrays would compile
@@ -269,10 +284,7 @@ def run_task(task: Task):
         layouts.run_layouts(env, jax.random.split(jax.random.key(int(p.key)), p.seeds), params)) for p in task.parts])
     numbers = parallel.concatenate_host(
         [parallel.broadcast_host(program.traced_numbers(p.config), p.stop - p.first) for p in task.parts])
-    fn = program.program(env, first, task.devices)
-    start = time.perf_counter()
-    out = jax.tree_util.tree_map(np.asarray, fn(keys, params_b, numbers))
-    return out, time.perf_counter() - start
+    return program.program(env, first, task.devices), (keys, params_b, numbers)
 
 
 def tasks(group: Sequence[Job], devices: Union[str, int] = "all", rows: Optional[int] = None,
@@ -354,7 +366,8 @@ def run(
             filesystem (the compile-cache folder set here, ``jax_compilation_cache_dir``, is
             handed to them, and used where they can reach it). A task that raises stops the
             study with its error, after cancelling the tasks not yet started; every result
-            finished before is saved.
+            finished before is saved. Run here, the next ``COMPILE_AHEAD`` groups' programs
+            compile in threads while a group runs (``COMPILE_AHEAD``).
         task_rows: split a program's rows (seeds x configurations) into tasks of at most this
             many rows; None: one task per program. Rows are independent, so the split changes
             no number.
@@ -392,15 +405,50 @@ def run(
     bar = _bar(len(jobs), len(jobs) - len(pending), progress)
     try:
         if executor is None:
-            for group in groups(pending):
-                bar.set_description(f"{group[0].env} {group[0].config.method} x{len(group)}")
-                ts = tasks(group, devices, task_rows, cache_dir)
-                finished(group, [(t, *run_task(t)) for t in ts])
+            _run_here(groups(pending), devices, task_rows, cache_dir, finished, bar)
         else:
             _run_on(executor, groups(pending), devices, task_rows, cache_dir, finished, bar)
     finally:
         bar.close()
     return [done[j.hash] for j in jobs]
+
+
+# XLA compiles a program on one core, and a study from cold is mostly compiling
+# (benchmarks/compile_profile.py): the programs of the next groups compile in this many threads
+# while a group runs, so on two cores two programs compile at once. Compiling changes no number.
+COMPILE_AHEAD = 2
+
+
+def _run_here(job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
+    """Every group run in this process, in order, while the programs of the next
+    ``COMPILE_AHEAD`` groups compile in threads (traced and lowered here, in the caller's
+    config; only XLA's compilation moves to a thread). A group whose compiling ahead failed
+    compiles at its turn, and raises its error there, as it would have without."""
+    all_tasks = [tasks(group, devices, task_rows, cache_dir) for group in job_groups]
+    pool = concurrent.futures.ThreadPoolExecutor(COMPILE_AHEAD, thread_name_prefix="immorl-compile") \
+        if COMPILE_AHEAD > 0 else None
+    ahead: Dict[int, concurrent.futures.Future] = {}
+
+    def compile_ahead(g: int) -> None:
+        try:
+            steps = [c for c in (prepare_task(t) for t in all_tasks[g]) if c is not None]
+        except Exception:  # noqa: BLE001  (raised again, in order, by the group's own run)
+            return
+        ahead[g] = pool.submit(lambda: [c() for c in steps])
+
+    lowered = 0
+    try:
+        for g, group in enumerate(job_groups):
+            while pool is not None and lowered < min(len(job_groups), g + 1 + COMPILE_AHEAD):
+                compile_ahead(lowered)
+                lowered += 1
+            if g in ahead:
+                concurrent.futures.wait([ahead.pop(g)])  # compiled, or failed: the run below raises
+            bar.set_description(f"{group[0].env} {group[0].config.method} x{len(group)}")
+            finished(group, [(t, *run_task(t)) for t in all_tasks[g]])
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _run_on(executor, job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
