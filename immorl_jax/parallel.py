@@ -90,6 +90,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         self.compiled = jax.jit(fn)
         self._executables = {}  # argument signature -> jax.stages.Compiled
         self._lock = threading.Lock()  # ``prepare``'s compile may finish in another thread
+        self._preparing = set()  # signatures ``prepare`` has lowered and not yet compiled
 
     @property
     def compilations(self) -> int:
@@ -113,8 +114,8 @@ class sharded:  # noqa: N801  (used like a function transform)
         """Traces and lowers, in the caller's thread and config, the program ``self(*args)``
         would run, and returns ``compile()``: the XLA compilation, which may then run in any
         thread (``experiments.jobs.run`` compiles the next programs that way while one runs:
-        XLA compiles a program on one core). None when that program is compiled already.
-        Runs nothing."""
+        XLA compiles a program on one core). None when that program is compiled, or being
+        compiled, already. Runs nothing."""
         n = batch_size(args)
         d = len(self.devices)
         if d == 1 and (self.max_rows is None or n <= self.max_rows):
@@ -124,15 +125,23 @@ class sharded:  # noqa: N801  (used like a function transform)
             example = jax.tree_util.tree_map(lambda x: _device(x[:rows]), to_host(args))
         signature = _signature(example)
         with self._lock:
-            if signature in self._executables:
+            if signature in self._executables or signature in self._preparing:
                 return None
-        with host.rng_mode():
-            lowered = self.compiled.lower(*example)
+            self._preparing.add(signature)
+        try:
+            with host.rng_mode():
+                lowered = self.compiled.lower(*example)
+        except BaseException:
+            self._preparing.discard(signature)
+            raise
 
         def compile_() -> None:
-            exe = lowered.compile()
-            with self._lock:
-                self._executables.setdefault(signature, exe)
+            try:
+                exe = lowered.compile()
+                with self._lock:
+                    self._executables.setdefault(signature, exe)
+            finally:
+                self._preparing.discard(signature)
 
         return compile_
 

@@ -206,3 +206,31 @@ def test_cutting_padding_and_joining_a_batch_compiles_nothing_but_the_program():
             got = fn(keys, xs, ms)
         assert compiled.names == ["jit(per_agent)"]
         np.testing.assert_array_equal(np.asarray(got[1]), np.swapaxes(np.asarray(ms), 1, 2))
+
+
+@pytest.mark.parametrize("devices, rows", [(1, None), (2, None), (2, 2)])
+def test_a_prepared_program_is_compiled_once_in_another_thread_and_serves_the_call(devices, rows):
+    # ``prepare`` lowers here and returns the compile step (experiments.jobs.run runs it in a
+    # thread of its own while another program runs); a second ``prepare`` of the same shapes,
+    # before or after that step, has nothing to do, and the call then compiles nothing.
+    import threading
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from immorl_jax import parallel
+
+    if jax.local_device_count() < devices:
+        pytest.skip("needs 2 host devices (a machine with 2 cores)")
+    fn = parallel.sharded_vmap(lambda x: x * 3.0 + 1.0, devices=devices, max_rows_per_device=rows)
+    xs = jnp.arange(7, dtype=jnp.float32)
+    step = fn.prepare(xs)
+    assert step is not None and fn.prepare(xs) is None and fn.compilations == 0
+    worker = threading.Thread(target=step)
+    worker.start()
+    worker.join()
+    assert fn.compilations == 1 and fn.prepare(xs) is None
+    got = fn(xs)
+    assert fn.compilations == 1
+    np.testing.assert_array_equal(np.asarray(got), np.arange(7, dtype=np.float32) * 3.0 + 1.0)
