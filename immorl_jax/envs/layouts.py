@@ -205,8 +205,9 @@ def run_layouts(env: GridEnv, run_keys, params):
                 with host.rng_mode():
                     cand = np.asarray(draw(run_keys, params, jnp.int32(attempt)))
                 todo = np.flatnonzero(~ok)
-                sizes = oracle.coverage_set_sizes(env, parallel.broadcast_host(params, len(todo)).replace(
-                    obj_pos=cand[todo]), weights)
+                # every run's candidate is sized, the same batch shape as the first draws', so
+                # the screen compiles one program; only the runs still to pass take theirs
+                sizes = oracle.coverage_set_sizes(env, rows.replace(obj_pos=cand), weights)[todo]
                 obj[todo] = np.where((sizes >= minimum)[:, None, None], cand[todo], obj[todo])
                 ok[todo] = sizes >= minimum
             if not ok.all():
