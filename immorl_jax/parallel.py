@@ -90,7 +90,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         self.compiled = jax.jit(fn)
         self._executables = {}  # argument signature -> jax.stages.Compiled
         self._lock = threading.Lock()  # ``prepare``'s compile may finish in another thread
-        self._preparing = {}  # signature -> _Pending: lowered by ``prepare``, not yet compiled
+        self._preparing = set()  # signatures ``prepare`` has lowered and not yet compiled
 
     @property
     def compilations(self) -> int:
@@ -99,15 +99,10 @@ class sharded:  # noqa: N801  (used like a function transform)
 
     def executable(self, *args) -> "jax.stages.Compiled":
         """The compiled program for arguments shaped like ``args``: traced and compiled on first
-        use (through JAX's persistent compile cache where one is set), then reused. One that
-        ``prepare`` lowered is compiled from its lowering here, or waited for if another
-        thread is compiling it already: never compiled twice."""
+        use (through JAX's persistent compile cache where one is set), then reused."""
         signature = _signature(args)
         with self._lock:
             exe = self._executables.get(signature)
-            pending = self._preparing.get(signature)
-        if exe is None and pending is not None:
-            exe = pending.compile(self, signature)
         if exe is None:
             with host.rng_mode():
                 exe = self.compiled.lower(*args).compile()
@@ -115,49 +110,40 @@ class sharded:  # noqa: N801  (used like a function transform)
                 exe = self._executables.setdefault(signature, exe)
         return exe
 
-    def _example(self, args):
-        """One slice of ``args`` as device arrays, shaped as ``__call__`` cuts them (a chunk's
-        share, or the padded batch's): what the program is compiled for."""
-        n = batch_size(args)
-        d = len(self.devices)
-        if d == 1 and (self.max_rows is None or n <= self.max_rows):
-            return to_device(args)
-        rows = self.max_rows // d if self.max_rows is not None and n > self.max_rows else -(-n // d)
-        return jax.tree_util.tree_map(lambda x: _device(x[:rows]), to_host(args))
-
-    def output_like(self, *args):
-        """Host arrays of zeros shaped and typed as ``self(*args)``'s outputs, for preparing a
-        program that takes them (``experiments.program.TwoPrograms``). Traces ``fn`` (JAX's
-        trace cache serves the lowering of the same arguments); runs nothing."""
-        n = batch_size(args)
-        with host.rng_mode():
-            out = self.compiled.eval_shape(*self._example(args))
-
-        def zeros(s):
-            if jnp.issubdtype(s.dtype, jax.dtypes.prng_key):
-                raise ValueError("output_like: an output of PRNG keys cannot be made as zeros")
-            return np.zeros((n,) + tuple(s.shape[1:]), s.dtype)
-
-        return jax.tree_util.tree_map(zeros, out)
-
     def prepare(self, *args) -> Optional[Callable[[], None]]:
         """Traces and lowers, in the caller's thread and config, the program ``self(*args)``
         would run, and returns ``compile()``: the XLA compilation, which may then run in any
         thread (``experiments.jobs.run`` compiles the next programs that way while one runs:
         XLA compiles a program on one core). None when that program is compiled, or being
         compiled, already. Runs nothing."""
-        example = self._example(args)
+        n = batch_size(args)
+        d = len(self.devices)
+        if d == 1 and (self.max_rows is None or n <= self.max_rows):
+            example = to_device(args)
+        else:  # one slice, shaped as __call__ cuts them: a chunk's share, or the padded batch's
+            rows = self.max_rows // d if self.max_rows is not None and n > self.max_rows else -(-n // d)
+            example = jax.tree_util.tree_map(lambda x: _device(x[:rows]), to_host(args))
         signature = _signature(example)
         with self._lock:
             if signature in self._executables or signature in self._preparing:
                 return None
-        with host.rng_mode():  # outside the lock: a compile thread may store its program meanwhile
-            pending = _Pending(self.compiled.lower(*example))
-        with self._lock:
-            if signature in self._executables or signature in self._preparing:
-                return None
-            self._preparing[signature] = pending
-        return lambda: pending.compile(self, signature)
+            self._preparing.add(signature)
+        try:
+            with host.rng_mode():
+                lowered = self.compiled.lower(*example)
+        except BaseException:
+            self._preparing.discard(signature)
+            raise
+
+        def compile_() -> None:
+            try:
+                exe = lowered.compile()
+                with self._lock:
+                    self._executables.setdefault(signature, exe)
+            finally:
+                self._preparing.discard(signature)
+
+        return compile_
 
     def __call__(self, *args):
         n = batch_size(args)
@@ -202,34 +188,6 @@ class sharded:  # noqa: N801  (used like a function transform)
             chunk = jax.tree_util.tree_map(lambda x, a=start, b=start + rows: x[a:b], args)
             parts.append(jax.tree_util.tree_map(lambda x, r=rows: x[:r], self._split(_pad(chunk, c - rows))))
         return jax.tree_util.tree_map(lambda *xs: _device(_concatenate(xs)), *parts)
-
-
-class _Pending:
-    """A program ``sharded.prepare`` lowered: compiled once, by whichever thread comes first
-    (the compile-ahead thread, or the call that needs it); a second comes to wait for it."""
-
-    def __init__(self, lowered):
-        self.lowered = lowered
-        self.claimed = False
-        self.done = threading.Event()
-
-    def compile(self, owner: "sharded", signature):
-        """The executable, compiled here unless another thread has begun it (then waited
-        for); None if that thread failed (the caller compiles, and raises, itself)."""
-        with owner._lock:
-            mine, self.claimed = not self.claimed, True
-        if not mine:
-            self.done.wait()
-            with owner._lock:
-                return owner._executables.get(signature)
-        try:
-            exe = self.lowered.compile()
-            with owner._lock:
-                return owner._executables.setdefault(signature, exe)
-        finally:
-            with owner._lock:
-                owner._preparing.pop(signature, None)
-            self.done.set()
 
 
 def _signature(args):

@@ -48,40 +48,30 @@ def both_conditions(env_name: str, method: str, key: int, seeds: int = N_SEEDS, 
 
 @pytest.fixture(scope="module")
 def dst_runs():
-    """Every method x condition on DST, 3 seeds, counting how often each program is traced: a
-    method's training, and the test phases (one per ``TestPlay``)."""
+    """Every method x condition on DST, 3 seeds, counting how often each program is traced."""
     env, params = immorl_jax.make("dst")
     keys = jax.random.split(jax.random.key(7), N_SEEDS)
     traces = {m: 0 for m in METHODS}
-    plays = []
-    real_train, real_test = program.train_method, program.test_method
+    real = program.run_method
 
     def counting(key, env_, params_, numbers, static):
         traces[static.method] += 1
-        return real_train(key, env_, params_, numbers, static)
-
-    def counting_tests(key, env_, params_, held, numbers, static):
-        plays.append(static.own)
-        return real_test(key, env_, params_, held, numbers, static)
+        return real(key, env_, params_, numbers, static)
 
     out = {}
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(program, "train_method", counting)
-        mp.setattr(program, "test_method", counting_tests)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         for m in METHODS:
             for cond, run in both_conditions("dst", m, key=7).items():
                 out[m, cond] = run
     program.clear_cache()  # later calls trace the real function again
-    return env, params, keys, out, (traces, plays)
+    return env, params, keys, out, traces
 
 
 def test_one_compilation_per_method_serves_both_conditions(dst_runs):
-    *_, (traces, plays) = dst_runs
+    *_, traces = dst_runs
     assert traces == {m: 1 for m in METHODS}
-    # OLS's set of scalar tables, TLO's of vector tables, IM-MORL's bank: three test phases,
-    # each traced once for both conditions
-    assert len(plays) == len(set(plays)) == 3
 
 
 def test_every_method_meets_the_same_test_preferences(dst_runs):

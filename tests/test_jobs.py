@@ -33,7 +33,7 @@ ALPHAS = (0.1, 0.3, 0.5)
 def sweep():
     """A TLO sweep over alpha on DST (3 seeds each), counting how often the program is traced."""
     traces = []
-    real = program.train_method
+    real = program.run_method
 
     def counting(*args):
         traces.append(args[-1].method)
@@ -42,7 +42,7 @@ def sweep():
     base = C.preset("default", method="tlo", **TINY)
     js = [jobs.Job("dst", base.replace(alpha=a), seeds=3, key=7, label=f"alpha={a}") for a in ALPHAS]
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(program, "train_method", counting)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         results = jobs.run(js)
         n_traces = len(traces)
@@ -249,14 +249,12 @@ def test_the_next_programs_compile_ahead_once_each_and_change_no_number(sweep, m
     monkeypatch.setattr(jax.stages.Lowered, "compile", spy)
     program.clear_cache()
     ahead = jobs.run(js)
-    # TLO's and null's training programs, and their test phases (TLO's set holds vector tables,
-    # null's scalar ones: two test programs)
-    assert len(threads) == 4 and all(t.startswith("immorl-compile") for t in threads), threads
+    assert len(threads) == 2 and all(t.startswith("immorl-compile") for t in threads), threads
     monkeypatch.setattr(jobs, "COMPILE_AHEAD", 0)
     program.clear_cache()
     threads.clear()
     at_turn = jobs.run(js)
-    assert threads == [threading.main_thread().name] * 4, threads
+    assert threads == [threading.main_thread().name] * 2, threads
     program.clear_cache()
     for a, b in zip(ahead, at_turn):
         assert a["metrics"] == b["metrics"] and a["records"] == b["records"], a["method"]

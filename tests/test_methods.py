@@ -236,20 +236,15 @@ def test_advance_makes_the_moves_segment_makes():
 
 
 def test_another_methods_field_does_not_retrace_a_method():
-    traced, tested = [], []
-    real_train, real_test = program.train_method, program.test_method
+    traced = []
+    real = program.run_method
 
     def counting(key, env_, params_, numbers, static):
         traced.append(static.method)
-        return real_train(key, env_, params_, numbers, static)
-
-    def counting_tests(key, env_, params_, held, numbers, static):
-        tested.append(static.own)
-        return real_test(key, env_, params_, held, numbers, static)
+        return real(key, env_, params_, numbers, static)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(program, "train_method", counting)
-        mp.setattr(program, "test_method", counting_tests)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         a = both_conditions("dst", "null", key=7)
         # OLS's and IM-MORL's fields: the null program is not traced again, the numbers are equal
@@ -258,9 +253,6 @@ def test_another_methods_field_does_not_retrace_a_method():
         both_conditions("dst", "ols", key=7)
         both_conditions("dst", "ols", key=7, coverage_set_size=5)  # its own field
         assert traced == ["null", "ols", "ols"]
-        # null holds an empty coverage set of the default capacity: OLS's test phase at that
-        # capacity is null's program; a set of 5 is one of its own (its held shapes differ)
-        assert len(tested) == 2 and len(set(tested)) == 1
     program.clear_cache()
     jax.tree_util.tree_map(np.testing.assert_array_equal, a, b)
 

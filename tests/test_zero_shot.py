@@ -15,8 +15,8 @@ from immorl_jax import methods
 from immorl_jax.experiments import config as C
 from immorl_jax.experiments import jobs, protocol
 from immorl_jax.learners import nonstationary
-from immorl_jax.methods.base import OTHER, Method, Nothing, Trained, run_streams
-from immorl_jax.methods.null import NullRecords
+from immorl_jax.methods.base import OTHER, Method, Trained, run_streams
+from immorl_jax.methods.null import NullRecords, Nothing
 
 FRONT_STEPS = np.array([1, 3, 5, 7, 8, 9, 13, 14, 17, 19], float)  # SPEC 2
 FRONT_VALUES = np.array([1, 2, 3, 5, 8, 16, 24, 50, 74, 124], float)

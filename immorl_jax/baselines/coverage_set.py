@@ -18,11 +18,6 @@ from immorl_jax import validation
 from immorl_jax.learners import sql
 
 
-# The capacity a coverage set has unless a method sets its own (OLS's coverage_set_size, SPEC 6;
-# TLO's and the null method's sets), so that sets of equal tables share one compiled test phase.
-CAPACITY = 10
-
-
 @struct.dataclass
 class CoverageSet:
     """A coverage set of policies (paper Definition 2.6) with fixed capacity: tables, vector

@@ -20,9 +20,8 @@ study of many configurations runs through ``experiments.jobs.run``.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-from typing import Callable, NamedTuple, Optional, Union
+from typing import NamedTuple, Union
 
 import chex
 import jax
@@ -32,9 +31,8 @@ from immorl_jax import host, methods, parallel, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
 from immorl_jax.envs.layouts import run_layouts
 from immorl_jax.experiments import protocol
-from immorl_jax.experiments.config import TRACED_CHOICES, IMMORLConfig, RunNumbers, RunStatic
+from immorl_jax.experiments.config import IMMORLConfig, RunNumbers, RunStatic
 from immorl_jax.learners import nonstationary, sql
-from immorl_jax.methods.base import NoNumbers
 
 
 class MethodRun(NamedTuple):
@@ -46,45 +44,9 @@ class MethodRun(NamedTuple):
     held: object  # what the method holds at the end (its bank, its coverage set, ...)
 
 
-def train_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic):
-    """One seed of ``static.method``'s training, ``n_episodes`` episodes on the run's clock
-    (``Method.train``; SPEC 7's training phase): a ``methods.base.Trained``."""
-    method = methods.get(static.method)
-    static = static.traced(numbers.choices)  # the traced choices as their indices
-    clk = nonstationary.clock(key, numbers.nonstationary, static)
-    return method.train(key, env, clk, params, static, numbers)
-
-
-def test_method(key: chex.PRNGKey, env: GridEnv, params, held, numbers: RunNumbers, static: RunStatic):
-    """One seed's test phase (SPEC 7; paper section 5.1.2) from what its training left (the
-    layout ``params`` in force and what the method ``held``), played by ``static.own`` (a
-    ``methods.base.TestPlay``; ``test_static``): ``(TestRecords, held at the end)``.
-
-    It depends on the method only through the play, so every method with an equal play (and
-    equal shapes of what it holds) runs this one compiled program. The run's clock is the
-    training's, rebuilt from the same key."""
-    static = static.traced(numbers.choices)
-    play = static.own
-    clk = nonstationary.clock(key, numbers.nonstationary, static)
-
-    def start(held, w, params_now):
-        return play.start(env, static, params_now, held, w)
-
-    def finish(held, w, q, returns, params_now):
-        return play.finish(env, static, params_now, held, w, q, returns)
-
-    def acting(w, params_now):
-        return play.acting(env, static, params_now, w)
-
-    _, held, test_rec = protocol.test_phase(env, clk, key, params, held, start, finish, numbers.sql, static, acting)
-    return test_rec, held
-
-
 def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
-    """One seed of ``static.method`` in one traced function: train for ``n_episodes``, then the
-    test phase with the method's own ``start``, ``finish`` and ``acting`` (SPEC 7; paper section
-    5.1.2). The program of a method without a ``TestPlay``; one with a play runs
-    ``train_method`` and ``test_method`` as two programs."""
+    """One seed of ``static.method``: train for ``n_episodes``, then the test phase (SPEC 7; paper
+    section 5.1.2)."""
     method = methods.get(static.method)
     static = static.traced(numbers.choices)  # the traced choices as their indices
     hp = numbers.sql
@@ -103,25 +65,6 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
     _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static,
                                             acting)
     return MethodRun(train=trained.records, test=test_rec, held=held)
-
-
-def test_static(static: RunStatic) -> Optional[RunStatic]:
-    """The static config of ``static``'s test program: the shared fields, the method's
-    ``TestPlay`` as ``own`` and no method name, so methods with equal plays have equal keys
-    (SPEC 1). None for a method without a play."""
-    play = methods.get(static.method).test_play(static)
-    if play is None:
-        return None
-    return dataclasses.replace(static, method="", own=play)
-
-
-def test_numbers(numbers: RunNumbers, static: RunStatic) -> RunNumbers:
-    """``numbers`` as the test program (``test_static(static)``) takes them: the shared numbers
-    and the traced choices the shared fields and the play read; no method's own numbers, whose
-    tree differs between methods (host arrays in, host arrays out: nothing is compiled)."""
-    play_fields = {f.name for f in dataclasses.fields(static.own)}
-    kept = {f: v for f, v in (numbers.choices or {}).items() if f in TRACED_CHOICES or f in play_fields}
-    return numbers.replace(own=NoNumbers(), choices=kept)
 
 
 def run_layout(env: GridEnv, key: chex.PRNGKey, params):
@@ -160,20 +103,9 @@ def _run_jit(key, env, params, numbers, static):
     return run_method(key, env, params, numbers, static)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "static"))
-def _train_jit(key, env, params, numbers, static):
-    return train_method(key, env, params, numbers, static)
-
-
-@functools.partial(jax.jit, static_argnames=("env", "static"))
-def _test_jit(key, env, params, held, numbers, static):
-    return test_method(key, env, params, held, numbers, static)
-
-
 def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> MethodRun:
     """One seed of ``config.method`` (training then test), compiled once per (env, static config;
-    SPEC 1): as ``run_seeds``, one program, or two (training, then the test phase its
-    ``TestPlay`` shares with other methods).
+    SPEC 1).
 
     The same numbers as that seed's row of ``run_seeds``; for a batch of seeds use
     ``run_seeds``, which is one program for all of them.
@@ -181,15 +113,8 @@ def run(key: chex.PRNGKey, env: GridEnv, params, config: IMMORLConfig) -> Method
     check(env, config)
     validation.check_key("key", key)
     env.check_params(params)
-    numbers = traced_numbers(config)
-    tested = test_static(config.static)
     with host.rng_mode():  # the same random streams as run_seeds
-        layout = run_layout(env, key, params)
-        if tested is None:
-            return _run_jit(key, env, layout, numbers, config.static)
-        trained = _train_jit(key, env, layout, numbers, config.static)
-        rec, held = _test_jit(key, env, trained.params, trained.held, test_numbers(numbers, tested), tested)
-    return MethodRun(train=trained.records, test=rec, held=held)
+        return _run_jit(key, env, run_layout(env, key, params), traced_numbers(config), config.static)
 
 
 # On several host devices XLA:CPU can hang for good, every thread idle, on some of these
@@ -207,69 +132,17 @@ MAX_ROWS_PER_DEVICE = 8
 PROGRAMS_KEPT = 8
 
 
-class TwoPrograms:
-    """A method's batch program as two compiled programs (SPEC 1): its training
-    (``train_method``), then the test phase (``test_method``) that every method with an equal
-    ``TestPlay`` shares. Called and prepared like the ``parallel.sharded`` of a one-program
-    method: ``f(keys, params, numbers) -> MethodRun``."""
-
-    def __init__(self, train: parallel.sharded, test: parallel.sharded, tested: RunStatic):
-        self.train, self.test, self.tested = train, test, tested
-
-    @property
-    def compilations(self) -> int:
-        """Programs compiled for this method: its training's and (shared) its test phase's."""
-        return self.train.compilations + self.test.compilations
-
-    def __call__(self, keys, params, numbers) -> MethodRun:
-        trained = self.train(keys, params, numbers)
-        rec, held = self.test(keys, trained.params, trained.held, test_numbers(numbers, self.tested))
-        return MethodRun(train=trained.records, test=rec, held=held)
-
-    def prepare(self, keys, params, numbers) -> Optional[Callable[[], None]]:
-        """Both programs traced and lowered here, their compilation returned (None: both
-        compiled, or being compiled, already): ``parallel.sharded.prepare``. The test program
-        is lowered for the shapes the training's outputs will have."""
-        steps = [self.train.prepare(keys, params, numbers)]
-        trained = self.train.output_like(keys, params, numbers)
-        steps.append(self.test.prepare(keys, trained.params, trained.held, test_numbers(numbers, self.tested)))
-        steps = [s for s in steps if s is not None]
-        if not steps:
-            return None
-        return lambda: [s() for s in steps]
-
-
-def _sharded(fn, n_devices: int) -> parallel.sharded:
-    return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
-
-
-@functools.lru_cache(maxsize=PROGRAMS_KEPT)
-def _test_program(env: GridEnv, tested: RunStatic, n_devices: int) -> parallel.sharded:
-    def one(key, params, held, numbers):
-        return test_method(key, env, params, held, numbers, tested)
-
-    return _sharded(one, n_devices)
-
-
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
 def _program(env: GridEnv, static: RunStatic, n_devices: int):
-    tested = test_static(static)
-    if tested is None:
-        def one(key, params, numbers):
-            return run_method(key, env, params, numbers, static)
+    def one(key, params, numbers):
+        return run_method(key, env, params, numbers, static)
 
-        return _sharded(one, n_devices)
-
-    def train_one(key, params, numbers):
-        return train_method(key, env, params, numbers, static)
-
-    return TwoPrograms(_sharded(train_one, n_devices), _test_program(env, tested, n_devices), tested)
+    return parallel.sharded_vmap(one, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
     """The compiled batch program ``f(keys, params, numbers) -> MethodRun`` (leading seed axis;
-    SPEC 1: every seed of a configuration in one program; for a method with a ``TestPlay``,
-    ``TwoPrograms``: its training's and the test phase it shares with other methods).
+    SPEC 1: every seed of a configuration in one program).
 
     Every argument has a leading seed axis; ``numbers`` is a ``RunNumbers`` of (n,) arrays, so
     one compilation also serves a sweep over any traced number.
@@ -281,7 +154,6 @@ def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"
 def clear_cache() -> None:
     """Forgets the compiled programs (a test that counts traces starts from none)."""
     _program.cache_clear()
-    _test_program.cache_clear()
 
 
 def call_seeds(fn, env: GridEnv, keys, params, config: IMMORLConfig):

@@ -65,11 +65,6 @@ class NoNumbers:
 
 
 @struct.dataclass
-class Nothing:
-    """What a method that holds nothing holds (a method with no policies to keep)."""
-
-
-@struct.dataclass
 class Trained:
     """What ``Method.train`` leaves, for one seed (SPEC 1: the runner ``vmap``s it over seeds)."""
 
@@ -88,31 +83,6 @@ def run_streams(env, key: chex.PRNGKey, params):
     """
     _, *rest = jax.random.split(key, RUN_STREAMS)
     return params, tuple(rest)
-
-
-@dataclasses.dataclass(frozen=True)
-class TestPlay:
-    """How a method plays the test phase (SPEC 7), as a value: a frozen dataclass of the static
-    fields that its ``start``, ``finish`` and ``acting`` read (``Method.test_play``).
-
-    The three have ``Method``'s signatures; ``run`` is the shared static config, and the play
-    reads its own settings from its fields (inside the compiled test phase its traced choices
-    are traced indices there, as in ``run.own``). Methods whose plays are equal (IM-MORL's and
-    RM-MORL's region bank; OLS's, TLO's and null's coverage set of equal tables) run one
-    compiled test program: a study compiles its test phase once per play, not once per method.
-    """
-
-    def start(self, env, run, params, held, w) -> Tuple[chex.Array, chex.Array]:
-        """``(q_init, source)`` at test preference ``w`` (``Method.start``)."""
-        raise NotImplementedError
-
-    def acting(self, env, run, params, w):
-        """What the test phase acts on at ``w`` (``Method.acting``): ``w`` by default."""
-        return w
-
-    def finish(self, env, run, params, held, w, q, returns) -> Any:
-        """What is held after the preference's episodes (``Method.finish``): unchanged by default."""
-        return held
 
 
 class Method(abc.ABC):
@@ -200,15 +170,6 @@ class Method(abc.ABC):
         By default it keeps what it held (SPEC 7: of the paper's methods only IM-MORL's bank goes
         on updating)."""
         return held
-
-    def test_play(self, run) -> Optional[TestPlay]:
-        """How this method plays the test phase (``TestPlay``), from its static config ``run``,
-        or None. With a play, the run is two compiled programs: the method's training, and a
-        test phase that every method with an equal play shares (SPEC 1: fewer programs to
-        compile; the numbers are those of ``start``, ``finish`` and ``acting``, which must
-        then do what the play does). None: the test phase is compiled into the method's
-        own program, with ``start``, ``finish`` and ``acting``."""
-        return None
 
     # ---------------------------------------------------------------- results (numpy)
     def summarize(self, train_records) -> Tuple[Dict[str, list], Dict[str, Any]]:

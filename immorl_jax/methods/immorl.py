@@ -51,7 +51,7 @@ from immorl_jax import choices, metrics
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.learners import nonstationary, sql
-from immorl_jax.methods.base import CONTROL, PROPOSED, Method, TestPlay, Trained, run_streams
+from immorl_jax.methods.base import CONTROL, PROPOSED, Method, Trained, run_streams
 from immorl_jax.preferences import uniform_preference
 from immorl_jax.rfpb import bank as rfpb_bank
 from immorl_jax.rfpb import membership
@@ -282,7 +282,7 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
         g = membership.region_of(w, bank_cfg.region_table, bank_cfg.sets)
 
         # 2-4. RFPB bootstrap, S-QL, commit
-        q_init, source = start_table(env, bank_cfg, run, state.params, state.bank, w, static.bootstrap)
+        q_init, source = start_table(env, bank_cfg, run, state.params, state.bank, w)
         params, q, stats, moved = nonstationary.segment(
             env, clk, k_sql, state.params, w, q_init, sql_hp, (p - n_before) * n_per, n_per
         )
@@ -353,38 +353,17 @@ def bank_config(n_objectives: int, static: "Static") -> rfpb_bank.RFPB:
     return rfpb_bank.RFPB(n_objectives, sets=FuzzySets(static.fuzzy_sets), robustness=static.robustness)
 
 
-def start_table(env: GridEnv, bank_cfg: rfpb_bank.RFPB, run, params, bank, w, bootstrap: bool = True):
+def start_table(env: GridEnv, bank_cfg: rfpb_bank.RFPB, run, params, bank, w):
     """S-QL's first Q-table for preference ``w`` and the region it came from (-1: a fresh one).
 
     Algorithm 2, lines 1-9: the bank's policy for ``w``'s region (or a neighbour's); a fresh
     ``initial_q`` table when the bank has none, or always with ``bootstrap=False`` (ablation).
     """
     fresh = sql.initial_q(env, run.q_kind, w, run.q_init, params)
-    if not bootstrap:
+    if not run.own.bootstrap:
         return fresh, jnp.int32(-1)
     q, source = rfpb_bank.bootstrap(bank_cfg, bank, w)
     return jnp.where(source >= 0, q, fresh), source
-
-
-@dataclasses.dataclass(frozen=True)
-class BankPlay(TestPlay):
-    """The region bank at test time (Algorithm 2; paper section 5.1.2; SPEC 7): bootstrap from
-    the region of ``w``, then commit the adapted table. IM-MORL and RM-MORL hold the same bank,
-    so with equal settings they share one compiled test phase."""
-
-    robustness: str  # the bank's robustness metric (Eq. 4)
-    robustness_returns: str  # beta on "scaled" or "raw" returns (SPEC 4; a traced choice)
-    bootstrap: bool  # RFPB bootstraps S-QL, or always a fresh table (ablation)
-    fuzzy_sets: Tuple[Tuple[float, float, float], ...]  # Table 1's (a, b, c) per set
-
-    def start(self, env, run, params, held, w):
-        """RFPB's bootstrap at a test preference, explorer off (Algorithm 2, lines 1-9; SPEC 7)."""
-        return start_table(env, bank_config(env.n_objectives, self), run, params, held, w, self.bootstrap)
-
-    def finish(self, env, run, params, held, w, q, returns):
-        """The bank keeps committing at test time (Algorithm 2, lines 10-15; paper section 5.1.2)."""
-        beta = policy_beta(env, self, params, w, returns)
-        return rfpb_bank.commit(bank_config(env.n_objectives, self), held, w, q, beta)
 
 
 class IMMORL(Method):
@@ -432,17 +411,14 @@ class IMMORL(Method):
         state, records = training_run(key, env, params, run, numbers, self.intrinsic)
         return Trained(records=records, held=state.bank, params=state.params)
 
-    def test_play(self, run) -> "BankPlay":
-        """The bank's test phase (``BankPlay``), RM-MORL's too."""
-        return BankPlay(**{f.name: getattr(run.own, f.name) for f in dataclasses.fields(BankPlay)})
-
     def start(self, env, run, params, held, w):
-        """RFPB's bootstrap at a test preference, explorer off (``BankPlay.start``)."""
-        return self.test_play(run).start(env, run, params, held, w)
+        """RFPB's bootstrap at a test preference, explorer off (Algorithm 2, lines 1-9; SPEC 7)."""
+        return start_table(env, bank_config(env.n_objectives, run.own), run, params, held, w)
 
     def finish(self, env, run, params, held, w, q, returns):
-        """The bank keeps committing at test time (``BankPlay.finish``)."""
-        return self.test_play(run).finish(env, run, params, held, w, q, returns)
+        """The bank keeps committing at test time (Algorithm 2, lines 10-15; paper section 5.1.2)."""
+        beta = policy_beta(env, run.own, params, w, returns)
+        return rfpb_bank.commit(bank_config(env.n_objectives, run.own), held, w, q, beta)
 
     def summarize(self, train_records):
         """Each seed's prediction error (Table 4; SPEC 5), and how often the bank replaced a policy."""

@@ -1,9 +1,7 @@
 """The null method: no training at all (the reference row every score is measured from).
 
 It trains nothing and starts every test preference from a fresh table (``q_init``), then keeps
-learning with S-QL like every method does. What it holds is an empty coverage set, so its test
-phase is the coverage-set methods' compiled program (``methods.ols.CoverageSetPlay``: an empty
-set's start is a fresh table). It still lives on the run's clock: in the
+learning with S-QL like every method does. It still lives on the run's clock: in the
 non-stationary condition the objects make the moves that the other methods' training episodes
 saw (``learners.nonstationary.advance``), so its test phase meets the same layouts, and the
 comparison with the other methods of run *i* stays paired.
@@ -14,13 +12,12 @@ subclass in one module plus one ``register`` call.
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from immorl_jax.baselines import coverage_set
 from immorl_jax.learners import nonstationary, sql
 from immorl_jax.methods.base import REFERENCE, Method, NoNumbers, NoStatic, Trained, run_streams
-from immorl_jax.methods.ols import CoverageSetPlay
 
 
 @struct.dataclass
@@ -28,6 +25,11 @@ class NullRecords:
     """The training period of a null run (leading axis: the move points inside it)."""
 
     moved: object  # (K,) int32 objects moved at each of the period's move points
+
+
+@struct.dataclass
+class Nothing:
+    """What the null method holds: nothing."""
 
 
 class Null(Method):
@@ -46,16 +48,11 @@ class Null(Method):
         """Nothing learned; the objects still make the training period's moves (SPEC 7's paired runs)."""
         layout, _ = run_streams(env, key, params)
         layout, moved = nonstationary.advance(env, clk, layout, 0, run.n_episodes)
-        held = coverage_set.empty(coverage_set.CAPACITY, sql.zero_q(env, run.q_kind).shape, env.n_objectives)
-        return Trained(records=NullRecords(moved=moved), held=held, params=layout)
-
-    def test_play(self, run) -> CoverageSetPlay:
-        """An empty coverage set's test phase: a fresh table at every preference (SPEC 7)."""
-        return CoverageSetPlay(run.q_kind)
+        return Trained(records=NullRecords(moved=moved), held=Nothing(), params=layout)
 
     def start(self, env, run, params, held, w):
-        """A fresh table (SPEC 7; ``CoverageSetPlay`` on the empty set)."""
-        return self.test_play(run).start(env, run, params, held, w)
+        """A fresh table (SPEC 7)."""
+        return sql.initial_q(env, run.q_kind, w, run.q_init, params), jnp.int32(-1)
 
     def experience(self, run, train_records):
         seeds = np.shape(train_records.moved)[0]

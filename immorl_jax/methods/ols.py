@@ -15,7 +15,7 @@ from flax import struct
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines import ols as ols_algorithm
 from immorl_jax.learners import sql
-from immorl_jax.methods.base import BASELINE, Method, TestPlay, Trained, run_streams
+from immorl_jax.methods.base import BASELINE, Method, Trained, run_streams
 from immorl_jax.settings import setting
 
 
@@ -24,7 +24,7 @@ class Settings:
     """OLS's own config fields (Roijers et al. 2014; SPEC 6), with their defaults."""
 
     episodes_per_weight: int = setting(250, "OLS: S-QL episodes per popped corner weight (SPEC 6)", positive=True)
-    coverage_set_size: int = setting(coverage_set.CAPACITY, "OLS: capacity of the coverage set (>= objectives; SPEC 6)", positive=True)
+    coverage_set_size: int = setting(10, "OLS: capacity of the coverage set (>= objectives; SPEC 6)", positive=True)
     # a policy joins the set if it improves its weight's value by more
     ols_epsilon: float = setting(0.01, "OLS: a policy joins the set if it improves its weight's value by more, "
                                        ">= 0 (SPEC 6)", low=0.0)
@@ -56,41 +56,20 @@ class Numbers:
     ols_epsilon: float  # a policy joins the set if it improves its weight's value by more
 
 
-@dataclasses.dataclass(frozen=True)
-class CoverageSetPlay(TestPlay):
-    """A frozen coverage set at test time (SPEC 7): start from the set's policy with the highest
-    ``w . value``, a fresh table for an empty set; the set is not revised. OLS's, TLO's (its
-    linear test rule) and the null method's (an empty set) test phase: with tables of one kind
-    and sets of one capacity, one compiled program."""
-
-    table_kind: str  # the kind of the set's tables (sql.Q_KINDS; SPEC 3)
-
-    def start(self, env, run, params, held, w):
-        """The set's policy with the highest ``w . value``, or a fresh table for an empty set (SPEC 7)."""
-        q, slot = coverage_set.best(held, w)
-        fresh = sql.initial_q(env, self.table_kind, w, run.q_init, params)
-        return jnp.where(slot >= 0, q, fresh), slot
-
-
 class CoverageSetMethod(Method):
     """A method that holds a coverage set (OLS, TLO): at each test preference it starts from the
     set's policy with the highest ``w . value`` (SPEC 7), a fresh table for an empty set, and
-    keeps the set frozen (``CoverageSetPlay``)."""
+    keeps the set frozen."""
 
     def table_kind(self, run) -> str:
         """The kind of the set's tables (``sql.Q_KINDS``; SPEC 3)."""
         return run.q_kind
 
-    def test_play(self, run) -> TestPlay:
-        """The frozen set's test phase (``CoverageSetPlay``)."""
-        return CoverageSetPlay(self.table_kind(run))
-
     def start(self, env, run, params, held, w):
         """The set's policy with the highest ``w . value``, or a fresh table for an empty set (SPEC 7)."""
-        return self.test_play(run).start(env, run, params, held, w)
-
-    def acting(self, env, run, params, w):
-        return self.test_play(run).acting(env, run, params, w)
+        q, slot = coverage_set.best(held, w)
+        fresh = sql.initial_q(env, self.table_kind(run), w, run.q_init, params)
+        return jnp.where(slot >= 0, q, fresh), slot
 
     def held_record(self, held):
         return {"value": held.value, "weight": held.weight, "mask": held.mask}

@@ -13,7 +13,7 @@ import numpy as np
 from immorl_jax.baselines import tlo as tlo_algorithm
 from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.methods.base import BASELINE, NoNumbers, Trained, run_streams
-from immorl_jax.methods.ols import CoverageSetMethod, CoverageSetPlay
+from immorl_jax.methods.ols import CoverageSetMethod
 from immorl_jax.settings import setting
 
 
@@ -33,16 +33,6 @@ class Static:
 
     tlo_preferences: int  # uniform preferences sharing the training budget
     tlo_test_rule: str  # how its tables act at a test preference: "tlo" or "linear"
-
-
-@dataclasses.dataclass(frozen=True)
-class ThresholdedPlay(CoverageSetPlay):
-    """TLO's frozen set at test time, its tables acting by TLO's thresholded order at ``w``
-    (``tlo_test_rule="tlo"``; SPEC 6, 7)."""
-
-    def acting(self, env, run, params, w):
-        """TLO's rule at ``w`` (``learners.tlo.preference``), in place of ``w``."""
-        return tlo_learner.preference(w, env.objective_bounds(params))
 
 
 class TLO(CoverageSetMethod):
@@ -83,17 +73,17 @@ class TLO(CoverageSetMethod):
         )
         return Trained(records=records, held=cs, params=after)
 
-    def test_play(self, run) -> CoverageSetPlay:
+    def acting(self, env, run, params, w):
         """How TLO's tables act at a test preference (SPEC 6, 7): on w . Q (``tlo_test_rule=
-        "linear"``, the default, as every other method: ``CoverageSetPlay``), or by TLO's
-        thresholded order at ``w`` (``"tlo"``: ``ThresholdedPlay``). Neither is the rule its start
-        was chosen by: a slot's value was measured under TLO's order at the slot's own training
-        preference, whose thresholds differ from w's. Measured on the committed runs
-        (docs/decisions.md, the report's selection table): ``"tlo"`` widens the gap between the
-        selected-on and the executed value and lowers TLO's zero-shot and adapted scores in every
-        env, so ``"linear"`` stays."""
-        kind = self.table_kind(run)
-        return CoverageSetPlay(kind) if run.own.tlo_test_rule == "linear" else ThresholdedPlay(kind)
+        "linear"``, the default, as every other method), or by TLO's thresholded order at ``w``
+        (``"tlo"``). Neither is the rule its start was chosen by: a slot's value was measured
+        under TLO's order at the slot's own training preference, whose thresholds differ from
+        w's. Measured on the committed runs (docs/decisions.md, the report's selection table):
+        ``"tlo"`` widens the gap between the selected-on and the executed value and lowers
+        TLO's zero-shot and adapted scores in every env, so ``"linear"`` stays."""
+        if run.own.tlo_test_rule == "linear":
+            return w
+        return tlo_learner.preference(w, env.objective_bounds(params))
 
     def experience(self, run, train_records):
         # each of its preferences: n_episodes / tlo_preferences of S-QL, then the greedy
