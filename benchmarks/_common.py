@@ -12,13 +12,34 @@ from __future__ import annotations
 
 import os
 import platform
+import re
 import time
 from importlib import metadata
-from typing import Dict, Optional
+from typing import Dict, List, Optional, Tuple
 
 # Every timing assumes the machine is ours (the programs use every core): more cores than this
 # kept busy by other processes meanwhile, on average, flags the timing.
 SHARED_CORES = 0.2
+
+
+# Optimized-HLO instructions that XLA:CPU's thunk runtime does not run as kernels of their own.
+NOT_KERNELS = {"parameter", "get-tuple-element", "tuple", "bitcast", "constant", "while", "conditional", "call",
+               "after-all"}
+
+
+def hlo_kernels(text: str) -> List[Tuple[str, str]]:
+    """``(name, opcode)`` of the instructions of an optimized HLO module (``Compiled.as_text()``,
+    or a dump's ``after_optimizations.txt``) that XLA:CPU's thunk runtime compiles and runs as
+    kernels of their own: fusions and unfused ops, outside fused computations (loops, branches
+    and tuple plumbing are not kernels). What a program's compile time follows."""
+    out, computation = [], None
+    for line in text.splitlines():
+        if re.match(r"^(%|ENTRY)\S*.*\{$", line):
+            computation = line.split()[0]
+        m = re.match(r"^\s*(?:ROOT\s+)?%([\w.\-]+) = \S+ ([\w\-]+)\(", line)
+        if m and computation and not computation.startswith(("%fused_", "%wrapped_")) and m.group(2) not in NOT_KERNELS:
+            out.append((m.group(1), m.group(2)))
+    return out
 
 
 class CompileTimer:

@@ -11,8 +11,13 @@ Usage::
 
     python benchmarks/compile_profile.py [--quick] [--envs dst,rg,sar] [--methods ...] [--json]
 
-``--json`` prints one JSON object per program, then a total line (``total_s``, ``trace_s``,
-``lower_s``, ``compile_s``, ``run_s``). Run it on a quiet machine (``other_processes_cores``).
+``kernels`` counts the kernels (``_common.hlo_kernels``) of the runs' programs a group compiled
+(its ``programs``: the method's, with both conditions): what its compile time follows.
+
+``--json`` prints one JSON object per group (``env``, ``method``, ``configs``, ``trace_s``,
+``lower_s``, ``compile_s``, ``run_s``, ``wall_s``, ``programs``, ``kernels``), then a total line
+(``total_s``, ``trace_s``, ``lower_s``, ``compile_s``, ``run_s``, ``kernels``). Run it on a quiet
+machine (``other_processes_cores``).
 """
 
 from __future__ import annotations
@@ -24,9 +29,11 @@ import json
 import sys
 import time
 
+import jax
+
 from immorl_jax.experiments import jobs, reproduce
 
-from _common import CompileTimer, OtherLoad, machine_info
+from _common import CompileTimer, OtherLoad, hlo_kernels, machine_info
 
 STAGES = {
     "/jax/core/compile/jaxpr_trace_duration": "trace_s",
@@ -70,21 +77,35 @@ def main(argv=None) -> int:
     job_list = reproduce.paper_jobs(quick=args.quick, envs=args.envs.split(","), methods=args.methods.split(","))
     load = OtherLoad()
     rows, start_all = [], time.perf_counter()
-    print(f"{'env':<4} {'method':<8} {'configs':>7} {'trace s':>8} {'lower s':>8} {'compile s':>9} {'run s':>7}")
+    print(f"{'env':<4} {'method':<8} {'configs':>7} {'trace s':>8} {'lower s':>8} {'compile s':>9} {'run s':>7} "
+          f"{'kernels':>7}")
+    compiled = []  # the runs' programs (parallel.sharded compiles through Lowered.compile)
+    real_compile = jax.stages.Lowered.compile
+
+    def spy(self, *a, **kw):
+        exe = real_compile(self, *a, **kw)
+        compiled.append(exe)
+        return exe
+
+    jax.stages.Lowered.compile = spy
     for group in jobs.groups(job_list):
+        compiled.clear()
         with StageTimer() as timer:
             start = time.perf_counter()
             jobs.run(group)
             wall = time.perf_counter() - start
         s = timer.seconds()
+        texts = [exe.as_text() for exe in compiled]
         row = {"env": group[0].env, "method": group[0].config.method, "configs": len(group), **s,
-               "run_s": wall - sum(s.values()), "wall_s": wall}
+               "run_s": wall - sum(s.values()), "wall_s": wall,
+               "programs": [t.split()[1] if t.startswith("HloModule") else "?" for t in texts],
+               "kernels": sum(len(hlo_kernels(t)) for t in texts)}
         rows.append(row)
         print(f"{row['env']:<4} {row['method']:<8} {row['configs']:>7} {s['trace_s']:>8.1f} {s['lower_s']:>8.1f} "
-              f"{s['compile_s']:>9.1f} {row['run_s']:>7.1f}", flush=True)
+              f"{s['compile_s']:>9.1f} {row['run_s']:>7.1f} {row['kernels']:>7}", flush=True)
         if args.json:
             print(json.dumps(row), flush=True)
-    total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s")}
+    total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s", "kernels")}
     summary = {"bench": "compile_profile", "quick": args.quick, "programs": len(rows), "configs": len(job_list),
                "total_s": time.perf_counter() - start_all, **total, "other_processes_cores": load.cores(),
                **machine_info()}

@@ -45,7 +45,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import machine_info
+from _common import hlo_kernels, machine_info
 
 DUMP = tempfile.mkdtemp(prefix="immorl_step_profile_")
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_dump_to={DUMP} --xla_dump_hlo_as_text"
@@ -115,23 +115,12 @@ def kernel_sources(dump_dir: str, module: str = "jit_batch"):
     return out
 
 
-NOT_KERNELS = {"parameter", "get-tuple-element", "tuple", "bitcast", "constant", "while", "conditional", "call",
-               "after-all"}
-
-
 def kernel_instructions(dump_dir: str, module: str):
     """``(name, opcode)`` of the instructions of ``module``'s optimized HLO that XLA:CPU's thunk runtime compiles and
     runs as kernels of their own: fusions and unfused ops, outside fused computations (loops,
     branches and tuple plumbing are not kernels)."""
     (path,) = sorted(glob.glob(os.path.join(dump_dir, f"*{module}*after_optimizations.txt")))[-1:]
-    out, computation = [], None
-    for text in Path(path).read_text().splitlines():
-        if re.match(r"^(%|ENTRY)\S*.*\{$", text):
-            computation = text.split()[0]
-        m = re.match(r"^\s*(?:ROOT\s+)?%([\w.\-]+) = \S+ ([\w\-]+)\(", text)
-        if m and computation and not computation.startswith(("%fused_", "%wrapped_")) and m.group(2) not in NOT_KERNELS:
-            out.append((m.group(1), m.group(2)))
-    return out
+    return hlo_kernels(Path(path).read_text())
 
 
 def program_kernels(env_name: str, method: str) -> dict:

@@ -29,3 +29,35 @@ def test_a_small_profile_names_the_step_lines():
     assert sourced > 0.5 * record["kernels_s"]
     lines = {(e["file"], e["source"].split("#")[0].strip()) for e in record["by_line"]}
     assert any(f == "sql.py" and "td * _per_row(active, td)" in src for f, src in lines), lines
+
+
+def test_hlo_kernels_counts_the_kernels_of_a_hand_written_module():
+    # By hand: the entry's fusion and copy are kernels; the fused computation's sine runs
+    # inside the fusion, and parameters, tuples and the while loop itself are no kernels; the
+    # loop body's add is one (a kernel per iteration).
+    from _common import hlo_kernels
+
+    text = """HloModule jit_f
+
+%fused_computation (p: f32[4]) -> f32[4] {
+  %p = f32[4]{0} parameter(0)
+  ROOT %sine.1 = f32[4]{0} sine(%p)
+}
+
+%body (s: (f32[4])) -> (f32[4]) {
+  %s = (f32[4]{0}) parameter(0)
+  %v = f32[4]{0} get-tuple-element(%s), index=0
+  %add.2 = f32[4]{0} add(%v, %v)
+  ROOT %t = (f32[4]{0}) tuple(%add.2)
+}
+
+ENTRY %main (x: f32[4]) -> f32[4] {
+  %x = f32[4]{0} parameter(0)
+  %fusion = f32[4]{0} fusion(%x), kind=kLoop, calls=%fused_computation
+  %init = (f32[4]{0}) tuple(%fusion)
+  %loop = (f32[4]{0}) while(%init), condition=%cond, body=%body
+  %out = f32[4]{0} get-tuple-element(%loop), index=0
+  ROOT %copy.3 = f32[4]{0} copy(%out)
+}
+"""
+    assert hlo_kernels(text) == [("add.2", "add"), ("fusion", "fusion"), ("copy.3", "copy")]
