@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         texts = [exe.as_text() for exe in compiled]
         row = {"env": group[0].env, "method": group[0].config.method, "configs": len(group), **s,
                "run_s": wall - sum(s.values()), "wall_s": wall,
-               "programs": [t.split()[1] if t.startswith("HloModule") else "?" for t in texts],
+               "programs": [t.split()[1].rstrip(",") if t.startswith("HloModule") else "?" for t in texts],
                "kernels": sum(len(hlo_kernels(t)) for t in texts)}
         rows.append(row)
         print(f"{row['env']:<4} {row['method']:<8} {row['configs']:>7} {s['trace_s']:>8.1f} {s['lower_s']:>8.1f} "

@@ -258,3 +258,45 @@ def test_the_next_programs_compile_ahead_once_each_and_change_no_number(sweep, m
     program.clear_cache()
     for a, b in zip(ahead, at_turn):
         assert a["metrics"] == b["metrics"] and a["records"] == b["records"], a["method"]
+
+
+def test_groups_of_one_env_and_one_row_count_are_bundled_in_first_seen_order(monkeypatch):
+    # By hand: groups 0, 1 and 3 are DST tasks of 3 rows (one bundle, capped at BUNDLE = 2:
+    # [0, 1], then [3]); 2 is RG; 4 has 5 rows; 5 is split into two tasks (not bundled).
+    def task(env, rows, n=1):
+        part = jobs.Part(C.preset("quick"), 0, rows, 0, rows)
+        return [jobs.Task(env, (part,)) for _ in range(n)]
+
+    all_tasks = [task("dst", 3), task("dst", 3), task("rg", 3), task("dst", 3), task("dst", 5), task("dst", 3, 2)]
+    monkeypatch.setattr(jobs, "BUNDLE", 2)
+    assert jobs._units(all_tasks) == [[0, 1], [2], [3], [4], [5]]
+    monkeypatch.setattr(jobs, "BUNDLE", 5)
+    assert jobs._units(all_tasks) == [[0, 1, 3], [2], [4], [5]]
+    monkeypatch.setattr(jobs, "BUNDLE", 1)
+    assert jobs._units(all_tasks) == [[g] for g in range(6)]
+
+
+def test_a_bundle_is_one_program_with_each_groups_own_numbers(sweep, monkeypatch):
+    """``jobs.run`` runs TLO's and null's groups (one env, 3 rows each) as one compiled program
+    (``program.bundle_program``), on every device; each job's results equal those of its
+    group run alone, bit for bit (the sweep's TLO job ran alone above)."""
+    js, _, alone, _ = sweep
+    null = jobs.Job("dst", C.preset("default", method="null", **TINY), seeds=3, key=7)
+    names = []
+    real = jax.stages.Lowered.compile
+
+    def spy(self, *args, **kwargs):
+        names.append(self.as_text().split("\n", 1)[0])
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(jax.stages.Lowered, "compile", spy)
+    program.clear_cache()
+    bundled = jobs.run([js[0], null])
+    assert len(names) == 1 and "jit_bundle" in names[0], names
+    monkeypatch.setattr(jobs, "BUNDLE", 1)
+    program.clear_cache()
+    (null_alone,) = jobs.run([null])
+    program.clear_cache()
+    for got, want in zip(bundled, [alone[0], null_alone]):
+        assert got["metrics"] == want["metrics"] and got["records"] == want["records"], got["method"]
+        assert got["oracle"] == want["oracle"] and got["random"] == want["random"]

@@ -271,6 +271,12 @@ def prepare_task(task: Task) -> Optional[Callable[[], None]]:
 
 def _call_of(task: Task):
     """``(fn, args)``: the compiled batch program of ``task``'s rows and its host inputs."""
+    env, args = _inputs_of(task)
+    return program.program(env, task.parts[0].config, task.devices), args
+
+
+def _inputs_of(task: Task):
+    """``(env, (keys, params, numbers))``: ``task``'s env and its rows' host inputs."""
     first = task.parts[0].config
     env, params = envs.make(task.env, layout=first.layout)
     # The rows are put together on the host: cutting and joining device arrays would compile
@@ -284,7 +290,26 @@ def _call_of(task: Task):
         layouts.run_layouts(env, jax.random.split(jax.random.key(int(p.key)), p.seeds), params)) for p in task.parts])
     numbers = parallel.concatenate_host(
         [parallel.broadcast_host(program.traced_numbers(p.config), p.stop - p.first) for p in task.parts])
-    return program.program(env, first, task.devices), (keys, params_b, numbers)
+    return env, (keys, params_b, numbers)
+
+
+def _bundle_call_of(bundle: Sequence[Task]):
+    """``(fn, args)``: the one compiled program of a bundle's tasks (``program.bundle_program``)
+    and its inputs, a tuple per argument with one entry per task."""
+    inputs = [_inputs_of(t) for t in bundle]
+    fn = program.bundle_program(inputs[0][0], [t.parts[0].config for t in bundle], bundle[0].devices)
+    return fn, tuple(zip(*[args for _, args in inputs]))
+
+
+def run_bundle(bundle: Sequence[Task]):
+    """Runs tasks of one env with equal row counts through one compiled program
+    (``program.bundle_program``); ``[(MethodRun as numpy, seconds)]`` per task, the numbers
+    ``run_task`` gives each, the seconds those of the one call."""
+    fn, args = _bundle_call_of(bundle)
+    start = time.perf_counter()
+    outs = jax.tree_util.tree_map(np.asarray, fn(*args))
+    seconds = time.perf_counter() - start
+    return [(out, seconds) for out in outs]
 
 
 def tasks(group: Sequence[Job], devices: Union[str, int] = "all", rows: Optional[int] = None,
@@ -413,39 +438,81 @@ def run(
     return [done[j.hash] for j in jobs]
 
 
-# XLA compiles a program on one core, and a study from cold is mostly compiling
-# (benchmarks/compile_profile.py): the programs of the next groups compile in this many threads
-# while a group runs, so on two cores two programs compile at once. Compiling changes no number.
+# A study from cold is mostly compiling (benchmarks/compile_profile.py): the programs of the
+# next units compile in this many threads while a unit runs (XLA:CPU parallelizes the code
+# generation of one program only in part). Compiling changes no number.
 COMPILE_AHEAD = 2
+# Groups of one env whose tasks have equal row counts run as bundles of up to this many, each
+# one compiled program (program.bundle_program): XLA compiles the kernels the methods share
+# once per program, so DST's five quick programs compile in about 30 s instead of 44 s
+# (benchmarks/README.md). 1: every group its own program. Bundling changes no number.
+BUNDLE = 5
+
+
+def _units(all_tasks: List[List[Task]]) -> List[List[int]]:
+    """The groups (indices into ``all_tasks``) as units of work, in first-seen order: groups of
+    one task each that share an env, its layout, the devices and a row count run as bundles of
+    up to ``BUNDLE``; every other group is a unit of its own."""
+    units: List[List[int]] = []
+    open_: Dict[tuple, List[int]] = {}
+    for g, ts in enumerate(all_tasks):
+        if BUNDLE < 2 or len(ts) != 1:
+            units.append([g])
+            continue
+        t = ts[0]
+        key = (t.env, t.parts[0].config.layout, t.devices, t.rows)
+        unit = open_.get(key)
+        if unit is None or len(unit) >= BUNDLE:
+            unit = open_[key] = []
+            units.append(unit)
+        unit.append(g)
+    return units
 
 
 def _run_here(job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
-    """Every group run in this process, in order, while the programs of the next
-    ``COMPILE_AHEAD`` groups compile in threads (traced and lowered here, in the caller's
-    config; only XLA's compilation moves to a thread). A group whose compiling ahead failed
-    compiles at its turn, and raises its error there, as it would have without."""
+    """Every unit (``_units``: a group, or a bundle of groups of one env) run in this process,
+    in order, while the programs of the next ``COMPILE_AHEAD`` units compile in threads (traced
+    and lowered here, in the caller's config; only XLA's compilation moves to a thread). A
+    unit whose compiling ahead failed compiles at its turn, and raises its error there, as it
+    would have without."""
     all_tasks = [tasks(group, devices, task_rows, cache_dir) for group in job_groups]
+    units = _units(all_tasks)
     pool = concurrent.futures.ThreadPoolExecutor(COMPILE_AHEAD, thread_name_prefix="immorl-compile") \
         if COMPILE_AHEAD > 0 else None
     ahead: Dict[int, concurrent.futures.Future] = {}
 
-    def compile_ahead(g: int) -> None:
+    def prepare(u: int):
+        unit = units[u]
+        if len(unit) > 1:
+            fn, args = _bundle_call_of([all_tasks[g][0] for g in unit])
+            return [fn.prepare(*args)]
+        return [prepare_task(t) for t in all_tasks[unit[0]]]
+
+    def compile_ahead(u: int) -> None:
         try:
-            steps = [c for c in (prepare_task(t) for t in all_tasks[g]) if c is not None]
-        except Exception:  # noqa: BLE001  (raised again, in order, by the group's own run)
+            steps = [c for c in prepare(u) if c is not None]
+        except Exception:  # noqa: BLE001  (raised again, in order, by the unit's own run)
             return
-        ahead[g] = pool.submit(lambda: [c() for c in steps])
+        ahead[u] = pool.submit(lambda: [c() for c in steps])
 
     lowered = 0
     try:
-        for g, group in enumerate(job_groups):
-            while pool is not None and lowered < min(len(job_groups), g + 1 + COMPILE_AHEAD):
+        for u, unit in enumerate(units):
+            while pool is not None and lowered < min(len(units), u + 1 + COMPILE_AHEAD):
                 compile_ahead(lowered)
                 lowered += 1
-            if g in ahead:
-                concurrent.futures.wait([ahead.pop(g)])  # compiled, or failed: the run below raises
-            bar.set_description(f"{group[0].env} {group[0].config.method} x{len(group)}")
-            finished(group, [(t, *run_task(t)) for t in all_tasks[g]])
+            if u in ahead:
+                concurrent.futures.wait([ahead.pop(u)])  # compiled, or failed: the run below raises
+            first = job_groups[unit[0]][0]
+            names = "+".join(job_groups[g][0].config.method for g in unit)
+            bar.set_description(f"{first.env} {names} x{sum(len(job_groups[g]) for g in unit)}")
+            if len(unit) > 1:
+                bundle = [all_tasks[g][0] for g in unit]
+                for g, t, (out, seconds) in zip(unit, bundle, run_bundle(bundle)):
+                    finished(job_groups[g], [(t, out, seconds)])
+            else:
+                g = unit[0]
+                finished(job_groups[g], [(t, *run_task(t)) for t in all_tasks[g]])
     finally:
         if pool is not None:
             pool.shutdown(wait=False, cancel_futures=True)

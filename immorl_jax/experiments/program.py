@@ -151,9 +151,37 @@ def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"
     return _program(env, config.static, len(parallel.resolve_devices(devices)))
 
 
+@functools.lru_cache(maxsize=PROGRAMS_KEPT)
+def _bundle(env: GridEnv, statics: tuple, n_devices: int):
+    def bundle(keys, params, numbers):
+        return tuple(run_method(k, env, p, nb, st) for st, k, p, nb in zip(statics, keys, params, numbers))
+
+    return parallel.sharded_vmap(bundle, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
+
+
+def bundle_program(env: GridEnv, configs, devices: Union[str, int] = "all"):
+    """One compiled program that runs the batch programs of several configurations side by side:
+    ``f(keys, params, numbers) -> (MethodRun, ...)``, each argument a tuple with one entry per
+    config, every entry with the same number of rows.
+
+    Each config's rows give the numbers of ``program(env, config)``: run i of every config is
+    ``run_method`` on its own inputs. XLA compiles a kernel once per program, and the methods of
+    an env share most of theirs (S-QL, the rollouts, the moves, the test phase), so the five
+    methods of the paper's grid compile in about two thirds of their five programs' time
+    (``benchmarks/README.md``): ``experiments.jobs.run`` runs the groups of an env this way.
+    """
+    configs = tuple(configs)
+    if not configs:
+        raise ValueError("configs must not be empty")
+    for c in configs:
+        check(env, c)
+    return _bundle(env, tuple(c.static for c in configs), len(parallel.resolve_devices(devices)))
+
+
 def clear_cache() -> None:
     """Forgets the compiled programs (a test that counts traces starts from none)."""
     _program.cache_clear()
+    _bundle.cache_clear()
 
 
 def call_seeds(fn, env: GridEnv, keys, params, config: IMMORLConfig):
