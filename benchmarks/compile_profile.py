@@ -9,7 +9,11 @@ oracle's DP, the summaries). A program evicted and needed again is not: each gro
 
 Usage::
 
-    python benchmarks/compile_profile.py [--quick] [--envs dst,rg,sar] [--methods ...] [--json]
+    python benchmarks/compile_profile.py [--quick] [--envs dst,rg,sar] [--methods ...] [--bundled] [--json]
+
+``--bundled`` runs each env's groups in one ``jobs.run`` call, as ``reproduce`` does: one
+program per bundle (``jobs.BUNDLE``), one row per env (its ``method`` the bundle's methods,
+joined by ``+``), compiling ahead as in the CLI.
 
 ``kernels`` counts the kernels (``_common.hlo_kernels``) of the runs' programs a group compiled
 (its ``programs``: the method's, with both conditions): what its compile time follows.
@@ -72,6 +76,7 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="the quick preset")
     p.add_argument("--envs", default=",".join(reproduce.default_envs()))
     p.add_argument("--methods", default=",".join(reproduce.default_methods()))
+    p.add_argument("--bundled", action="store_true", help="each env's groups in one jobs.run call (one program per bundle)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     job_list = reproduce.paper_jobs(quick=args.quick, envs=args.envs.split(","), methods=args.methods.split(","))
@@ -88,7 +93,13 @@ def main(argv=None) -> int:
         return exe
 
     jax.stages.Lowered.compile = spy
-    for group in jobs.groups(job_list):
+    units = jobs.groups(job_list)
+    if args.bundled:
+        by_env = {}
+        for group in units:
+            by_env.setdefault(group[0].env, []).extend(group)
+        units = list(by_env.values())
+    for group in units:
         compiled.clear()
         with StageTimer() as timer:
             start = time.perf_counter()
@@ -96,7 +107,8 @@ def main(argv=None) -> int:
             wall = time.perf_counter() - start
         s = timer.seconds()
         texts = [exe.as_text() for exe in compiled]
-        row = {"env": group[0].env, "method": group[0].config.method, "configs": len(group), **s,
+        names = "+".join(dict.fromkeys(j.config.method for j in group))
+        row = {"env": group[0].env, "method": names, "configs": len(group), **s,
                "run_s": wall - sum(s.values()), "wall_s": wall,
                "programs": [t.split()[1].rstrip(",") if t.startswith("HloModule") else "?" for t in texts],
                "kernels": sum(len(hlo_kernels(t)) for t in texts)}
@@ -106,7 +118,8 @@ def main(argv=None) -> int:
         if args.json:
             print(json.dumps(row), flush=True)
     total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s", "kernels")}
-    summary = {"bench": "compile_profile", "quick": args.quick, "programs": len(rows), "configs": len(job_list),
+    summary = {"bench": "compile_profile", "quick": args.quick, "bundled": args.bundled,
+               "programs": sum(len(r["programs"]) for r in rows), "configs": len(job_list),
                "total_s": time.perf_counter() - start_all, **total, "other_processes_cores": load.cores(),
                **machine_info()}
     print(f"total: {summary['total_s']:.1f} s = trace {total['trace_s']:.1f} + lower {total['lower_s']:.1f} + "

@@ -114,7 +114,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         """Traces and lowers, in the caller's thread and config, the program ``self(*args)``
         would run, and returns ``compile()``: the XLA compilation, which may then run in any
         thread (``experiments.jobs.run`` compiles the next programs that way while one runs:
-        XLA compiles a program on one core). None when that program is compiled, or being
+        XLA:CPU compiles much of a program on one thread). None when that program is compiled, or being
         compiled, already. Runs nothing."""
         n = batch_size(args)
         d = len(self.devices)

@@ -13,7 +13,9 @@ program** (``program.program``), the group's seeds stacked on its batch axis. So
 conditions of an (env, method) share one program, and a sweep over K values of a traced
 hyperparameter is one compilation for K x seeds rows (run in calls of at most
 ``program.MAX_ROWS_PER_DEVICE`` rows per device). Every row is an independent run, so a job's
-numbers do not depend on the company it ran in (tests/test_jobs.py checks this).
+numbers do not depend on the company it ran in (tests/test_jobs.py checks this). Run in this
+process, the groups of one env with equal row counts go further: up to ``BUNDLE`` of them run
+as one program (``program.bundle_program``), whose kernels XLA compiles once for all of them.
 
 With ``out_dir``, each finished job is written by ``store.save`` as soon as its group returns,
 and a job whose result already exists there (same ``store.config_hash``) is loaded, not rerun.
@@ -165,7 +167,8 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "objective_names": list(env.objective_names),
         "objective_bounds": np.asarray(bounds, np.float64).tolist(),
         "versions": store.versions(),
-        # One compiled program ran the whole group: its wall time, compilation included.
+        # One compiled program ran the whole group (with the other groups of its bundle, if it
+        # ran in one: jobs.BUNDLE): that call's wall time, compilation included.
         "seconds": {"group": seconds, "group_size": group_size},
         "metrics": per_seed,
         "mean": {m: float(np.mean(v)) for m, v in per_seed.items()},
@@ -391,8 +394,9 @@ def run(
             filesystem (the compile-cache folder set here, ``jax_compilation_cache_dir``, is
             handed to them, and used where they can reach it). A task that raises stops the
             study with its error, after cancelling the tasks not yet started; every result
-            finished before is saved. Run here, the next ``COMPILE_AHEAD`` groups' programs
-            compile in threads while a group runs (``COMPILE_AHEAD``).
+            finished before is saved. Run here, an env's groups run in bundles
+            (``BUNDLE``), and the next units' programs compile in threads while one runs
+            (``COMPILE_AHEAD``).
         task_rows: split a program's rows (seeds x configurations) into tasks of at most this
             many rows; None: one task per program. Rows are independent, so the split changes
             no number.
