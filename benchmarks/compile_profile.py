@@ -15,8 +15,10 @@ Usage::
 program per bundle (``jobs.BUNDLE``), one row per env (its ``method`` the bundle's methods,
 joined by ``+``), compiling ahead as in the CLI.
 
-``kernels`` counts the kernels (``_common.hlo_kernels``) of the runs' programs a group compiled
-(its ``programs``: the method's, with both conditions): what its compile time follows.
+``kernels`` counts the kernels (``_common.hlo_kernels``) of the ``parallel.sharded`` programs a
+group compiled (its ``programs``: the method's, both conditions in one, or the bundle's; and
+the oracle's DPs and the layout screen where this group is the first to need them): what its
+compile time follows.
 
 ``--json`` prints one JSON object per group (``env``, ``method``, ``configs``, ``trace_s``,
 ``lower_s``, ``compile_s``, ``run_s``, ``wall_s``, ``programs``, ``kernels``), then a total line
