@@ -46,6 +46,21 @@ def both_conditions(env_name: str, method: str, key: int, seeds: int = N_SEEDS, 
             for i, c in enumerate(C.CONDITIONS)}
 
 
+def bundled_conditions(env_name: str, methods, key: int, seeds: int = N_SEEDS):
+    """``{(method, condition): MethodRun}`` (numpy) of ``methods`` under SMALL, as ``jobs.run``
+    runs them on one device: one bundle (``program.bundle_program``) of one task per method,
+    both conditions in each, so a test that uses it shares the program of a ``jobs.run`` of the
+    same jobs (test_pinned_grid's)."""
+    bundle = []
+    for method in methods:
+        group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **SMALL), seeds=seeds, key=key)
+                 for c in C.CONDITIONS]
+        (task,) = jobs.tasks(group, devices=1)
+        bundle.append(task)
+    return {(method, c): jax.tree_util.tree_map(lambda x, i=i: x[seeds * i:seeds * (i + 1)], out)
+            for method, (out, _) in zip(methods, jobs.run_bundle(bundle)) for i, c in enumerate(C.CONDITIONS)}
+
+
 @pytest.fixture(scope="module")
 def dst_runs():
     """Every method x condition on DST, 3 seeds, counting how often each program is traced."""

@@ -6,7 +6,9 @@ seeds, on one device.
 Compared: the per-seed metrics (sum of medians, hypervolume, expected utility and, for IM-MORL
 and RM-MORL, prediction error), the per-preference medians, the test phase's mean vector
 returns and a digest of every training and test record field. The budget is
-test_experiment2's, so its DST programs are the session cache's.
+test_experiment2's. ``jobs.run`` runs an env's four methods as one bundle
+(``program.bundle_program``), so the grid is pinned on the path studies take; the invariants
+test below reads the same bundle's runs.
 """
 
 import hashlib
@@ -71,7 +73,7 @@ def test_the_grid_keeps_its_numbers_bit_for_bit(env, pinned):
             assert got == pinned_fields, (where, part)
 
 
-# --- every env, every method: invariants of the runs (the same programs as above) -------------
+# --- every env, every method: invariants of the runs (the same program as above) --------------
 
 # SPEC 2's bounds by hand: (lo, hi) per objective; and the objects that move (25 %, rounded up).
 BOUNDS = {"dst": ([-100.0, 0.0], [-1.0, 124.0]), "rg": ([0.0, -100.0], [2.0, 0.0]),
@@ -87,14 +89,16 @@ def test_every_method_on_every_env_keeps_the_invariants(env_name):
 
     import immorl_jax
     from immorl_jax.experiments import protocol
-    from test_experiment2 import SMALL as MECHANICS, both_conditions
+    from test_experiment2 import SMALL as MECHANICS, bundled_conditions
 
     env, params = immorl_jax.make(env_name)
     lo, hi = (np.asarray(b) for b in BOUNDS[env_name])
     m = lo.size
-    assert MECHANICS == SMALL  # so both_conditions runs the programs the bit-for-bit test compiled
+    assert MECHANICS == SMALL  # so bundled_conditions runs the program the bit-for-bit test compiled
+    runs = bundled_conditions(env_name, METHODS, key=0)
     for method in METHODS:
-        for cond, run in both_conditions(env_name, method, key=0).items():
+        for cond in C.CONDITIONS:
+            run = runs[method, cond]
             where = f"{env_name} {method} {cond}"
             t = run.test
             w = t.preference.astype(np.float64)
