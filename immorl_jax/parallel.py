@@ -132,7 +132,8 @@ class sharded:  # noqa: N801  (used like a function transform)
             with host.rng_mode():
                 lowered = self.compiled.lower(*example)
         except BaseException:
-            self._preparing.discard(signature)
+            with self._lock:
+                self._preparing.discard(signature)
             raise
 
         def compile_() -> None:
@@ -141,7 +142,8 @@ class sharded:  # noqa: N801  (used like a function transform)
                 with self._lock:
                     self._executables.setdefault(signature, exe)
             finally:
-                self._preparing.discard(signature)
+                with self._lock:
+                    self._preparing.discard(signature)
 
         return compile_
 

@@ -259,7 +259,11 @@ def run_task(task: Task):
         immorl_jax.use_host_devices()
     if task.cache_dir and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", task.cache_dir)
-    fn, args = _call_of(task)
+    return _timed(*_call_of(task))
+
+
+def _timed(fn, args):
+    """``(fn(*args) as numpy, seconds)``: a compiled call and its wall time."""
     start = time.perf_counter()
     out = jax.tree_util.tree_map(np.asarray, fn(*args))
     return out, time.perf_counter() - start
@@ -308,10 +312,7 @@ def run_bundle(bundle: Sequence[Task]):
     """Runs tasks of one env with equal row counts through one compiled program
     (``program.bundle_program``); ``[(MethodRun as numpy, seconds)]`` per task, the numbers
     ``run_task`` gives each, the seconds those of the one call."""
-    fn, args = _bundle_call_of(bundle)
-    start = time.perf_counter()
-    outs = jax.tree_util.tree_map(np.asarray, fn(*args))
-    seconds = time.perf_counter() - start
+    outs, seconds = _timed(*_bundle_call_of(bundle))
     return [(out, seconds) for out in outs]
 
 

@@ -132,12 +132,18 @@ MAX_ROWS_PER_DEVICE = 8
 PROGRAMS_KEPT = 8
 
 
+def _sharded(fn, n_devices: int) -> parallel.sharded:
+    """``fn`` (one row) as a batch program on ``n_devices``, in calls of at most
+    ``MAX_ROWS_PER_DEVICE`` rows per device on several."""
+    return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
+
+
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
 def _program(env: GridEnv, static: RunStatic, n_devices: int):
     def one(key, params, numbers):
         return run_method(key, env, params, numbers, static)
 
-    return parallel.sharded_vmap(one, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
+    return _sharded(one, n_devices)
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
@@ -156,7 +162,7 @@ def _bundle(env: GridEnv, statics: tuple, n_devices: int):
     def bundle(keys, params, numbers):
         return tuple(run_method(k, env, p, nb, st) for st, k, p, nb in zip(statics, keys, params, numbers))
 
-    return parallel.sharded_vmap(bundle, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
+    return _sharded(bundle, n_devices)
 
 
 def bundle_program(env: GridEnv, configs, devices: Union[str, int] = "all"):
