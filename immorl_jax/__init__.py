@@ -6,7 +6,8 @@ Q-learning (paper Algorithm 1), ``immorl_jax.rfpb`` the region bank (Algorithm 2
 IM-MORL / RM-MORL run, the test protocol, Experiment 1 (``immorl_jax.experiments.experiment1``)
 and Experiment 2 (``immorl_jax.experiments.experiment2``), ``immorl_jax.baselines`` OLS and
 TLO, ``immorl_jax.preferences`` the uniform preference draws they share, ``immorl_jax.metrics``
-the paper's metrics. Subpackages load on first use.
+the paper's metrics, ``immorl_jax.evaluate`` the score of any outside agent on their scale
+(``score_policy``). Subpackages load on first use.
 
 Devices: importing ``immorl_jax`` changes no JAX or XLA setting. On a CPU, call
 ``immorl_jax.use_host_devices()`` first, before any JAX computation (a notebook's first cell),
@@ -21,8 +22,8 @@ from immorl_jax.envs import make
 from immorl_jax.host import use_host_devices
 
 __version__ = "0.1.0"
-_SUBMODULES = ("baselines", "envs", "experiments", "explorers", "host", "interop", "learners", "methods", "metrics",
-               "oracle", "parallel", "preferences", "report", "rfpb", "settings", "validation")
+_SUBMODULES = ("baselines", "envs", "evaluate", "experiments", "explorers", "host", "interop", "learners", "methods",
+               "metrics", "oracle", "parallel", "preferences", "report", "rfpb", "settings", "validation")
 __all__ = ["make", "use_host_devices", "__version__", *_SUBMODULES]
 
 
