@@ -6,7 +6,7 @@
   number, the results this process computes. The file carries the versions and the hash a
   ``Job`` gives.
 - Every method gives the same numbers, bit for bit, on 1 and 2 host devices (in the default
-  run: 3 seeds of one configuration, 2 + 1 rows; behind ``--slow``: 18 rows of a sweep, which
+  run: 3 seeds of each condition, every method in one bundle; behind ``--slow``: 18 rows of a sweep, which
   run as chunked and padded calls). ``tests/test_jobs.py`` shows the same for TLO's chunking
   in the default suite. Behind ``--slow`` a sweep also equals its settings run alone, for
   every method.
@@ -107,20 +107,38 @@ def test_two_devices_and_a_sweep_change_no_number(method):
     assert out["devices"] and not out["differ"], out["differ"]
 
 
-@pytest.mark.parametrize("method", immorl_jax.methods.names())
-def test_two_devices_in_the_default_run(method):
-    # The cheap form of the --slow test above, in this process (conftest gives it one device per
-    # core): 3 seeds of one configuration on 2 devices (uneven: 2 + 1 rows) against 1 device,
-    # bit for bit. The 1-device programs are the pinned grid's (test_pinned_grid, DST).
+@pytest.fixture(scope="module")
+def one_and_two_devices():
+    """``(two, one)``: every method's records, 3 seeds of each condition under SMALL on DST, on 2
+    devices (each task's 6 rows as 3 + 3; an uneven batch's padding: test_jobs, test_platform)
+    and on 1; as ``jobs.run`` bundles them,
+    the 1-device program is the suite's shared one (test_experiment2.GRID_METHODS, compiled by
+    test_pinned_grid too)."""
     import jax
-    import numpy as np
+
+    from test_experiment2 import GRID_METHODS, grid_lock
 
     if jax.local_device_count() < 2:
         pytest.skip("needs 2 host devices (a machine with 2 cores)")
-    job = jobs.Job("dst", C.preset("default", method=method, **SMALL), seeds=3, key=0)
-    two = jobs.run([job], devices=2)[0]["records"]
-    one = jobs.run([job], devices=1)[0]["records"]
-    for part in one:
-        for field in one[part]:
-            x, y = np.asarray(two[part][field], float), np.asarray(one[part][field], float)
-            np.testing.assert_array_equal(x, y, err_msg=f"{part}.{field}")
+    assert set(GRID_METHODS) >= set(immorl_jax.methods.names())
+    js = [jobs.Job("dst", C.preset("default", method=m, condition=c, **SMALL), seeds=3, key=0)
+          for m in GRID_METHODS for c in C.CONDITIONS]
+    two = {(r["method"], r["condition"]): r["records"] for r in jobs.run(js, devices=2)}
+    with grid_lock("dst"):
+        one = {(r["method"], r["condition"]): r["records"] for r in jobs.run(js, devices=1)}
+    return two, one
+
+
+@pytest.mark.parametrize("method", immorl_jax.methods.names())
+def test_two_devices_in_the_default_run(method, one_and_two_devices):
+    # The cheap form of the --slow test above, in this process (conftest gives it one device per
+    # core), bit for bit.
+    import numpy as np
+
+    two, one = one_and_two_devices
+    for cond in C.CONDITIONS:
+        a, b = two[method, cond], one[method, cond]
+        for part in b:
+            for field in b[part]:
+                x, y = np.asarray(a[part][field], float), np.asarray(b[part][field], float)
+                np.testing.assert_array_equal(x, y, err_msg=f"{cond} {part}.{field}")

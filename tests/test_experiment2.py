@@ -6,7 +6,12 @@ move) does not depend on the budget. Expected counts are worked out by hand from
 each test.
 """
 
+import contextlib
+import fcntl
+import functools
 import math
+import os
+import tempfile
 
 import immorl_jax
 import jax
@@ -35,9 +40,10 @@ N_SEEDS = 3
 
 
 def both_conditions(env_name: str, method: str, key: int, seeds: int = N_SEEDS, **changes):
-    """``{condition: MethodRun}`` (numpy) of ``method`` under SMALL: both conditions as one call
-    of one program on one device, as ``jobs.run`` makes it, so tests that use it share
-    test_pinned_grid's compiled programs through the session's compile cache."""
+    """``{condition: MethodRun}`` (numpy) of ``method`` under SMALL with ``changes``: both
+    conditions as one call of the method's own program on one device, as ``jobs.run`` makes a
+    group run alone. It compiles that program: for a change of the program (a static field) or
+    a test of its tracing; any other test reads the shared program's runs (``grid_conditions``)."""
     group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **{**SMALL, **changes}),
                       seeds=seeds, key=key) for c in C.CONDITIONS]
     (task,) = jobs.tasks(group, devices=1)
@@ -46,47 +52,87 @@ def both_conditions(env_name: str, method: str, key: int, seeds: int = N_SEEDS, 
             for i, c in enumerate(C.CONDITIONS)}
 
 
-def bundled_conditions(env_name: str, methods, key: int, seeds: int = N_SEEDS):
-    """``{(method, condition): MethodRun}`` (numpy) of ``methods`` under SMALL, as ``jobs.run``
-    runs them on one device: one bundle (``program.bundle_program``) of one task per method,
-    both conditions in each, so a test that uses it shares the program of a ``jobs.run`` of the
-    same jobs (test_pinned_grid's)."""
+def bundled_conditions(env_name: str, methods, key: int, seeds: int = N_SEEDS, **changes):
+    """``{(method, condition): MethodRun}`` (numpy) of ``methods`` under SMALL (with ``changes``),
+    as ``jobs.run`` runs them on one device: one bundle (``program.bundle_program``) of one
+    task per method, both conditions in each, so a test that uses it shares the program of a
+    ``jobs.run`` of the same jobs (test_pinned_grid's)."""
     bundle = []
     for method in methods:
-        group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **SMALL), seeds=seeds, key=key)
-                 for c in C.CONDITIONS]
+        group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **{**SMALL, **changes}),
+                          seeds=seeds, key=key) for c in C.CONDITIONS]
         (task,) = jobs.tasks(group, devices=1)
         bundle.append(task)
     return {(method, c): jax.tree_util.tree_map(lambda x, i=i: x[seeds * i:seeds * (i + 1)], out)
             for method, (out, _) in zip(methods, jobs.run_bundle(bundle)) for i, c in enumerate(C.CONDITIONS)}
 
 
+# The suite's shared program of each env: every method under SMALL in both conditions, 3 seeds,
+# as one bundle of jobs.BUNDLE = 5 tasks, the program test_pinned_grid's jobs.run compiles. Its
+# keys and traced numbers (a learning rate, a traced choice) are inputs, not part of it, so a
+# test of any method under SMALL, any key, reads its runs from here (``grid_conditions``) and
+# compiles nothing of its own: the program is in the session's compile cache (conftest) once
+# one process has compiled it.
+GRID_METHODS = ("ols", "tlo", "im-morl", "rm-morl", "null")
+
+
+@contextlib.contextmanager
+def grid_lock(env_name: str):
+    """Held while a process runs ``env_name``'s shared program: the two pytest-xdist workers
+    would otherwise both compile it at once (each ~40 s) when their files meet it together;
+    the one that waits then loads it from the session's compile cache (conftest)."""
+    folder = os.environ.get("IMMORL_JAX_CACHE_DIR", tempfile.gettempdir())
+    with open(os.path.join(folder, f"grid-{env_name}.lock"), "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+@functools.lru_cache(maxsize=None)
+def _grid(env_name: str, key: int, changes: tuple) -> dict:
+    for m in GRID_METHODS:
+        base = C.preset("default", method=m, **SMALL)
+        if C.preset("default", method=m, **{**SMALL, **dict(changes)}).static != base.static:
+            raise ValueError(f"{dict(changes)} changes {m}'s program, not only its inputs: use both_conditions")
+    with grid_lock(env_name):
+        return bundled_conditions(env_name, GRID_METHODS, key, **dict(changes))
+
+
+def grid_conditions(env_name: str, method: str, key: int, **changes) -> dict:
+    """``{condition: MethodRun}`` (numpy copies) of ``method`` under SMALL, 3 seeds: its rows of
+    the shared program (``GRID_METHODS``), run once per (env, key, changes) in a process.
+    ``changes`` may set what the program takes as inputs (traced numbers and choices) only."""
+    runs = _grid(env_name, key, tuple(sorted(changes.items())))
+    return {c: jax.tree_util.tree_map(np.copy, runs[method, c]) for c in C.CONDITIONS}
+
+
 @pytest.fixture(scope="module")
 def dst_runs():
-    """Every method x condition on DST, 3 seeds, counting how often each program is traced."""
+    """Every method x condition on DST, 3 seeds: the shared program's runs (``GRID_METHODS``),
+    counting how often each method is traced into it."""
     env, params = immorl_jax.make("dst")
     keys = jax.random.split(jax.random.key(7), N_SEEDS)
-    traces = {m: 0 for m in METHODS}
+    traces = {m: 0 for m in GRID_METHODS}
     real = program.run_method
 
     def counting(key, env_, params_, numbers, static):
         traces[static.method] += 1
         return real(key, env_, params_, numbers, static)
 
-    out = {}
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
-        for m in METHODS:
-            for cond, run in both_conditions("dst", m, key=7).items():
-                out[m, cond] = run
+        with grid_lock("dst"):
+            out = bundled_conditions("dst", GRID_METHODS, key=7)
     program.clear_cache()  # later calls trace the real function again
     return env, params, keys, out, traces
 
 
 def test_one_compilation_per_method_serves_both_conditions(dst_runs):
     *_, traces = dst_runs
-    assert traces == {m: 1 for m in METHODS}
+    assert traces == {m: 1 for m in GRID_METHODS}
 
 
 def test_every_method_meets_the_same_test_preferences(dst_runs):
@@ -216,7 +262,7 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
 
 
 def test_ols_on_three_objectives():
-    run = both_conditions("sar", "ols", key=0)["stationary"]
+    run = grid_conditions("sar", "ols", key=0)["stationary"]
     np.testing.assert_array_equal(run.train.weight[0, :3], np.eye(3))
     assert np.all(run.held.mask.sum(-1) >= 1)
     assert np.all(np.isfinite(run.test.vector_return))

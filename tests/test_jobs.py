@@ -75,10 +75,10 @@ def test_table4_runs_are_the_runs_of_experiment1():
     _, exp1 = training.run_seeds(keys, env, params, cfg, devices=1)
     # Experiment 2's rows as jobs.run makes them (both conditions in one call; test_pinned_grid's
     # program); the stationary rows are Table 4's
-    from test_experiment2 import SMALL, both_conditions
+    from test_experiment2 import SMALL, grid_conditions
 
     assert SMALL == TINY
-    exp2 = both_conditions("dst", "im-morl", key=7)["stationary"].train
+    exp2 = grid_conditions("dst", "im-morl", key=7)["stationary"].train
     for f in dataclasses.fields(exp1):
         np.testing.assert_array_equal(np.asarray(getattr(exp1, f.name)), np.asarray(getattr(exp2, f.name)), err_msg=f.name)
 

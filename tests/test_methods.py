@@ -31,7 +31,7 @@ from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.methods.base import OTHER, Method, NoNumbers, Trained
 from immorl_jax.settings import setting
 
-from test_experiment2 import SMALL, both_conditions
+from test_experiment2 import SMALL, both_conditions, grid_conditions
 
 # ----------------------------------------------------------------------------- a throwaway method
 
@@ -207,8 +207,8 @@ def test_a_throwaway_method_runs_through_jobs_and_reaches_the_report(one_weight,
 
 
 def test_null_trains_nothing_and_meets_the_same_layouts():
-    null = both_conditions("dst", "null", key=7)["non-stationary"]
-    tlo = both_conditions("dst", "tlo", key=7)["non-stationary"]
+    null = grid_conditions("dst", "null", key=7)["non-stationary"]
+    tlo = grid_conditions("dst", "tlo", key=7)["non-stationary"]
     assert np.all(null.test.source == -1)  # a fresh table at every test preference
     # Training is 200 episodes: one move point (before episode 100), 3 of DST's 10 treasures.
     assert null.train.moved.shape == (3, 1) and np.all(null.train.moved == 3)

@@ -6,9 +6,10 @@ seeds, on one device.
 Compared: the per-seed metrics (sum of medians, hypervolume, expected utility and, for IM-MORL
 and RM-MORL, prediction error), the per-preference medians, the test phase's mean vector
 returns and a digest of every training and test record field. The budget is
-test_experiment2's. ``jobs.run`` runs an env's four methods as one bundle
-(``program.bundle_program``), so the grid is pinned on the path studies take; the invariants
-test below reads the same bundle's runs.
+test_experiment2's. ``jobs.run`` runs an env's methods as one bundle
+(``program.bundle_program``), so the grid is pinned on the path studies take; null, added since,
+runs in it too (the bundle is the suite's shared program, ``test_experiment2.GRID_METHODS``),
+and the invariants test below reads the same bundle's runs.
 """
 
 import hashlib
@@ -48,9 +49,17 @@ def pinned():
 
 @pytest.mark.parametrize("env", ["dst", "rg", "sar"])
 def test_the_grid_keeps_its_numbers_bit_for_bit(env, pinned):
+    from test_experiment2 import GRID_METHODS, grid_lock
+
+    # Every method (null too, whose numbers were not pinned) as jobs.run bundles them: the
+    # suite's shared program of the env (test_experiment2.GRID_METHODS).
+    assert GRID_METHODS[:len(METHODS)] == METHODS
     js = [jobs.Job(env, C.preset("default", method=m, condition=c, **SMALL), seeds=3, key=0)
-          for m in METHODS for c in C.CONDITIONS]
-    for r in jobs.run(js, devices=1):
+          for m in GRID_METHODS for c in C.CONDITIONS]
+    with grid_lock(env):
+        results = jobs.run(js, devices=1)
+    assert [(r["method"], r["condition"]) for r in results] == [(j.config.method, j.config.condition) for j in js]
+    for r in results[:2 * len(METHODS)]:
         want = pinned[f"{env} {r['method']} {r['condition']}"]
         where = f"{env} {r['method']} {r['condition']}"
         # XLA:CPU compiles for the CPU it runs on, and two kinds of numbers round differently
@@ -89,16 +98,16 @@ def test_every_method_on_every_env_keeps_the_invariants(env_name):
 
     import immorl_jax
     from immorl_jax.experiments import protocol
-    from test_experiment2 import SMALL as MECHANICS, bundled_conditions
+    from test_experiment2 import SMALL as MECHANICS, grid_conditions
 
     env, params = immorl_jax.make(env_name)
     lo, hi = (np.asarray(b) for b in BOUNDS[env_name])
     m = lo.size
     assert MECHANICS == SMALL  # so bundled_conditions runs the program the bit-for-bit test compiled
-    runs = bundled_conditions(env_name, METHODS, key=0)
     for method in METHODS:
+        runs = grid_conditions(env_name, method, key=0)
         for cond in C.CONDITIONS:
-            run = runs[method, cond]
+            run = runs[cond]
             where = f"{env_name} {method} {cond}"
             t = run.test
             w = t.preference.astype(np.float64)

@@ -15,7 +15,7 @@ from immorl_jax import methods
 from immorl_jax.experiments import claims, jobs, robustness, store
 from immorl_jax.experiments import config as C
 
-from test_experiment2 import SMALL, both_conditions
+from test_experiment2 import SMALL, both_conditions, grid_conditions
 
 
 # --- the budget: what each method really used ------------------------------------------------
@@ -30,7 +30,7 @@ def test_a_warmup_outside_the_budget_comes_before_the_clock():
     # SMALL: 200 episodes of 25 per proposal, 2 warm-up proposals. Outside the budget the run
     # makes 2 + 200 / 25 = 10 proposals, 250 episodes, by hand.
     runs = both_conditions("dst", "im-morl", key=0, warmup_budget="outside")
-    null = both_conditions("dst", "null", key=0)
+    null = grid_conditions("dst", "null", key=0)
     for cond, run in runs.items():
         tr = run.train
         assert tr.warmup.shape == (3, 10) and np.all(tr.warmup[:, :2]) and not np.any(tr.warmup[:, 2:])
@@ -49,15 +49,15 @@ def test_a_warmup_outside_the_budget_comes_before_the_clock():
 
 
 def test_inside_the_budget_the_warmup_takes_its_proposals():
-    run = both_conditions("dst", "rm-morl", key=0)["stationary"]
+    run = grid_conditions("dst", "rm-morl", key=0)["stationary"]
     assert run.train.warmup.shape == (3, 8)  # 200 / 25, the warm-up's 2 among them
     assert _experience("rm-morl", run)["learning"].tolist() == [200] * 3
 
 
 def test_ols_refine_spends_the_budget_its_queue_leaves_and_stop_does_not():
     # 200 / 50 = 4 solver calls of 50 episodes, 2 greedy rollouts each (SMALL).
-    stop = both_conditions("dst", "ols", key=0)["stationary"]
-    refine = both_conditions("dst", "ols", key=0, ols_remainder="refine")["stationary"]
+    stop = grid_conditions("dst", "ols", key=0)["stationary"]
+    refine = grid_conditions("dst", "ols", key=0, ols_remainder="refine")["stationary"]
     calls = stop.train.active.sum(-1)
     assert np.all(calls >= 2)  # the two extrema at least
     assert _experience("ols", stop)["learning"].tolist() == (calls * 50).tolist()
@@ -77,9 +77,9 @@ def test_ols_refine_spends_the_budget_its_queue_leaves_and_stop_does_not():
 
 
 def test_tlo_and_null_use_what_their_budget_says():
-    tlo = both_conditions("dst", "tlo", key=0)["stationary"]
+    tlo = grid_conditions("dst", "tlo", key=0)["stationary"]
     assert _experience("tlo", tlo) == {"learning": pytest.approx([200] * 3), "evaluation": pytest.approx([8] * 3)}
-    null = both_conditions("dst", "null", key=0)["stationary"]
+    null = grid_conditions("dst", "null", key=0)["stationary"]
     assert _experience("null", null)["learning"].tolist() == [0] * 3
 
 
