@@ -76,6 +76,9 @@ class sharded:  # noqa: N801  (used like a function transform)
         max_rows_per_device: a batch larger than this many rows per slice runs as several
             calls of that size (the last one padded), one compilation for all of them. None:
             one call, whatever the size.
+        row_multiple: a slice is padded up to a multiple of this many rows, so batches of
+            nearby sizes (3 seeds or 5, one condition or two) run one compiled program. None:
+            slices as small as the batch allows.
 
     The batched arguments may be device arrays or host arrays (``to_host``, ``broadcast_host``,
     ``concatenate_host``): a batch built on the host goes to the devices once, slice by slice.
@@ -83,10 +86,15 @@ class sharded:  # noqa: N801  (used like a function transform)
     slices run it: ``compilations`` counts them.
     """
 
-    def __init__(self, fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None):
+    def __init__(self, fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None,
+                 row_multiple: Optional[int] = None):
         self.fn = fn
         self.devices = tuple(resolve_devices(devices))
         self.max_rows = None if max_rows_per_device is None else max_rows_per_device * len(self.devices)
+        if row_multiple is not None and (isinstance(row_multiple, bool) or not isinstance(row_multiple, int)
+                                         or row_multiple < 1):
+            raise ValueError(f"row_multiple must be None or a positive integer, got {row_multiple!r}")
+        self.row_multiple = row_multiple
         self.compiled = jax.jit(fn)
         self._executables = {}  # argument signature -> jax.stages.Compiled
         self._lock = threading.Lock()  # ``prepare``'s compile may finish in another thread
@@ -117,12 +125,11 @@ class sharded:  # noqa: N801  (used like a function transform)
         XLA:CPU compiles much of a program on one thread). None when that program is compiled, or being
         compiled, already. Runs nothing."""
         n = batch_size(args)
-        d = len(self.devices)
-        if d == 1 and (self.max_rows is None or n <= self.max_rows):
+        rows = self._slice_rows(n)
+        if len(self.devices) == 1 and rows == n:
             example = to_device(args)
         else:  # one slice, shaped as __call__ cuts them: a chunk's share, or the padded batch's
-            rows = self.max_rows // d if self.max_rows is not None and n > self.max_rows else -(-n // d)
-            example = jax.tree_util.tree_map(lambda x: _device(x[:rows]), to_host(args))
+            example = jax.tree_util.tree_map(lambda x: _device(x[:rows]), _pad(to_host(args), max(0, rows - n)))
         signature = _signature(example)
         with self._lock:
             if signature in self._executables or signature in self._preparing:
@@ -147,19 +154,29 @@ class sharded:  # noqa: N801  (used like a function transform)
 
         return compile_
 
+    def _slice_rows(self, n: int) -> int:
+        """The rows of one slice of a call with ``n`` rows: a chunk's share when the batch runs
+        in chunks, else the batch's share rounded up to ``row_multiple``."""
+        d = len(self.devices)
+        if self.max_rows is not None and n > self.max_rows:
+            return self.max_rows // d
+        rows = -(-n // d)
+        return rows if self.row_multiple is None else -(-rows // self.row_multiple) * self.row_multiple
+
     def __call__(self, *args):
         n = batch_size(args)
         d = len(self.devices)
         if self.max_rows is not None and n > self.max_rows:
             return self._chunked(args, n)
-        if d == 1:
+        rows = self._slice_rows(n)
+        if d == 1 and rows == n:
             args = to_device(args)  # a no-op for device arrays
             return self.executable(*args)(*args)
         # The batch is cut and padded on the host: slicing device arrays here would compile an
         # XLA program per leaf shape (with the callers' broadcasts, most of a run's compilations
         # would be such; benchmarks/README.md).
         host_args = to_host(args)  # a no-op for host arrays
-        return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(host_args, (-n) % d)))
+        return jax.tree_util.tree_map(lambda x: _device(x[:n]), self._split(_pad(host_args, rows * d - n)))
 
     def _split(self, args):
         """The padded batch ``args`` (host arrays) run as ``len(devices)`` equal slices at
@@ -256,6 +273,7 @@ def _device(x):
     return jax.device_put(x)
 
 
-def sharded_vmap(fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None) -> sharded:
+def sharded_vmap(fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None,
+                 row_multiple: Optional[int] = None) -> sharded:
     """``jit(vmap(fn))`` of a per-agent ``fn``, sharded over ``devices``."""
-    return sharded(jax.vmap(fn), devices, max_rows_per_device)
+    return sharded(jax.vmap(fn), devices, max_rows_per_device, row_multiple)

@@ -110,10 +110,9 @@ def test_two_devices_and_a_sweep_change_no_number(method):
 @pytest.fixture(scope="module")
 def one_and_two_devices():
     """``(two, one)``: every method's records, 3 seeds of each condition under SMALL on DST, on 2
-    devices (each task's 6 rows as 3 + 3; an uneven batch's padding: test_jobs, test_platform)
-    and on 1; as ``jobs.run`` bundles them,
-    the 1-device program is the suite's shared one (test_experiment2.GRID_METHODS, compiled by
-    test_pinned_grid too)."""
+    devices (each task's 6 rows as 3 + 3, each slice padded to 8: program.ROW_MULTIPLE) and on 1
+    (6 rows padded to 8); as ``jobs.run`` bundles them, both run the suite's shared program
+    (test_experiment2.GRID_METHODS, test_pinned_grid's), one executable for every slice."""
     import jax
 
     from test_experiment2 import GRID_METHODS, grid_lock
@@ -123,8 +122,8 @@ def one_and_two_devices():
     assert set(GRID_METHODS) >= set(immorl_jax.methods.names())
     js = [jobs.Job("dst", C.preset("default", method=m, condition=c, **SMALL), seeds=3, key=0)
           for m in GRID_METHODS for c in C.CONDITIONS]
-    two = {(r["method"], r["condition"]): r["records"] for r in jobs.run(js, devices=2)}
-    with grid_lock("dst"):
+    with grid_lock("dst"):  # on 2 devices too: the same executable
+        two = {(r["method"], r["condition"]): r["records"] for r in jobs.run(js, devices=2)}
         one = {(r["method"], r["condition"]): r["records"] for r in jobs.run(js, devices=1)}
     return two, one
 

@@ -229,8 +229,11 @@ def test_seeds_differ_and_every_metric_is_finite(dst_runs):
 
 
 def test_experiment2_returns_the_documented_structure(dst_runs):
-    # the paper's three (the default adds null, the scores' reference: tests/test_scores.py)
-    res = exp2.experiment2("dst", "non-stationary", seeds=N_SEEDS, key=7, methods=METHODS, **SMALL)
+    # Every method, so the bundle is the shared program's (GRID_METHODS; one condition's 3 rows
+    # a task pad to its 8, program.ROW_MULTIPLE); the checks below are of the paper's three.
+    with grid_lock("dst"):
+        res = exp2.experiment2("dst", "non-stationary", seeds=N_SEEDS, key=7, methods=GRID_METHODS, **SMALL)
+    ours = lambda pairs: {p for p in pairs if set(p.split(" vs ")) <= set(METHODS)}  # noqa: E731
     for m in METHODS:
         for name in protocol.METRICS:
             assert len(res[m][name]) == N_SEEDS and all(isinstance(x, float) for x in res[m][name])
@@ -247,11 +250,12 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
     # Welch only beside the paper's numbers (Tables 5-8); the paired tests on every metric
     assert set(res["p_values"]) == {"sum_of_medians", "hypervolume"}
     for ps in res["p_values"].values():
-        assert set(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}
+        assert len(ps) == 10 and ours(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}  # 5 choose 2
         assert all(0.0 <= p <= 1.0 for p in ps.values())
     assert set(res["paired_tests"]) >= set(protocol.METRICS)
     for name, pairs in res["paired_tests"].items():
-        assert set(pairs) == {"im-morl vs ols", "im-morl vs tlo", "ols vs tlo"}, name
+        if name in protocol.METRICS:  # every method's (prediction_error: IM-MORL's and RM-MORL's)
+            assert ours(pairs) == {"im-morl vs ols", "im-morl vs tlo", "ols vs tlo"}, name
         for t in pairs.values():
             lo, hi = t["ci95"]
             assert lo <= t["mean_difference"] <= hi and 0 <= t["p_t"] <= 1 and 0 <= t["p_wilcoxon"] <= 1

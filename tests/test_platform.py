@@ -208,8 +208,35 @@ def test_cutting_padding_and_joining_a_batch_compiles_nothing_but_the_program():
         np.testing.assert_array_equal(np.asarray(got[1]), np.swapaxes(np.asarray(ms), 1, 2))
 
 
-@pytest.mark.parametrize("devices, rows", [(1, None), (2, None), (2, 2)])
-def test_a_prepared_program_is_compiled_once_in_another_thread_and_serves_the_call(devices, rows):
+@pytest.mark.parametrize("devices", [1, 2])
+def test_slices_padded_to_a_row_multiple_share_one_program(devices):
+    # row_multiple=4: batches of 1 to 4 rows a slice run one program (4 rows a slice), 5 a
+    # slice a second (8); each result is plain vmap's, by hand (2 x + 1), the padding dropped.
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from immorl_jax import parallel
+
+    if jax.local_device_count() < devices:
+        pytest.skip("needs 2 host devices (a machine with 2 cores)")
+    fn = parallel.sharded_vmap(lambda x: 2.0 * x + 1.0, devices=devices, row_multiple=4)
+    for n in [1, 3, 4 * devices]:
+        xs = np.arange(n, dtype=np.float32)
+        got = fn(xs)
+        assert got.shape == (n,)
+        np.testing.assert_array_equal(np.asarray(got), 2.0 * xs + 1.0)
+    assert fn.compilations == 1
+    np.testing.assert_array_equal(np.asarray(fn(np.arange(4 * devices + 1, dtype=np.float32))),
+                                  2.0 * np.arange(4 * devices + 1, dtype=np.float32) + 1.0)
+    assert fn.compilations == 2
+    with pytest.raises(ValueError, match="row_multiple"):
+        parallel.sharded_vmap(lambda x: x, row_multiple=0)
+
+
+@pytest.mark.parametrize("devices, rows, multiple", [(1, None, None), (2, None, None), (2, 2, None), (1, None, 4),
+                                                     (2, None, 4)])
+def test_a_prepared_program_is_compiled_once_in_another_thread_and_serves_the_call(devices, rows, multiple):
     # ``prepare`` lowers here and returns the compile step (experiments.jobs.run runs it in a
     # thread of its own while another program runs); a second ``prepare`` of the same shapes,
     # before or after that step, has nothing to do, and the call then compiles nothing.
@@ -223,7 +250,8 @@ def test_a_prepared_program_is_compiled_once_in_another_thread_and_serves_the_ca
 
     if jax.local_device_count() < devices:
         pytest.skip("needs 2 host devices (a machine with 2 cores)")
-    fn = parallel.sharded_vmap(lambda x: x * 3.0 + 1.0, devices=devices, max_rows_per_device=rows)
+    fn = parallel.sharded_vmap(lambda x: x * 3.0 + 1.0, devices=devices, max_rows_per_device=rows,
+                               row_multiple=multiple)
     xs = jnp.arange(7, dtype=jnp.float32)
     step = fn.prepare(xs)
     assert step is not None and fn.prepare(xs) is None and fn.compilations == 0

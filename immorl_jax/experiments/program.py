@@ -132,10 +132,19 @@ MAX_ROWS_PER_DEVICE = 8
 PROGRAMS_KEPT = 8
 
 
+# A program's slice of rows is padded up to a multiple of this many (the padding repeats a
+# row and is dropped; rows are independent, so no number changes). So one compiled program
+# serves 1 to 8 rows a device: 3 seeds or 5, one condition or both, a test of 3 seeds on 2
+# devices and on 1; on several devices every call then has 8 rows a slice. The padding costs
+# run time below 8 rows only, where compiling is most of a call's time.
+ROW_MULTIPLE = MAX_ROWS_PER_DEVICE
+
+
 def _sharded(fn, n_devices: int) -> parallel.sharded:
     """``fn`` (one row) as a batch program on ``n_devices``, in calls of at most
-    ``MAX_ROWS_PER_DEVICE`` rows per device on several."""
-    return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None)
+    ``MAX_ROWS_PER_DEVICE`` rows per device on several, each slice padded to a multiple of
+    ``ROW_MULTIPLE`` rows."""
+    return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None, ROW_MULTIPLE)
 
 
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
