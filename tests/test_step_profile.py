@@ -25,8 +25,13 @@ def test_a_small_profile_names_the_step_lines():
                      "immorl_jax/envs/base.py:GridEnv.step_from_uniforms",
                      "immorl_jax/learners/sql.py:greedy_action"):
         assert expected in functions, sorted(functions)
-    sourced = sum(s for fn, s in record["by_function"].items() if not fn.startswith("(no source line"))
-    assert sourced > 0.5 * record["kernels_s"]
+    # Most kernel launches trace back to a source line (here about 63 %; the rest are XLA's
+    # copies). Counted in launches, not seconds: the counts are the program's, where the time
+    # shares move with the machine's load (on a busy CI machine the copies once took 66 % of
+    # the kernel time).
+    launches = record["launches_by_function"]
+    sourced = sum(n for fn, n in launches.items() if not fn.startswith("(no source line"))
+    assert sourced > 0.5 * sum(launches.values()), launches
     lines = {(e["file"], e["source"].split("#")[0].strip()) for e in record["by_line"]}
     assert any(f == "sql.py" and "td * _per_row(active, td)" in src for f, src in lines), lines
 
