@@ -54,12 +54,6 @@ def _env_name(env_name) -> str:
     return validation.check_choice("env_name", env_name, allowed)
 
 
-def _int_seed(field: str, key) -> int:
-    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)):
-        raise ValueError(f"{field} must be an integer seed (reproduce's --key; default {REPRODUCE_KEY}), got {key!r}")
-    return int(key)
-
-
 def _run_keys(key: int, runs: int):
     # As ``jobs`` draws them: run i of ``reproduce --seeds runs --key key`` has
     # ``split(key(key), runs)[i]`` (``jobs.Job``, ``jobs.summarize``).
@@ -83,7 +77,7 @@ def layouts(env_name: str, *, runs: int = REPRODUCE_RUNS, key: int = REPRODUCE_K
     """
     env, params = _make(_env_name(env_name))
     runs = validation.check_positive_int("runs", runs)
-    stack = envs.run_layouts(env, _run_keys(_int_seed("key", key), runs), params)
+    stack = envs.run_layouts(env, _run_keys(validation.check_int_seed("key", key), runs), params)
     return [jax.tree_util.tree_map(lambda x, i=i: np.array(x[i]), stack) for i in range(runs)]
 
 
@@ -93,17 +87,8 @@ def _test_preferences(env, preferences) -> np.ndarray:
         return protocol.fixed_test_preferences(env.n_objectives, cfg.test_preferences,
                                                cfg.test_preference_seed).astype(np.float64)
     arr = validation.check_points("preferences", preferences, env.n_objectives)  # (T, M), finite
-    # the simplex rule of ``validation.check_preference``, told without its normalize=True hint
-    # (this function has no such option: a preference is scored as given)
-    bad = np.flatnonzero(np.any(arr < 0, axis=1))
-    if bad.size:
-        raise ValueError(f"preferences must be >= 0 in every entry; row {int(bad[0])} is {arr[bad[0]].tolist()}")
-    sums = arr.sum(axis=1)
-    bad = np.flatnonzero(np.abs(sums - 1.0) > validation.PREFERENCE_TOLERANCE)
-    if bad.size:
-        raise ValueError(f"preferences must sum to 1 in every row (within {validation.PREFERENCE_TOLERANCE:g}); "
-                         f"row {int(bad[0])} sums to {float(sums[bad[0]])!r}")
-    return arr
+    # a preference is scored as given: this function has no normalize option to suggest
+    return validation.check_preference("preferences", arr, env.n_objectives, rescale_hint=False)
 
 
 def _policies(act, runs: int) -> list:
@@ -230,7 +215,7 @@ def score_policy(
         raise ValueError(f"condition={condition!r} is not supported by score_policy: only "
                          f"{', '.join(map(repr, SCORED_CONDITIONS))} (in the other the layout moves during play)")
     runs = validation.check_positive_int("runs", runs)
-    key = _int_seed("key", key)
+    key = validation.check_int_seed("key", key)
     episodes = _config().eval_episodes if episodes is None else validation.check_positive_int("episodes", episodes)
     policies = _policies(act, runs)
     env, params = _make(name)

@@ -147,13 +147,23 @@ def check_key(field: str, key, *, batch: bool = False) -> None:
     raise ValueError(f"{field} must be {what} (e.g. {how}), got {shown}")
 
 
-def check_preference(field: str, w, n_objectives: int, *, normalize: bool = False):
+def check_int_seed(field: str, value) -> int:
+    """An integer seed (a master PRNG seed such as a study's ``key``; no bool) as an int."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{field} must be an integer seed, got {value!r}")
+    return int(value)
+
+
+def check_preference(field: str, w, n_objectives: int, *, normalize: bool = False,
+                     rescale_hint: bool = True):
     """Checks a preference (or a batch of them, on the last axis) lies on the simplex.
 
     A preference must have ``n_objectives`` entries, be finite, be >= 0 and sum to 1 within
     ``PREFERENCE_TOLERANCE`` (paper Definition 2.3: the weights of a preference sum to one).
     With ``normalize=True`` any finite, non-negative ``w`` with a positive sum is accepted and
-    divided by its sum instead (``[1, 3]`` becomes ``[0.25, 0.75]``).
+    divided by its sum instead (``[1, 3]`` becomes ``[0.25, 0.75]``). ``rescale_hint=False``: a
+    caller without that option, whose message does not suggest it. A batch's message names its
+    first row off the simplex.
 
     Returns:
         ``w`` unchanged (so the call can be used inline), or normalised (float64 numpy; a
@@ -176,11 +186,12 @@ def check_preference(field: str, w, n_objectives: int, *, normalize: bool = Fals
         if np.any(sums <= 0):
             raise ValueError(f"{field} cannot be normalized: its entries sum to 0, got {arr.tolist()}")
         return arr / sums
-    if np.any(np.abs(sums - 1.0) > PREFERENCE_TOLERANCE):
-        raise ValueError(
-            f"{field} must sum to 1 (within {PREFERENCE_TOLERANCE:g}; pass normalize=True to "
-            f"rescale it); its entries sum to {np.asarray(sums).tolist()}"
-        )
+    off = np.abs(sums - 1.0) > PREFERENCE_TOLERANCE
+    if np.any(off):
+        hint = "; pass normalize=True to rescale it" if rescale_hint else ""
+        where = (f"its entries sum to {np.asarray(sums).tolist()}" if arr.ndim == 1 else
+                 f"row {int(np.flatnonzero(off.reshape(-1))[0])} sums to {float(sums.reshape(-1)[off.reshape(-1)][0])!r}")
+        raise ValueError(f"{field} must sum to 1 (within {PREFERENCE_TOLERANCE:g}{hint}); {where}")
     return w
 
 

@@ -59,8 +59,7 @@ def experiment1(env_name: str, *, seeds: int = 15, key: int = 0, devices="all", 
     seeds = validation.check_positive_int("seeds", seeds)
     if seeds < 2:
         raise ValueError(f"seeds must be >= 2 for the t-test between methods, got {seeds}")
-    if isinstance(key, bool) or not isinstance(key, (int, np.integer)):
-        raise ValueError(f"key must be an integer seed, got {key!r}")
+    validation.check_int_seed("key", key)
     # every config field but the method: the experiment runs each predicting method
     validation.check_known_keys("override", overrides, tuple(f for f in field_names() if f != "method"))
     config = preset("default", **overrides)

@@ -105,8 +105,7 @@ def experiment2(
     seeds = validation.check_positive_int("seeds", seeds)
     if seeds < 2:
         raise ValueError(f"seeds must be >= 2 for the t-tests between methods, got {seeds}")
-    if isinstance(key, bool) or not isinstance(key, (int, np.integer)):
-        raise ValueError(f"key must be an integer seed, got {key!r}")
+    validation.check_int_seed("key", key)
     if isinstance(methods, str) or not methods:
         raise ValueError(f"methods must be a non-empty list of method names, got {methods!r}")
     for m in methods:

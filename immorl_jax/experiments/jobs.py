@@ -54,8 +54,7 @@ class Job:
         if not isinstance(self.config, IMMORLConfig):
             raise ValueError(f"config must be an IMMORLConfig, got {type(self.config).__name__}")
         validation.check_positive_int("seeds", self.seeds)
-        if isinstance(self.key, bool) or not isinstance(self.key, (int, np.integer)):
-            raise ValueError(f"key must be an integer seed, got {self.key!r}")
+        validation.check_int_seed("key", self.key)
 
     @property
     def hash(self) -> str:
