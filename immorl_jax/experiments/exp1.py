@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from typing import Dict, Sequence
 
-import numpy as np
 
 from immorl_jax import metrics, methods, validation
 from immorl_jax.experiments.config import field_names, preset
