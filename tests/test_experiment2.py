@@ -54,26 +54,28 @@ def both_conditions(env_name: str, method: str, key: int, seeds: int = N_SEEDS, 
 
 def bundled_conditions(env_name: str, methods, key: int, seeds: int = N_SEEDS, **changes):
     """``{(method, condition): MethodRun}`` (numpy) of ``methods`` under SMALL (with ``changes``),
-    as ``jobs.run`` runs them on one device: one bundle (``program.bundle_program``) of one
-    task per method, both conditions in each, so a test that uses it shares the program of a
-    ``jobs.run`` of the same jobs (test_pinned_grid's)."""
-    bundle = []
+    as ``jobs.run`` runs them on one device: bundles (``program.bundle_program``) of up to
+    ``jobs.BUNDLE`` tasks, one task per method with both conditions, in order, so a test that
+    uses it shares the programs of a ``jobs.run`` of the same jobs (test_pinned_grid's)."""
+    tasks = []
     for method in methods:
         group = [jobs.Job(env_name, C.preset("default", method=method, condition=c, **{**SMALL, **changes}),
                           seeds=seeds, key=key) for c in C.CONDITIONS]
         (task,) = jobs.tasks(group, devices=1)
-        bundle.append(task)
+        tasks.append(task)
+    outs = [out for start in range(0, len(tasks), jobs.BUNDLE)
+            for out, _ in jobs.run_bundle(tasks[start:start + jobs.BUNDLE])]
     return {(method, c): jax.tree_util.tree_map(lambda x, i=i: x[seeds * i:seeds * (i + 1)], out)
-            for method, (out, _) in zip(methods, jobs.run_bundle(bundle)) for i, c in enumerate(C.CONDITIONS)}
+            for method, out in zip(methods, outs) for i, c in enumerate(C.CONDITIONS)}
 
 
-# The suite's shared program of each env: every method under SMALL in both conditions, 3 seeds,
-# as one bundle of jobs.BUNDLE = 5 tasks, the program test_pinned_grid's jobs.run compiles. Its
+# The suite's shared programs of each env: every method under SMALL in both conditions, 3 seeds,
+# as bundles of jobs.BUNDLE = 5 tasks (5 + 2), the programs test_pinned_grid's jobs.run compiles. Its
 # keys and traced numbers (a learning rate, a traced choice) are inputs, not part of it, so a
 # test of any method under SMALL, any key, reads its runs from here (``grid_conditions``) and
 # compiles nothing of its own: the program is in the session's compile cache (conftest) once
 # one process has compiled it.
-GRID_METHODS = ("ols", "tlo", "im-morl", "rm-morl", "null")
+GRID_METHODS = ("ols", "tlo", "im-morl", "rm-morl", "null", "mpmoql-ols", "gpi-ls")
 
 
 @contextlib.contextmanager
@@ -250,7 +252,7 @@ def test_experiment2_returns_the_documented_structure(dst_runs):
     # Welch only beside the paper's numbers (Tables 5-8); the paired tests on every metric
     assert set(res["p_values"]) == {"sum_of_medians", "hypervolume"}
     for ps in res["p_values"].values():
-        assert len(ps) == 10 and ours(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}  # 5 choose 2
+        assert len(ps) == 21 and ours(ps) == {"ols vs tlo", "ols vs im-morl", "tlo vs im-morl"}  # 7 choose 2
         assert all(0.0 <= p <= 1.0 for p in ps.values())
     assert set(res["paired_tests"]) >= set(protocol.METRICS)
     for name, pairs in res["paired_tests"].items():

@@ -151,10 +151,11 @@ def test_episodes_per_proposal_keeps_the_warm_up_share():
 
 def test_paper_jobs_cover_the_grid():
     js = reproduce.paper_jobs(quick=True)
-    # every env x (OLS, TLO, IM-MORL, RM-MORL and null, the scores' reference) x condition
-    assert len(js) == 3 * 5 * 2 and len({j.hash for j in js}) == len(js)
-    assert {j.config.method for j in js} == {"ols", "tlo", "im-morl", "rm-morl", "null"}
-    assert len(jobs.groups(js)) == 15  # both conditions of an (env, method) share a program
+    # every env x (OLS, TLO, IM-MORL, RM-MORL, null (the scores' reference), and today's peers
+    # MPMOQL-OLS and GPI-LS) x condition
+    assert len(js) == 3 * 7 * 2 and len({j.hash for j in js}) == len(js)
+    assert {j.config.method for j in js} == {"ols", "tlo", "im-morl", "rm-morl", "null", "mpmoql-ols", "gpi-ls"}
+    assert len(jobs.groups(js)) == 21  # both conditions of an (env, method) share a program
 
 
 @pytest.mark.parametrize("call, field", [

@@ -33,7 +33,11 @@ remaining calls do is ``remainder``:
   the set by step 3's own rule (it must improve the weight's value by more than epsilon;
   vectors off the surface leave). So the whole budget becomes experience the set may keep,
   spent on the weights OLS found to matter, rather than on weights it has shown cannot improve
-  the set; the paper-budget preset uses it (the comparison is then one of equal experience).
+  the set; the paper-budget preset uses it (the comparison is then one of equal experience);
+- ``"random"`` (``RANDOM``, for the multi-policy methods ``methods.mpmoql`` and ``gpi_ls``, as
+  morl-baselines' ``MPMOQLearning`` does when ``LinearSupport`` returns no weight): a call whose
+  queue is empty solves a uniform random weight, and the queue is recomputed at every call,
+  so a policy found at a random weight can open new corners.
 
 For M <= 3 objectives no LP or vertex-enumeration library is needed: a corner of the surface
 is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value planes) and
@@ -44,7 +48,7 @@ is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value plan
 from __future__ import annotations
 
 import itertools
-from typing import Callable, Tuple
+from typing import Callable, Optional, Tuple
 
 import chex
 import jax
@@ -57,9 +61,13 @@ from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines.coverage_set import CoverageSet
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.learners import nonstationary, sql
+from immorl_jax.preferences import uniform_preference
 
 TOLERANCE = 1e-9
 REMAINDERS = ("stop", "refine")  # what the calls left after the queue empties do (see above)
+RANDOM = "random"  # a third remainder, static only (the multi-policy methods'; see above)
+CHOOSE_STREAM = 1  # a call's key folded with this: another weight selection's draws (GPI-LS's rollouts)
+RANDOM_STREAM = 2  # and with this: the remainder's random weight (RANDOM)
 
 
 def corner_weights(values) -> np.ndarray:
@@ -193,11 +201,15 @@ class OLSRecords:
     priority: chex.Array  # (N,) its improvement bound (inf for the extrema)
     active: chex.Array  # (N,) bool: OLS was still running (False once the queue emptied)
     refine: chex.Array  # (N,) bool: a call re-solving a solved weight (remainder="refine")
+    random: chex.Array  # (N,) bool: a call at a uniform random weight (remainder="random")
     value: chex.Array  # (N, M) the solver's policy's vector value
     improvement: chex.Array  # (N,) w . value - V_S(w) before the call
     added: chex.Array  # (N,) bool: the policy joined the set
     full: chex.Array  # (N,) bool: it qualified but the set had no free slot
     info: object  # whatever the solver reports (S-QL: objects moved)
+    # (N,) int32: the policies the weight selection measured before the call (GPI-LS: the GPI
+    # policy at each corner, ``baselines.gpi``; OLS's own selection measures none)
+    evaluated: chex.Array
 
 
 def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
@@ -254,7 +266,8 @@ def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array,
     return new, added, qualifies & ~added, improvement
 
 
-def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, remainder: str = "stop"):
+def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, remainder: str = "stop",
+        choose: Optional[Callable] = None):
     """OLS (SPEC 6) for ``n_iter`` solver calls (one traced ``scan``).
 
     Args:
@@ -263,7 +276,11 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
             tests); ``refine`` (a traced bool) is True on a call that re-solves a solved weight.
         cs0: the empty coverage set (its capacity and table shape).
         carry: threaded through ``solve`` (S-QL: the env's layout).
-        remainder: what the calls left once the queue empties do, ``REMAINDERS`` (module doc).
+        remainder: what the calls left once the queue empties do, ``REMAINDERS`` or ``RANDOM``
+            (module doc).
+        choose: another weight selection, ``choose(state, it, epsilon, key, carry) -> (w,
+            priority, go, evaluated)`` (GPI-LS's, ``baselines.gpi.gpi_ls_select``); None:
+            OLS's own (``select``).
 
     Returns:
         ``(state, carry, records)``.
@@ -271,8 +288,9 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
     validation.check_positive_int("n_iter", n_iter)
     validation.check_number("epsilon", epsilon, low=0.0)
     if isinstance(remainder, str):  # else a traced index into REMAINDERS (immorl_jax.choices)
-        validation.check_choice("ols_remainder", remainder, REMAINDERS)
-    refining = choices.is_(remainder, REMAINDERS, "refine")
+        validation.check_choice("ols_remainder", remainder, REMAINDERS + (RANDOM,))
+    randomizing = isinstance(remainder, str) and remainder == RANDOM
+    refining = False if randomizing else choices.is_(remainder, REMAINDERS, "refine")
     m = cs0.value.shape[1]
     state = OLSState(
         cs=cs0, solved_w=jnp.zeros((n_iter, m), jnp.float32),
@@ -281,9 +299,19 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
 
     def call(c, it):
         state, carry = c
-        w, priority, go = select(state, it, epsilon)
-        active = go & ~state.done
-        refine = jnp.asarray(False)
+        if choose is None:
+            w, priority, go = select(state, it, epsilon)
+            evaluated = jnp.int32(0)
+        else:
+            k_choose = jax.random.fold_in(jax.random.fold_in(key, it), CHOOSE_STREAM)
+            w, priority, go, evaluated = choose(state, it, epsilon, k_choose, carry)
+        # with RANDOM the queue is recomputed at every call (morl-baselines); else it stays empty
+        active = go if randomizing else go & ~state.done
+        refine = rand = jnp.asarray(False)
+        if randomizing:
+            rand = ~active
+            k_random = jax.random.fold_in(jax.random.fold_in(key, it), RANDOM_STREAM)
+            w = jnp.where(rand, uniform_preference(k_random, m), w)
         if refining is not False:
             # Calls are active until the first inactive one, so the solved weights fill slots
             # 0 .. n - 1 of solved_w and the refine calls start at call n: round robin over them.
@@ -294,16 +322,18 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
         # and under vmap a branch would run anyway); with "stop" its result is then discarded.
         q, value, carry, info = solve(jax.random.fold_in(key, it), it, w, state.cs, carry, refine)
         cs, added, full, improvement = add(state.cs, w, q, value, epsilon)
-        used = active | refine
+        used = active | refine | rand
         cs = jax.tree_util.tree_map(lambda a, b: jnp.where(used, a, b), cs, state.cs)
+        solved = active | rand  # a random weight is a solved weight too (its value bounds OLS's LP)
         state = OLSState(
             cs=cs,
-            solved_w=state.solved_w.at[it].set(jnp.where(active, w, 0.0)),
-            solved_mask=state.solved_mask.at[it].set(active),
+            solved_w=state.solved_w.at[it].set(jnp.where(solved, w, 0.0)),
+            solved_mask=state.solved_mask.at[it].set(solved),
             done=~active,
         )
-        rec = OLSRecords(weight=w, priority=priority, active=active, refine=refine, value=value,
-                         improvement=improvement, added=added & used, full=full & used, info=info)
+        rec = OLSRecords(weight=w, priority=priority, active=active, refine=refine, random=rand, value=value,
+                         improvement=improvement, added=added & used, full=full & used, info=info,
+                         evaluated=jnp.where(solved, evaluated, 0))
         return (state, carry), rec
 
     (state, carry), records = jax.lax.scan(call, (state, carry), jnp.arange(n_iter))
@@ -312,14 +342,16 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
 
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, epsilon, *,
           n_calls: int, episodes_per_weight: int, eval_episodes: int, capacity: int,
-          q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False, remainder: str = "stop"):
+          q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False, remainder: str = "stop",
+          choose: Optional[Callable] = None):
     """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
 
     ``n_calls`` solver calls, each S-QL for ``episodes_per_weight`` episodes of the run's
     clock at the popped weight, from a fresh ``q_init`` table of ``q_kind`` (or, with
     ``warm_start`` and on a ``remainder="refine"`` call, from the set's best policy there), its
     policy's value the mean return of ``eval_episodes`` greedy rollouts; a coverage set of
-    ``capacity`` slots.
+    ``capacity`` slots. ``choose``: another weight selection than OLS's (``ols``'s argument;
+    GPI-LS's, ``baselines.gpi``), its ``carry`` the layout in force.
 
     Returns:
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
@@ -345,5 +377,5 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         return q, coverage_set.policy_value(evaluator, k_eval, params, q, w), params, moved
 
     cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
-    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder)
+    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder, choose)
     return state.cs, params, records

@@ -72,8 +72,8 @@ def mean_std(values) -> tuple:
 
 
 # Who comes first in "a vs b" (the mean difference is a - b): the proposed method, then its
-# control, the baselines, any other method and the reference rows last.
-_ROLE_FIRST = (methods.PROPOSED, methods.CONTROL, methods.BASELINE, methods.OTHER, methods.REFERENCE)
+# control, the baselines, today's peers, any other method and the reference rows last.
+_ROLE_FIRST = (methods.PROPOSED, methods.CONTROL, methods.BASELINE, methods.PEER, methods.OTHER, methods.REFERENCE)
 
 
 def _pair_order(name: str):

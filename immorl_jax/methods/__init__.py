@@ -25,7 +25,7 @@ from typing import Dict, Optional, Tuple
 
 from immorl_jax import plugins, validation
 from immorl_jax.shared_settings import SHARED_FIELDS
-from immorl_jax.methods.base import BASELINE, CONTROL, OTHER, PROPOSED, REFERENCE, ROLES, Method, Trained
+from immorl_jax.methods.base import BASELINE, CONTROL, OTHER, PEER, PROPOSED, REFERENCE, ROLES, Method, Trained
 
 ENTRY_POINT_GROUP = "immorl_jax.methods"
 DEFAULT = "im-morl"  # the method a run uses when none is named: the paper's own
@@ -93,9 +93,10 @@ def _ensure_loaded() -> None:
     if _loaded:
         return
     _loaded = True
-    from immorl_jax.methods import immorl, null, ols, tlo
+    from immorl_jax.methods import gpi_ls, immorl, mpmoql, null, ols, tlo
 
-    for builtin in (ols.OLS(), tlo.TLO(), immorl.IMMORL(), immorl.RMMORL(), null.Null()):
+    for builtin in (ols.OLS(), tlo.TLO(), immorl.IMMORL(), immorl.RMMORL(), null.Null(), mpmoql.MPMOQL(),
+                    gpi_ls.GPILS()):
         register(builtin)
     load_entry_points()
 
@@ -155,6 +156,7 @@ def reference() -> Optional[str]:
     return found[0].name if found else None
 
 
-__all__ = ["BASELINE", "CONTROL", "DEFAULT", "ENTRY_POINT_GROUP", "Method", "OTHER", "PROPOSED", "REFERENCE", "ROLES",
+__all__ = ["BASELINE", "CONTROL", "DEFAULT", "ENTRY_POINT_GROUP", "Method", "OTHER", "PEER", "PROPOSED", "REFERENCE",
+           "ROLES",
            "Trained", "all_methods", "get", "load_entry_points", "names",
            "paper_methods", "predicting", "reference", "register", "unregister", "with_role"]

@@ -45,8 +45,11 @@ PROPOSED = "proposed"  # the method the paper proposes (IM-MORL)
 BASELINE = "baseline"  # a baseline the paper compares it with (OLS, TLO)
 CONTROL = "control"  # the proposed method with one part replaced (RM-MORL: random proposals)
 REFERENCE = "reference"  # not a learner of the paper: a reference row (null: no training)
+# a multi-policy method of today's literature beside the paper's (GPI-LS, MPMOQL-OLS): in the
+# report's tables, not in the paper's claims
+PEER = "peer"
 OTHER = "other"  # anything else (an outside package's method)
-ROLES = (PROPOSED, BASELINE, CONTROL, REFERENCE, OTHER)
+ROLES = (PROPOSED, BASELINE, CONTROL, REFERENCE, PEER, OTHER)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -56,6 +56,33 @@ class Numbers:
     ols_epsilon: float  # a policy joins the set if it improves its weight's value by more
 
 
+def check_budget_split(method: str, config) -> None:
+    """The training budget splits into ``episodes_per_weight`` solver calls (SPEC 6): the check of
+    every method whose weights are OLS's corners (OLS, MPMOQL-OLS, GPI-LS)."""
+    if config.n_episodes % config.episodes_per_weight:
+        raise ValueError(
+            f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_weight "
+            f"({config.episodes_per_weight}) for method={method!r}, so the training budget splits evenly"
+        )
+
+
+def check_one_hot_weights(env, config) -> None:
+    """The first M solver calls are the one-hot weights (SPEC 6): the set and the budget must
+    hold them."""
+    m = env.n_objectives
+    if config.coverage_set_size < m:
+        raise ValueError(
+            f"coverage_set_size ({config.coverage_set_size}) must be at least the number of "
+            f"objectives ({m} for {env.name!r}): OLS first solves the {m} one-hot weights"
+        )
+    if config.n_episodes // config.episodes_per_weight < m:
+        raise ValueError(
+            f"n_episodes / episodes_per_weight = {config.n_episodes // config.episodes_per_weight} "
+            f"solver calls, fewer than the {m} one-hot weights OLS must solve first; "
+            "lower episodes_per_weight"
+        )
+
+
 class CoverageSetMethod(Method):
     """A method that holds a coverage set (OLS, TLO): at each test preference it starts from the
     set's policy with the highest ``w . value`` (SPEC 7), a fresh table for an empty set, and
@@ -97,26 +124,11 @@ class OLS(CoverageSetMethod):
 
     def check_config(self, config) -> None:
         """The training budget splits into ``episodes_per_weight`` chunks (SPEC 6)."""
-        if config.n_episodes % config.episodes_per_weight:
-            raise ValueError(
-                f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_weight "
-                f"({config.episodes_per_weight}) for method={self.name!r}, so the training budget splits evenly"
-            )
+        check_budget_split(self.name, config)
 
     def check(self, env, config) -> None:
         """OLS first solves the M one-hot weights (SPEC 6): the set and the budget must hold them."""
-        m = env.n_objectives
-        if config.coverage_set_size < m:
-            raise ValueError(
-                f"coverage_set_size ({config.coverage_set_size}) must be at least the number of "
-                f"objectives ({m} for {env.name!r}): OLS first solves the {m} one-hot weights"
-            )
-        if config.n_episodes // config.episodes_per_weight < m:
-            raise ValueError(
-                f"n_episodes / episodes_per_weight = {config.n_episodes // config.episodes_per_weight} "
-                f"solver calls, fewer than the {m} one-hot weights OLS must solve first; "
-                "lower episodes_per_weight"
-            )
+        check_one_hot_weights(env, config)
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
         """OLS's coverage set, S-QL at each popped corner weight (SPEC 6; paper section 3.1.2)."""
