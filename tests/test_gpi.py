@@ -58,7 +58,7 @@ def test_gpi_ls_priority_by_hand():
     cs = make_cs([[4, 0], [0, 4]], capacity=4)
     found = gpi.Corners(weight=jnp.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [0.0, 0.0]]),
                         valid=jnp.array([True, True, True, False]),
-                        value=jnp.array([[4.0, 0.0], [0.0, 4.0], [3.0, 3.0], [99.0, 99.0]]))
+                        value=jnp.array([[4.0, 0.0], [0.0, 4.0], [3.0, 3.0], [99.0, 99.0]]), steps=jnp.ones(4, jnp.int32))
     got = np.asarray(gpi.priority(found, cs))
     np.testing.assert_allclose(got[:3], [0.0, 0.0, 1.0])
     assert got[3] == -np.inf  # not a corner (and its value takes no part above)

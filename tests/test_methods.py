@@ -293,3 +293,36 @@ def test_a_changed_reward_moves_every_consumer_of_the_bounds():
     assert result["metrics"]["hypervolume"] == want
     canonical = [metrics.hypervolume(p, env.objective_bounds(params)) for p in np.asarray(run.test.vector_return, np.float64)]
     assert want != canonical  # the scaling did move
+
+
+# ------------------------------------------------------------------ experience in environment steps
+@pytest.mark.parametrize("method", ["ols", "tlo", "im-morl", "rm-morl", "null", "mpmoql-ols", "gpi-ls"])
+def test_env_steps_match_dsts_time_objective(method):
+    # On DST every step costs exactly -1 of the time objective (SPEC 2), so a rollout's steps are
+    # minus its time return: the steps Method.env_steps reports must be minus the time returns the
+    # records hold, episode count times mean (hand rule, independent of how the steps are summed).
+    m = methods.get(method)
+    run = C.preset("default", method=method, **SMALL).static
+    for condition, out in grid_conditions("dst", method, key=7).items():
+        rec = out.train
+        steps = m.env_steps(run, rec)
+        used = m.experience(run, rec)
+        assert set(steps) == {"learning", "evaluation"}
+        learning, evaluation = np.asarray(steps["learning"]), np.asarray(steps["evaluation"])
+        # every episode takes 1 to max_steps (100) steps
+        assert (learning >= used["learning"]).all() and (learning <= 100 * used["learning"]).all(), condition
+        assert (evaluation >= used["evaluation"]).all() and (evaluation <= 100 * used["evaluation"]).all()
+        if method in ("im-morl", "rm-morl"):  # each proposal: its episodes' mean vector return
+            time = -np.asarray(rec.vector_return)[..., 0] * run.own.episodes_per_proposal
+            np.testing.assert_allclose(learning, time.sum(axis=-1), rtol=1e-5)
+        if method == "tlo":  # each preference's policy, measured by eval_episodes rollouts
+            time = -np.asarray(rec.value)[..., 0] * run.eval_episodes
+            np.testing.assert_allclose(evaluation, time.sum(axis=-1), rtol=1e-5)
+        if method in ("ols", "mpmoql-ols", "gpi-ls"):  # the calls whose policy the set could keep
+            kept = np.asarray(rec.active) | np.asarray(rec.refine) | np.asarray(rec.random)
+            time = -np.asarray(rec.value)[..., 0] * run.eval_episodes * kept
+            select = np.asarray(rec.select_steps).sum(axis=-1)  # GPI-LS's corners (0 otherwise)
+            assert (select > 0).all() == (method == "gpi-ls")
+            np.testing.assert_allclose(evaluation - select, time.sum(axis=-1), rtol=1e-5)
+        if method == "null":
+            assert (learning == 0).all() and (evaluation == 0).all()

@@ -69,6 +69,7 @@ class Corners:
     weight: chex.Array  # (n, M) corner weights of the set's surface
     valid: chex.Array  # (n,) bool a distinct corner
     value: chex.Array  # (n, M) the GPI policy's mean greedy vector return at each
+    steps: chex.Array  # (n,) int32 the environment steps of its rollouts
 
 
 def measure_corners(key, rollouts: Callable, params, cs: CoverageSet, n: int) -> Corners:
@@ -86,7 +87,8 @@ def measure_corners(key, rollouts: Callable, params, cs: CoverageSet, n: int) ->
     cw, valid = cw[order], valid[order]
     tables = jax.vmap(lambda w: gpi_table(cs.q, cs.mask, w))(cw)
     _, stats = rollouts(jax.random.split(key, n), params, cw, tables, sql.greedy_hyperparams())
-    return Corners(weight=cw, valid=valid, value=jnp.mean(stats.vector_return, axis=1))
+    return Corners(weight=cw, valid=valid, value=jnp.mean(stats.vector_return, axis=1),
+                   steps=jnp.sum(stats.length, axis=1))
 
 
 def priority(corners: Corners, cs: CoverageSet) -> chex.Array:
@@ -100,12 +102,13 @@ def priority(corners: Corners, cs: CoverageSet) -> chex.Array:
 
 def gpi_ls_select(rollouts: Callable, n_corners: int) -> Callable:
     """GPI-LS's weight selection for ``baselines.ols.ols`` (Alegre et al. 2023, Algorithm 1):
-    ``select(state, it, epsilon, key, params) -> (w, priority, go, evaluated)``.
+    ``select(state, it, epsilon, key, params) -> (w, priority, go, evaluated, steps)``.
 
     The first M calls solve the one-hot weights (as OLS); afterwards the corner of highest GPI
     priority, which may be one solved before; the queue is empty when no priority exceeds
     ``epsilon``. ``evaluated`` is the number of corners whose GPI policy was measured (each
-    ``eval_episodes`` greedy rollouts, counted as evaluation experience).
+    ``eval_episodes`` greedy rollouts, counted as evaluation experience), ``steps`` the
+    environment steps of those rollouts.
     """
 
     def select(state: ols_algorithm.OLSState, it, epsilon, key, params):
@@ -117,6 +120,7 @@ def gpi_ls_select(rollouts: Callable, n_corners: int) -> Callable:
         w = jnp.where(extremum, jax.nn.one_hot(jnp.minimum(it, m - 1), m), found.weight[j])
         prio = jnp.where(extremum, jnp.inf, delta[j])
         evaluated = jnp.where(extremum, 0, jnp.sum(found.valid)).astype(jnp.int32)
-        return w, prio, extremum | (delta[j] > epsilon), evaluated
+        steps = jnp.where(extremum, 0, jnp.sum(jnp.where(found.valid, found.steps, 0))).astype(jnp.int32)
+        return w, prio, extremum | (delta[j] > epsilon), evaluated, steps
 
     return select

@@ -208,8 +208,14 @@ class OLSRecords:
     full: chex.Array  # (N,) bool: it qualified but the set had no free slot
     info: object  # whatever the solver reports (S-QL: objects moved)
     # (N,) int32: the policies the weight selection measured before the call (GPI-LS: the GPI
-    # policy at each corner, ``baselines.gpi``; OLS's own selection measures none)
+    # policy at each corner, ``baselines.gpi``; OLS's own selection measures none) and the
+    # environment steps of those rollouts
     evaluated: chex.Array
+    select_steps: chex.Array
+    # (N,) int32 environment steps of the call's S-QL episodes and of the greedy rollouts that
+    # measured its policy (``train``'s solver; None for another solver)
+    steps: chex.Array = None
+    eval_steps: chex.Array = None
 
 
 def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
@@ -279,8 +285,9 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
         remainder: what the calls left once the queue empties do, ``REMAINDERS`` or ``RANDOM``
             (module doc).
         choose: another weight selection, ``choose(state, it, epsilon, key, carry) -> (w,
-            priority, go, evaluated)`` (GPI-LS's, ``baselines.gpi.gpi_ls_select``); None:
-            OLS's own (``select``).
+            priority, go, evaluated, steps)`` (GPI-LS's, ``baselines.gpi.gpi_ls_select``:
+            ``evaluated`` policies measured in ``steps`` environment steps); None: OLS's own
+            (``select``).
 
     Returns:
         ``(state, carry, records)``.
@@ -301,10 +308,10 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
         state, carry = c
         if choose is None:
             w, priority, go = select(state, it, epsilon)
-            evaluated = jnp.int32(0)
+            evaluated = select_steps = jnp.int32(0)
         else:
             k_choose = jax.random.fold_in(jax.random.fold_in(key, it), CHOOSE_STREAM)
-            w, priority, go, evaluated = choose(state, it, epsilon, k_choose, carry)
+            w, priority, go, evaluated, select_steps = choose(state, it, epsilon, k_choose, carry)
         # with RANDOM the queue is recomputed at every call (morl-baselines); else it stays empty
         active = go if randomizing else go & ~state.done
         refine = rand = jnp.asarray(False)
@@ -333,7 +340,8 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
         )
         rec = OLSRecords(weight=w, priority=priority, active=active, refine=refine, random=rand, value=value,
                          improvement=improvement, added=added & used, full=full & used, info=info,
-                         evaluated=jnp.where(solved, evaluated, 0))
+                         evaluated=jnp.where(solved, evaluated, 0),
+                         select_steps=jnp.where(solved, select_steps, 0))
         return (state, carry), rec
 
     (state, carry), records = jax.lax.scan(call, (state, carry), jnp.arange(n_iter))
@@ -355,7 +363,8 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
 
     Returns:
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
-        (``info``: objects moved during each call's episodes).
+        (``info``: objects moved during each call's episodes; ``steps``, ``eval_steps``: the
+        environment steps of its S-QL episodes and of its policy's measurement).
     """
     sql.check_inputs(key, env, params, hp)
     validation.check_number("ols_epsilon", epsilon, low=0.0)
@@ -373,9 +382,11 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
             q0 = jnp.where(refine & (slot >= 0), q0, fresh)
         else:
             q0 = fresh
-        params, q, _, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
-        return q, coverage_set.policy_value(evaluator, k_eval, params, q, w), params, moved
+        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
+        value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, w)
+        return q, value, params, (moved, jnp.sum(stats.length), eval_steps)
 
     cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
     state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder, choose)
-    return state.cs, params, records
+    moved, steps, eval_steps = records.info
+    return state.cs, params, records.replace(info=moved, steps=steps, eval_steps=eval_steps)

@@ -34,6 +34,8 @@ class TLORecords:
     value: chex.Array  # (P, M) its policy's vector value (greedy TLO rollouts)
     scalar_return: chex.Array  # (P,) mean scalarized return of its training episodes
     moved: chex.Array  # (P,) int32 objects moved during its episodes
+    steps: chex.Array  # (P,) int32 environment steps of its training episodes
+    eval_steps: chex.Array  # (P,) int32 environment steps of the rollouts measuring its value
 
 
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, *,
@@ -53,8 +55,9 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         pref = tlo_learner.preference(weights[i], env.objective_bounds(params))
         q0 = sql.initial_q(env, "vector", weights[i], q_init, params)
         params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
-        value = coverage_set.policy_value(evaluator, k_eval, params, q, pref)
-        return params, (q, TLORecords(weights[i], value, jnp.mean(stats.scalar_return), moved))
+        value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, pref)
+        return params, (q, TLORecords(weights[i], value, jnp.mean(stats.scalar_return), moved,
+                                      jnp.sum(stats.length), eval_steps))
 
     params, (qs, records) = jax.lax.scan(one, params, jnp.arange(n_pref))
     cs = coverage_set.CoverageSet(q=qs, value=records.value, weight=weights, mask=jnp.ones((n_pref,), bool))

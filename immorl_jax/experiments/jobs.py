@@ -139,7 +139,8 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     layout; stationary only, else None);
     ``episodes`` (per seed,
     the training's ``learning`` episodes and ``evaluation`` rollouts: ``Method.experience``;
-    None for a method that does not report them); ``records`` (``train``: the method's training
+    None for a method that does not report them); ``env_steps`` (the same, in environment
+    steps: ``Method.env_steps``); ``records`` (``train``: the method's training
     records; ``test``: the test records but the per-episode returns; ``held``: the arrays the
     method keeps of what it holds) and the method's extra fields (``Method.summarize``: e.g.
     ``error_curve``, ``solver_calls``).
@@ -156,6 +157,7 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
     # the oracle needs the env's own model (envs.dp); an env without one has no scores
     best = protocol.oracle_values(env, params, keys, cfg, out.test) if hasattr(env, "dp_model") else None
     used = method.experience(cfg.static, out.train)
+    steps = method.env_steps(cfg.static, out.train)
     prefs = np.asarray(out.test.preference)
     if cfg.test_preference_draw == "fixed":
         prefs = prefs[0]
@@ -178,6 +180,8 @@ def summarize(job: Job, env, params, out: program.MethodRun, seconds: float, gro
         "test_preferences": _aslist(prefs),
         # the environment episodes the training used, per seed (Method.experience)
         "episodes": None if used is None else {k: _aslist(np.asarray(v, np.int64)) for k, v in used.items()},
+        # and their environment steps, per seed (Method.env_steps)
+        "env_steps": None if steps is None else {k: _aslist(np.asarray(v, np.int64)) for k, v in steps.items()},
         # the greedy value of each preference's table after its adaptation episodes (SPEC 7)
         "adapted": {"value": _aslist(np.asarray(out.test.adapted, np.float64)),
                     "vector": _aslist(np.asarray(out.test.adapted_vector, np.float64))},

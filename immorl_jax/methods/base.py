@@ -193,5 +193,12 @@ class Method(abc.ABC):
         so the results (``result["episodes"]``) and the report carry it. None: not reported."""
         return None
 
+    def env_steps(self, run, train_records) -> Optional[Dict[str, Any]]:
+        """The environment steps of the episodes ``experience`` counts, per seed, from the training
+        records: ``{"learning": ..., "evaluation": ...}``, each (seeds,) ints
+        (``result["env_steps"]``), so experience compares in steps as well as in episodes (a
+        method of long episodes sees more of the world per episode). None: not reported."""
+        return None
+
     def __repr__(self) -> str:
         return f"<method {self.name!r}: {self.label}>"

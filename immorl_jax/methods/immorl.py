@@ -202,6 +202,7 @@ class ProposalRecords:
     replaced: chex.Array  # (P,) bool: its commit displaced a stored policy (Algorithm 2, lines 11-12)
     warmup: chex.Array  # (P,) bool: a warm-up proposal (not counted in the prediction error)
     moved: chex.Array  # (P,) int32 objects moved during the proposal (non-stationary condition)
+    steps: chex.Array  # (P,) int32 environment steps of the proposal's S-QL episodes
 
 
 def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
@@ -321,7 +322,7 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
             preference=w, region=g, source=source, scalar_return=ret,
             vector_return=jnp.mean(stats.vector_return, axis=0), target=y, prediction=pred,
             error=100.0 * predictor.relative_error(pred, y), intrinsic_reward=r_int, beta=beta,
-            replaced=replaced, warmup=warm, moved=moved,
+            replaced=replaced, warmup=warm, moved=moved, steps=jnp.sum(stats.length),
         )
         return new, rec
 
@@ -436,6 +437,10 @@ class IMMORL(Method):
         seeds, n_props = np.shape(train_records.warmup)
         return {"learning": np.full(seeds, n_props * run.own.episodes_per_proposal),
                 "evaluation": np.zeros(seeds, int)}
+
+    def env_steps(self, run, train_records):
+        steps = np.asarray(train_records.steps)
+        return {"learning": steps.sum(axis=-1), "evaluation": np.zeros(steps.shape[0], int)}
 
 
 class RMMORL(IMMORL):

@@ -132,3 +132,10 @@ class MPMOQL(CoverageSetMethod):
         measured = np.asarray(train_records.evaluated).sum(axis=-1)
         return {"learning": used * run.own.episodes_per_weight,
                 "evaluation": (used + measured) * run.eval_episodes}
+
+    def env_steps(self, run, train_records):
+        # the steps of those episodes and rollouts
+        used = np.asarray(train_records.active) | np.asarray(train_records.random)
+        return {"learning": (np.asarray(train_records.steps) * used).sum(axis=-1),
+                "evaluation": (np.asarray(train_records.eval_steps) * used).sum(axis=-1)
+                + np.asarray(train_records.select_steps).sum(axis=-1)}

@@ -57,3 +57,6 @@ class Null(Method):
     def experience(self, run, train_records):
         seeds = np.shape(train_records.moved)[0]
         return {"learning": np.zeros(seeds, int), "evaluation": np.zeros(seeds, int)}
+
+    def env_steps(self, run, train_records):
+        return self.experience(run, train_records)  # no episode, no step

@@ -152,3 +152,9 @@ class OLS(CoverageSetMethod):
         # episodes_per_weight S-QL episodes and eval_episodes greedy rollouts
         used = (np.asarray(train_records.active) | np.asarray(train_records.refine)).sum(axis=-1)
         return {"learning": used * run.own.episodes_per_weight, "evaluation": used * run.eval_episodes}
+
+    def env_steps(self, run, train_records):
+        # the steps of the calls experience counts
+        used = np.asarray(train_records.active) | np.asarray(train_records.refine)
+        return {"learning": (np.asarray(train_records.steps) * used).sum(axis=-1),
+                "evaluation": (np.asarray(train_records.eval_steps) * used).sum(axis=-1)}

@@ -92,6 +92,10 @@ class TLO(CoverageSetMethod):
         return {"learning": np.full(seeds, n_pref * (run.n_episodes // run.own.tlo_preferences)),
                 "evaluation": np.full(seeds, n_pref * run.eval_episodes)}
 
+    def env_steps(self, run, train_records):
+        return {"learning": np.asarray(train_records.steps).sum(axis=-1),
+                "evaluation": np.asarray(train_records.eval_steps).sum(axis=-1)}
+
     def table_kind(self, run) -> str:
         """Vector tables: TLO is vector Q-learning (SPEC 6)."""
         return "vector"  # TLO's tables are vector ones

@@ -481,7 +481,8 @@ def quality_tables(runs, summaries: dict[tuple[str, str], dict] | None = None) -
 def experience_table(runs) -> str:
     """Every env, condition and method: the environment episodes its training used, mean over
     runs (``result["episodes"]``: S-QL episodes it kept, greedy rollouts that measured a
-    policy's value), against the ``n_episodes`` budget. A comparison is fair only at equal
+    policy's value), and their environment steps (``result["env_steps"]``; "–" in a file
+    written without them), against the ``n_episodes`` budget. A comparison is fair only at equal
     experience. Empty when no result records them (a results file written without them)."""
     rows = []
     for env in _envs(runs):
@@ -493,12 +494,15 @@ def experience_table(runs) -> str:
                 if not used:
                     continue
                 mean = {k: float(np.mean(v)) for k, v in used.items()}
+                steps = {k: f"{float(np.mean(v)):,.0f}" for k, v in (r.get("env_steps") or {}).items()}
                 rows.append(f"| {env.upper()} | {condition} | {label(m)} | {mean['learning']:,.0f} | "
-                            f"{mean['evaluation']:,.0f} | {r['config']['n_episodes']:,} |")
+                            f"{mean['evaluation']:,.0f} | {steps.get('learning', '–')} | {steps.get('evaluation', '–')} | "
+                            f"{r['config']['n_episodes']:,} |")
     if not rows:
         return ""
-    return "\n".join(["| env | condition | method | S-QL episodes kept (mean) | greedy evaluation rollouts (mean) | budget (n_episodes) |",
-                      "|---|---|---|---|---|---|", *rows])
+    return "\n".join(["| env | condition | method | S-QL episodes kept (mean) | greedy evaluation rollouts (mean) "
+                      "| their env steps (mean) | the rollouts' env steps (mean) | budget (n_episodes) |",
+                      "|---|---|---|---|---|---|---|---|", *rows])
 
 
 def claim_title(claim: dict) -> str:
