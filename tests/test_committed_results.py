@@ -38,7 +38,8 @@ def test_the_committed_grid_is_complete_and_current():
 
     assert {r["schema"] for r in RUNS} == {store.SCHEMA}
     got = {(r["env"], r["method"], r["condition"]) for r in RUNS}
-    want = {(e, m, c) for e in ("dst", "rg", "sar") for m in ("ols", "tlo", "im-morl", "rm-morl", "null")
+    want = {(e, m, c) for e in ("dst", "rg", "sar")
+            for m in ("ols", "tlo", "im-morl", "rm-morl", "null", "mpmoql-ols", "gpi-ls")
             for c in ("stationary", "non-stationary")}
     assert got == want
     assert all(r["seeds"] == 15 and r["config"]["n_episodes"] == 2500 for r in RUNS)
@@ -127,8 +128,19 @@ def test_every_result_records_the_experience_its_budget_says():
             assert used["evaluation"] == [10 * c for c in r["solver_calls"]]
         elif r["method"] == "tlo":
             assert used["learning"] == [2500] * 15 and used["evaluation"] == [100] * 15
+        elif r["method"] in ("mpmoql-ols", "gpi-ls"):
+            # every one of the 10 calls trains (a corner, or a random weight once none is left):
+            # 10 x 250, and 10 rollouts of each policy, plus GPI-LS's 10 at each corner it measured
+            assert used["learning"] == [2500] * 15
+            corners = r["selection_evaluated"]
+            assert used["evaluation"] == [100 + 10 * c for c in corners]
+            assert (r["method"] == "gpi-ls") == all(c > 0 for c in corners)
         else:
             assert used["learning"] == [0] * 15, r["method"]
+        # each episode is 1 to max_steps (100) steps long
+        steps = r["env_steps"]
+        for k in ("learning", "evaluation"):
+            assert all(u <= s <= 100 * u for u, s in zip(used[k], steps[k])), (r["method"], k)
 
 
 # --- the robustness study (docs/results/robustness, `immorl-jax robustness`) -------------------
