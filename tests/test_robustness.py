@@ -281,3 +281,12 @@ def test_the_command_runs_a_tiny_study_end_to_end(tmp_path):
     text = open(os.path.join(out, "report.md")).read()
     assert text.count("| `default: q_init=zeros` |") == len(claims.CLAIMS)
     assert os.path.exists(os.path.join(out, "figures", "robustness.png"))
+
+
+def test_the_study_leaves_the_peers_out_unless_named():
+    # no claim reads a peer's runs (methods.base.PEER): by default the study runs the paper's
+    # methods and the reference; named, a peer runs like any method
+    default = {j.config.method for j in robustness.study_jobs(envs=["dst"], bases=["default"], decisions=["q_init"])}
+    assert default == {"ols", "tlo", "im-morl", "rm-morl", "null"}
+    named = robustness.study_jobs(envs=["dst"], methods=["gpi-ls"], bases=["default"], decisions=["q_init"])
+    assert {j.config.method for j in named} == {"gpi-ls"}

@@ -95,7 +95,8 @@ class RobustnessOptions(Common):
     quick: bool = _opt(False, "a tenth of every budget: a smoke run of the whole study")
     out: Optional[str] = _opt(None, "results folder (default: results/robustness or results/robustness-quick)")
     envs: Tuple[str, ...] = _opt(envs.names, "grid worlds (default: every registered one)", choices=envs.names)
-    methods: Tuple[str, ...] = _opt(methods.names, "methods (default: every registered one)", choices=methods.names)
+    methods: Tuple[str, ...] = _opt(robustness.default_methods, "methods (default: every registered one but today's "
+                                    "peers, whose runs no claim reads)", choices=methods.names)
     bases: Tuple[str, ...] = _opt(robustness.BASES, "the presets the decisions are varied from", choices=robustness.BASES)
     decisions: Tuple[str, ...] = _opt(robustness.FIELDS, "the decisions varied (config fields)", choices=robustness.FIELDS)
     set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE (not a varied decision)")

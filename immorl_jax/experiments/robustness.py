@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 
+from immorl_jax import methods as registry
 from immorl_jax import validation
 from immorl_jax.experiments import claims as claims_mod
 from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, allowed, preset
@@ -128,6 +129,13 @@ def setting_config(s: Setting, quick: bool, method: str, condition: str, **overr
     return cfg if s.field is None else vary(cfg, s.field, s.value)
 
 
+def default_methods() -> tuple:
+    """The study's methods when none are named: every registered method but those of role
+    ``PEER`` (GPI-LS, MPMOQL-OLS). The study asks whether the paper's claims survive its open
+    decisions; no claim reads a peer's runs, which would add programs to every setting."""
+    return tuple(m.name for m in registry.all_methods() if m.role != registry.PEER)
+
+
 def study_jobs(
     *,
     quick: bool = False,
@@ -141,9 +149,9 @@ def study_jobs(
     **overrides,
 ) -> list[Job]:
     """The study's jobs: for every setting, the paper's grid (``envs`` x ``methods`` x
-    ``conditions``; None: every registered env or method, as ``reproduce``), each labelled
-    with its setting's name. Jobs of the same run (same hash)
-    appear once per setting and run once."""
+    ``conditions``; None: every registered env, and every registered method but today's peers,
+    ``default_methods``), each labelled with its setting's name. Jobs of the same run (same
+    hash) appear once per setting and run once."""
     for field, names, allowed in (("base", bases, BASES), ("decision", decisions, FIELDS)):
         if isinstance(names, str) or not names:
             raise ValueError(f"{field}s must be a non-empty list, got {names!r}")
@@ -152,6 +160,7 @@ def study_jobs(
     for f in overrides:
         if f in FIELDS or f in ("method", "condition"):
             raise ValueError(f"{f} is what the study varies, not an override (choose decisions=[...] / --decisions)")
+    methods = default_methods() if methods is None else methods
     out = []
     for s in settings(quick, bases, decisions):
         out += grid_jobs(lambda m, c, s=s: setting_config(s, quick, m, c, **overrides), envs=envs, methods=methods,
