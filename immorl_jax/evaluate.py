@@ -15,6 +15,8 @@ numbers sit in the same table as the zero-shot rows of OLS, TLO and IM-MORL.
 
 ``layouts(env_name)`` gives the runs' layouts beforehand, so an agent can be trained on each
 run's own world (as every method of run i is), and ``act`` may then be one policy per run.
+Both take ``layout="canonical"`` to play on the paper's map in every run instead (the runs a
+config with ``layout="canonical"`` makes, e.g. ``benchmarks/peers.py``'s).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 
 from immorl_jax import envs, host, oracle, validation
 from immorl_jax.experiments import compare, protocol
-from immorl_jax.experiments.config import CONDITIONS, preset
+from immorl_jax.experiments.config import CONDITIONS, LAYOUTS, preset
 
 # ``immorl-jax reproduce``'s defaults (``experiments.reproduce.paper_jobs``, the CLI's
 # ``--seeds`` and ``--key``, ``experiment2``): 15 runs, master key 0. tests/test_evaluate.py
@@ -60,22 +62,31 @@ def _run_keys(key: int, runs: int):
     return jax.random.split(jax.random.key(key), runs)
 
 
-def _make(env_name: str):
-    """``(env, canonical params)`` under the default config's layout rule."""
-    return envs.make(env_name, layout=_config().layout)
+def _layout(layout) -> str:
+    """The layout rule: the default config's (``reproduce``'s) for None, else a checked name."""
+    return _config().layout if layout is None else validation.check_choice("layout", layout, LAYOUTS)
 
 
-def layouts(env_name: str, *, runs: int = REPRODUCE_RUNS, key: int = REPRODUCE_KEY) -> list:
+def _make(env_name: str, layout=None):
+    """``(env, canonical params)`` under the layout rule ``layout`` (None: the default config's)."""
+    return envs.make(env_name, layout=_layout(layout))
+
+
+def layouts(env_name: str, *, runs: int = REPRODUCE_RUNS, key: int = REPRODUCE_KEY, layout: str | None = None) -> list:
     """The runs' layouts that ``score_policy`` plays on (SPEC 2's per-run layouts): run i's first
     layout, ``envs.run_layouts`` from run i's key ``split(key(key), runs)[i]``, as ``immorl-jax
     reproduce --seeds runs --key key`` draws it for every method of run i.
+
+    ``layout`` is the config field's rule: None (default) the default config's, ``reproduce``'s
+    (``"random"``: each run its own draw); ``"canonical"`` the env's canonical map for every
+    run, as a config with ``layout="canonical"`` plays.
 
     Returns:
         A list of ``runs`` params of the env, each one layout: pass one as
         ``GridWorldEnv(env_name, params=layout)`` (``immorl_jax.interop``) to train an agent
         on run i's world, or to ``immorl_jax.oracle``.
     """
-    env, params = _make(_env_name(env_name))
+    env, params = _make(_env_name(env_name), layout)
     runs = validation.check_positive_int("runs", runs)
     stack = envs.run_layouts(env, _run_keys(validation.check_int_seed("key", key), runs), params)
     return [jax.tree_util.tree_map(lambda x, i=i: np.array(x[i]), stack) for i in range(runs)]
@@ -159,6 +170,7 @@ def score_policy(
     key: int = REPRODUCE_KEY,
     episodes: int | None = None,
     condition: str = "stationary",
+    layout: str | None = None,
 ) -> dict:
     """SPEC 7's cell scores of any policy, on the runs and test preferences of ``immorl-jax
     reproduce`` (docs/scores.md).
@@ -167,7 +179,8 @@ def score_policy(
     CLI's ``--key``, default 0, and ``--seeds``, default 15; run i of ``runs=3`` is run i of
     ``reproduce --seeds 3``), and its layout is the first layout every method of that run plays,
     ``envs.run_layouts`` (SPEC 2: drawn from the run key's layout stream, ``run_layout_key``,
-    and screened for a trade-off) under the default config's ``layout``. The test
+    and screened for a trade-off) under the layout rule ``layout`` (default the default
+    config's). The test
     preferences are the config's fixed set (``protocol.fixed_test_preferences``: its
     ``test_preferences`` and ``test_preference_seed``), unless given.
 
@@ -193,9 +206,15 @@ def score_policy(
             zero-shot value is the mean of. With an env without randomness (DST) and a
             deterministic ``act``, 1 gives the same value.
         condition: ``"stationary"`` only (a non-stationary layout moves during play).
+        layout: the layout rule (the config field ``layout``): None (default) the default
+            config's, ``reproduce``'s (``"random"``); ``"canonical"``: every run plays the
+            env's canonical map (the runs of a config with ``layout="canonical"``: the same
+            oracle and random values as its results' at each preference). The run keys, test
+            preferences and rollout seeds are the same either way.
 
     Returns:
-        ``{"env", "condition", "runs", "key", "episodes", "preferences"`` (T, M),
+        ``{"env", "condition", "layout"`` (the rule played), ``"runs", "key", "episodes",
+        "preferences"`` (T, M),
         ``"layouts"`` (runs, n_objects, 2) int32 object cells (the rest of each layout is the
         env's canonical params), ``"value"``, ``"oracle"``, ``"random"``, ``"cells"`` (each
         (runs, T) float64), ``"vector"`` (runs, T, M) mean vector returns, ``"score"`` (runs,)
@@ -204,7 +223,7 @@ def score_policy(
         interval, mean, optimality gap and counts)``}``.
 
     Raises:
-        ValueError: an unknown env name or condition, the non-stationary condition, bad
+        ValueError: an unknown env name, layout or condition, the non-stationary condition, bad
             ``preferences``, ``runs``, ``key`` or ``episodes``, an ``act`` that is not callable,
             and, while playing, an action that is not one integer in 0..3 (naming ``act``,
             what it returned and where).
@@ -218,7 +237,7 @@ def score_policy(
     key = validation.check_int_seed("key", key)
     episodes = _config().eval_episodes if episodes is None else validation.check_positive_int("episodes", episodes)
     policies = _policies(act, runs)
-    env, params = _make(name)
+    env, params = _make(name, layout)
     prefs = _test_preferences(env, preferences)
     from immorl_jax.interop import GridWorldEnv  # the gym extra, needed only to play
 
@@ -229,8 +248,8 @@ def score_policy(
 
     vector = np.zeros((runs, n_prefs, m), np.float64)
     for i in range(runs):
-        layout = jax.tree_util.tree_map(lambda x, i=i: np.asarray(x[i]), stack)
-        gym_env = GridWorldEnv(name, params=layout, layout=env.layout)
+        world = jax.tree_util.tree_map(lambda x, i=i: np.asarray(x[i]), stack)
+        gym_env = GridWorldEnv(name, params=world, layout=env.layout)
         for t in range(n_prefs):
             vector[i, t] = _play(gym_env, policies[i], prefs[t], episodes, int(seeds[i, t]), f"run {i}, preference {t}")
     value = np.einsum("rtm,tm->rt", vector, prefs)
@@ -247,7 +266,8 @@ def score_policy(
               "per_preference_zero_shot": value, "oracle": {"zero_shot": best}, "random": {"zero_shot": rand}}
     cells = compare.cell_scores(result, "zero_shot")
     score = np.array([np.nan if s is None else s for s in compare.scores(result)["zero_shot_score"]], np.float64)
-    return {"env": env.name, "condition": condition, "runs": runs, "key": key, "episodes": episodes,
+    return {"env": env.name, "condition": condition, "layout": env.layout, "runs": runs, "key": key,
+            "episodes": episodes,
             "preferences": prefs, "layouts": np.asarray(stack.obj_pos, np.int32).copy(),
             "value": value, "oracle": best, "random": rand, "cells": cells, "vector": vector,
             "score": score, "aggregates": compare.aggregates(cells)}

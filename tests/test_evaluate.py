@@ -145,6 +145,33 @@ def test_a_uniformly_random_act_scores_near_zero():
     assert abs(float(np.mean(r["cells"]))) < 0.3  # 200 episodes against the exact random value
 
 
+def test_the_canonical_layout_plays_the_papers_map_in_every_run():
+    """``layout="canonical"``: every run plays Vamplew's map, treasure i at (DEPTHS[i], i) (SPEC
+    2), with its hand values: 'always down' reaches the value-1 treasure below the start in one
+    step, (-1, 1); 'always right' walks row 0, which holds no treasure, to the cap, (-100, 0);
+    the optimum at w is the best of the ten shortest trips, w . (-(DEPTHS[i] + i), VALUES[i])
+    (each treasure ends the episode, so no return holds two)."""
+    down = score_policy(always(DOWN), "dst", runs=RUNS, episodes=1, layout="canonical")
+    right = score_policy(always(RIGHT), "dst", runs=RUNS, episodes=1, layout="canonical")
+    canonical = [[d, c] for c, d in enumerate(DEPTHS)]
+    for r in (down, right):
+        assert r["layout"] == "canonical"
+        np.testing.assert_array_equal(r["layouts"], np.broadcast_to(canonical, (RUNS, 10, 2)))
+    np.testing.assert_array_equal(evaluate.layouts("dst", runs=RUNS, layout="canonical")[1].obj_pos, canonical)
+    prefs = down["preferences"]
+    np.testing.assert_array_equal(prefs, right["preferences"])  # the same fixed set as the default layout's
+    np.testing.assert_allclose(down["vector"], np.broadcast_to([-1.0, 1.0], (RUNS, 10, 2)))
+    np.testing.assert_allclose(down["value"], np.broadcast_to(prefs @ [-1.0, 1.0], (RUNS, 10)), atol=1e-9)
+    np.testing.assert_allclose(right["value"], np.broadcast_to(prefs @ [-100.0, 0.0], (RUNS, 10)), atol=1e-9)
+    trips = np.array([[-(d + c), VALUES[c]] for c, d in enumerate(DEPTHS)])  # (10, 2): steps and value
+    best = (prefs @ trips.T).max(axis=1)
+    np.testing.assert_allclose(down["oracle"], np.broadcast_to(best, (RUNS, 10)), atol=1e-4)
+    np.testing.assert_array_equal(down["oracle"], right["oracle"])
+    np.testing.assert_array_equal(down["random"][0], down["random"][1])  # one layout, one reference
+    # the default is still reproduce's rule (random layouts), which moves treasures off the map
+    assert evaluate.layouts("dst", runs=RUNS)[0].obj_pos.tolist() != canonical
+
+
 # ----------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("returned", [7, -1, 1.5, float("nan"), "up", np.array([0, 1]), None, True, np.float32(2.0)])
 def test_a_bad_action_names_act(returned):
@@ -170,6 +197,10 @@ def test_bad_act_objects_and_names():
         score_policy(always(0), "dst", condition="non-stationary")
     with pytest.raises(ValueError, match="condition='moving' is not known"):
         score_policy(always(0), "dst", condition="moving")
+    with pytest.raises(ValueError, match="layout='grid' is not known"):
+        score_policy(always(0), "dst", layout="grid")
+    with pytest.raises(ValueError, match="layout"):
+        evaluate.layouts("dst", layout="fixed")
     for field, kwargs in (("runs", {"runs": 0}), ("episodes", {"episodes": 1.5}), ("key", {"key": "0"})):
         with pytest.raises(ValueError, match=field):
             score_policy(always(0), "dst", **kwargs)

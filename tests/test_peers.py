@@ -1,0 +1,42 @@
+"""``benchmarks/peers.py``: its scoring rule by hand, its options, and (with the ``peers`` extra
+only) one small morl-baselines agent trained on our Gymnasium env and acting by GPI."""
+
+import numpy as np
+import pytest
+
+import peers
+
+
+def test_solved_is_within_one_percent_of_the_oracles_range():
+    """``v >= v_oracle - 0.01 (v_oracle - v_random)``, per preference: with oracle 10 and random
+    0 the line is 9.9; with oracle 0 and random -100 it is -1."""
+    best = np.array([[10.0, 10.0, 0.0, 0.0]])
+    rand = np.array([[0.0, 0.0, -100.0, -100.0]])
+    value = np.array([[9.9, 9.89, -1.0, -1.01]])
+    assert peers.solved_count(value, best, rand).tolist() == [2]
+    assert peers.solved_count(np.stack([best[0], rand[0]]), np.stack([best[0]] * 2),
+                              np.stack([rand[0]] * 2)).tolist() == [4, 0]
+
+
+def test_every_env_has_a_gym_id_and_a_budget():
+    assert set(peers.BUDGETS) == set(peers.GYM_IDS)
+    assert all(b[0] == 1 for b in peers.BUDGETS.values())
+
+
+@pytest.mark.parametrize("argv, match", [(["--envs", "dts"], "--envs"), (["--methods", "ols"], "--methods"),
+                                         (["--seeds", "0"], "--seeds")])
+def test_bad_options_fail_before_any_work(argv, match, capsys):
+    with pytest.raises(SystemExit):
+        peers.main(argv)
+    assert match in capsys.readouterr().err
+
+
+def test_theirs_trains_on_our_env_and_acts_by_gpi():
+    pytest.importorskip("morl_baselines")
+    agent, n_random = peers.train_theirs("dst", "ols", 2000, 0, peers.LIKE_FOR_LIKE, 0.01)
+    assert agent.global_step == 2000 and 1 <= len(agent.policies) <= peers.WEIGHTS
+    assert 0 <= n_random <= peers.WEIGHTS
+    agent.use_gpi_policy = True
+    obs = np.zeros(2, np.int32)
+    for w in (np.array([1.0, 0.0]), np.array([0.2, 0.8])):
+        assert agent.eval(obs, w) in range(4)
