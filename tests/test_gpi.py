@@ -189,3 +189,48 @@ def test_the_zero_shot_policy_is_gpi_over_the_set(method):
             layout = params.replace(obj_pos=jnp.asarray(test.layout[seed, t]))
             _, stats = sql.rollout(jax.random.key(0), env, layout, w, table, sql.greedy_hyperparams(), 1)
             assert float(stats.scalar_return[0]) == pytest.approx(float(test.zero_shot[seed, t]), abs=1e-4), (seed, t)
+
+
+# ------------------------------------------------------------ GPI over IM-MORL's region bank
+def test_im_morl_can_start_a_test_preference_from_gpi_over_its_bank():
+    # bank_start="gpi": the start table is GPI over the occupied regions' vector tables; the
+    # default ("region") is Algorithm 2's bootstrap, the region's own policy
+    from immorl_jax import methods
+    from immorl_jax.experiments import config as C
+    from immorl_jax.experiments import program
+    from immorl_jax.methods import immorl
+    from immorl_jax.rfpb import bank as rfpb_bank
+
+    env, params = immorl_jax.make("dst")
+    rng = np.random.default_rng(1)
+    n_regions = immorl.bank_config(2, C.preset("default", method="im-morl").static.own).n_regions
+    bank = rfpb_bank.RegionBank(
+        q=jnp.asarray(rng.normal(size=(n_regions, env.n_states, env.n_actions, 2)).astype(np.float32)),
+        beta=jnp.ones(n_regions), occupied=jnp.arange(n_regions) % 2 == 0)
+    m = methods.get("im-morl")
+    w = jnp.array([0.3, 0.7])
+    def run_of(**changes):  # the RunStatic a compiled run hands the method (its traced choices filled in)
+        cfg = C.preset("default", method="im-morl", q_kind="vector", **changes)
+        return cfg.static.traced(program.traced_numbers(cfg).choices)
+
+    gpi_run, region_run = run_of(bank_start="gpi"), run_of()
+    q_gpi, s_gpi = m.start(env, gpi_run, params, bank, w)
+    q_region, s_region = m.start(env, region_run, params, bank, w)
+    np.testing.assert_array_equal(np.asarray(q_gpi), np.asarray(gpi.gpi_table(bank.q, bank.occupied, w)))
+    assert int(s_gpi) == int(s_region) >= 0  # the region Algorithm 2 starts from, either way
+    np.testing.assert_array_equal(np.asarray(q_region), np.asarray(bank.q[int(s_region)]))
+    # an empty bank: a fresh table, as Algorithm 2's
+    empty = bank.replace(occupied=jnp.zeros(n_regions, bool))
+    np.testing.assert_array_equal(np.asarray(m.start(env, gpi_run, params, empty, w)[0]),
+                                  np.asarray(m.start(env, region_run, params, empty, w)[0]))
+
+
+def test_gpi_over_the_bank_needs_vector_tables_and_the_bootstrap():
+    from immorl_jax.experiments import config as C
+
+    with pytest.raises(ValueError, match="bank_start='gpi' needs q_kind='vector'"):
+        C.preset("default", method="im-morl", bank_start="gpi")  # the default tables are scalar
+    with pytest.raises(ValueError, match="bootstrap=True"):
+        C.preset("default", method="rm-morl", q_kind="vector", bank_start="gpi", bootstrap=False)
+    with pytest.raises(ValueError, match="bank_start"):
+        C.preset("default", method="im-morl", bank_start="nearest")

@@ -57,12 +57,20 @@ def _episodes_per_proposal(base: IMMORLConfig, value: int) -> IMMORLConfig:
     return base.replace(episodes_per_proposal=value, warmup_proposals=max(1, warm_episodes // value))
 
 
+def _bank_start(base: IMMORLConfig, value: str) -> IMMORLConfig:
+    # GPI combines vector tables: both variants get them, so only the start differs
+    return base.replace(q_kind="vector", bank_start=value)
+
+
 ABLATIONS: Dict[str, Ablation] = {
     "robustness": Ablation("robustness", allowed("robustness"), "the region bank's robustness metric (Eq. 4)"),
     # IM-MORL and RM-MORL: the methods with a reward predictor, whose explorers differ.
     "explorer": Ablation("method", registry.predicting(),
                          "the preference explorer: intrinsic (DDPG) or random"),
     "bootstrap": Ablation("bootstrap", (True, False), "RFPB bootstrapping of S-QL on or off (Algorithm 2)"),
+    "bank-start": Ablation("bank_start", ("region", "gpi"),
+                           "a test preference starts from its region's policy (Algorithm 2) or from GPI over the "
+                           "bank (both with vector tables)", _bank_start),
     "episodes-per-proposal": Ablation(
         "episodes_per_proposal", (5, 25, 50, 100),
         "S-QL episodes per proposed preference (the warm-up keeps its share of the budget)",

@@ -20,8 +20,9 @@ One run is a ``scan`` over proposals. Each proposal (SPEC 5):
    transition (last region, action, reward, new region) and takes
    ``explorer_updates_per_proposal`` DDPG steps.
 
-At test time (SPEC 7) the region bank bootstraps each test preference (explorer off) and keeps
-committing the policies S-QL learns from there: Algorithm 2 goes on.
+At test time (SPEC 7) the region bank bootstraps each test preference (explorer off), or with
+``bank_start="gpi"`` GPI over all its policies does (``baselines.gpi``; vector tables), and it
+keeps committing the policies S-QL learns from there: Algorithm 2 goes on.
 
 ``training_run`` is the training of one seed as a pure traced function; the runner
 (``experiments.program``) ``vmap``s it over seeds, so all runs of an experiment are one
@@ -48,6 +49,7 @@ import numpy as np
 from flax import struct
 
 from immorl_jax import choices, metrics
+from immorl_jax.baselines import gpi
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers import ddpg, predictor, replay
 from immorl_jax.learners import nonstationary, sql
@@ -59,6 +61,11 @@ from immorl_jax.rfpb.membership import TABLE_1, FuzzySets
 from immorl_jax.settings import setting
 
 INTRINSIC_SAMPLES = ("earlier", "all")
+# how a test preference starts (SPEC 7): Algorithm 2's bootstrap from the preference's fuzzy
+# region ("region"), or GPI over every policy the bank holds ("gpi"; Barreto et al. 2017,
+# baselines.gpi), which combines the regions' vector tables as MPMOQL-OLS and GPI-LS combine
+# their sets'
+BANK_STARTS = ("region", "gpi")
 WARMUP_BUDGETS = ("inside", "outside")
 
 
@@ -105,6 +112,9 @@ class Settings:
     # (False, the ablation) always from a fresh table; the bank keeps committing either way
     bootstrap: bool = setting(True, "start S-QL from the region bank's policy (Algorithm 2), or always from a "
                                     "fresh table")
+    bank_start: str = setting("region", "a test preference starts from its region's policy (Algorithm 2) or from "
+                                        "GPI over every stored policy (gpi; needs q_kind='vector')",
+                              choices=BANK_STARTS)
     fuzzy_sets: Tuple[Tuple[float, float, float], ...] = setting(
         TABLE_1, "(a, b, c) corners of the low, medium, high fuzzy sets (Table 1)", check=_fuzzy_sets)
     # Reward predictor (Table 2)
@@ -146,6 +156,7 @@ class Static:
     robustness: str  # the bank's robustness metric (Eq. 4)
     robustness_returns: str  # beta on "scaled" or "raw" returns (SPEC 4)
     bootstrap: bool  # RFPB bootstraps S-QL (Algorithm 2), or always a fresh table
+    bank_start: str  # a test preference starts from its "region"'s policy or from "gpi" over the bank
     fuzzy_sets: Tuple[Tuple[float, float, float], ...]  # Table 1's (a, b, c) per set
     predictor_loss: str  # "bce" or "mse"
     predictor_fit_steps: int  # Adam steps fitting the predictor at the warm-up's end
@@ -400,6 +411,11 @@ class IMMORL(Method):
                 f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_proposal "
                 f"({config.episodes_per_proposal})"
             )
+        if config.bank_start == "gpi" and (config.q_kind != "vector" or not config.bootstrap):
+            raise ValueError(
+                f"bank_start='gpi' needs q_kind='vector' and bootstrap=True (GPI combines the bank's "
+                f"vector tables), got q_kind={config.q_kind!r}, bootstrap={config.bootstrap!r}"
+            )
         if config.warmup_budget == "inside" and config.warmup_proposals >= config.n_proposals:
             raise ValueError(
                 f"warmup_proposals ({config.warmup_proposals}) must be smaller than the run's "
@@ -413,8 +429,14 @@ class IMMORL(Method):
         return Trained(records=records, held=state.bank, params=state.params)
 
     def start(self, env, run, params, held, w):
-        """RFPB's bootstrap at a test preference, explorer off (Algorithm 2, lines 1-9; SPEC 7)."""
-        return start_table(env, bank_config(env.n_objectives, run.own), run, params, held, w)
+        """RFPB's bootstrap at a test preference, explorer off (Algorithm 2, lines 1-9; SPEC 7),
+        or with ``bank_start="gpi"`` GPI over every stored policy (``baselines.gpi.gpi_table``)
+        once the bank holds one; ``source`` is the region Algorithm 2 would have started from
+        either way (GPI follows a stored policy per state and action, not one)."""
+        q, source = start_table(env, bank_config(env.n_objectives, run.own), run, params, held, w)
+        if run.own.bank_start == "gpi":
+            q = jnp.where(jnp.any(held.occupied), gpi.gpi_table(held.q, held.occupied, w), q)
+        return q, source
 
     def finish(self, env, run, params, held, w, q, returns):
         """The bank keeps committing at test time (Algorithm 2, lines 10-15; paper section 5.1.2)."""
