@@ -26,25 +26,22 @@ from typing import Callable, Optional
 
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
-from immorl_jax.baselines import gpi
+from immorl_jax.baselines import coverage_set, gpi
 from immorl_jax.baselines import ols as ols_algorithm
 from immorl_jax.learners import sql
 from immorl_jax.methods.base import PEER, Trained, run_streams
+from immorl_jax.methods import ols as ols_method
 from immorl_jax.methods.ols import CoverageSetMethod, check_budget_split, check_one_hot_weights
 from immorl_jax.settings import setting
 
 
 @dataclasses.dataclass(frozen=True)
-class Settings:
+class Settings(ols_method.SetSettings):
     """MPMOQL-OLS's config fields. The budget's split, the set's capacity and the threshold are
-    OLS's fields (one name each, so a preset's budget sets them for every set-building method)."""
+    OLS's (``methods.ols.SetSettings``, one name each, so a preset's budget sets them for every
+    set-building method)."""
 
-    episodes_per_weight: int = setting(250, "OLS: S-QL episodes per popped corner weight (SPEC 6)", positive=True)
-    coverage_set_size: int = setting(10, "OLS: capacity of the coverage set (>= objectives; SPEC 6)", positive=True)
-    ols_epsilon: float = setting(0.01, "OLS: a policy joins the set if it improves its weight's value by more, "
-                                       ">= 0 (SPEC 6)", low=0.0)
     # morl-baselines' transfer_q_table (its default: on): Q-learning at a new weight starts from
     # the set's best table there, not from a fresh one
     mpmoql_transfer: bool = setting(True, "MPMOQL-OLS, GPI-LS: Q-learning at a new weight starts from the set's "
@@ -52,19 +49,10 @@ class Settings:
 
 
 @dataclasses.dataclass(frozen=True)
-class Static:
+class Static(ols_method.SetStatic):
     """MPMOQL-OLS's shape-setting fields (``IMMORLConfig`` names)."""
 
-    episodes_per_weight: int  # vector Q-learning episodes per weight
-    coverage_set_size: int  # the set's fixed capacity
     mpmoql_transfer: bool  # Q-learning at a new weight starts from the set's best table there
-
-
-@struct.dataclass
-class Numbers:
-    """MPMOQL-OLS's traced number: OLS's threshold (SPEC 6)."""
-
-    ols_epsilon: float  # a policy joins the set if it improves its weight's value by more
 
 
 class MPMOQL(CoverageSetMethod):
@@ -79,7 +67,7 @@ class MPMOQL(CoverageSetMethod):
     role = PEER
     Settings = Settings
     Static = Static
-    Numbers = Numbers
+    Numbers = ols_method.Numbers  # OLS's threshold (SPEC 6)
 
     def check_config(self, config) -> None:
         """The training budget splits into ``episodes_per_weight`` chunks (SPEC 6)."""
@@ -114,7 +102,7 @@ class MPMOQL(CoverageSetMethod):
         """GPI over the set at ``w`` (``baselines.gpi.gpi_table``), or a fresh table for an empty
         set (SPEC 7). Its ``source`` is the set's best slot by ``w . value``: GPI follows a slot
         per state and action, not one."""
-        _, slot = super().start(env, run, params, held, w)
+        _, slot = coverage_set.best(held, w)
         fresh = sql.initial_q(env, self.table_kind(run), w, run.q_init, params)
         return jnp.where(slot >= 0, gpi.gpi_table(held.q, held.mask, w), fresh), slot
 

@@ -20,14 +20,21 @@ from immorl_jax.settings import setting
 
 
 @dataclasses.dataclass(frozen=True)
-class Settings:
-    """OLS's own config fields (Roijers et al. 2014; SPEC 6), with their defaults."""
+class SetSettings:
+    """The fields of every method that builds a set at OLS's corner weights (OLS, MPMOQL-OLS,
+    GPI-LS; SPEC 6): declared once, so a preset's budget sets them for all of them."""
 
     episodes_per_weight: int = setting(250, "OLS: S-QL episodes per popped corner weight (SPEC 6)", positive=True)
     coverage_set_size: int = setting(10, "OLS: capacity of the coverage set (>= objectives; SPEC 6)", positive=True)
     # a policy joins the set if it improves its weight's value by more
     ols_epsilon: float = setting(0.01, "OLS: a policy joins the set if it improves its weight's value by more, "
                                        ">= 0 (SPEC 6)", low=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings(SetSettings):
+    """OLS's own config fields (Roijers et al. 2014; SPEC 6), with their defaults."""
+
     # S-QL at a corner starts from a fresh table (Roijers et al. 2014), or (True) from the
     # set's best policy there: reuse of a scalar table that was learned for another weight
     ols_warm_start: bool = setting(False, "OLS: S-QL at a corner starts from the set's best policy instead of a "
@@ -40,18 +47,24 @@ class Settings:
 
 
 @dataclasses.dataclass(frozen=True)
-class Static:
-    """OLS's shape-setting fields (``IMMORLConfig`` names; SPEC 6)."""
+class SetStatic:
+    """The shape-setting fields ``SetSettings`` holds (``IMMORLConfig`` names; SPEC 6)."""
 
     episodes_per_weight: int  # S-QL episodes per popped corner weight
     coverage_set_size: int  # the coverage set's fixed capacity
+
+
+@dataclasses.dataclass(frozen=True)
+class Static(SetStatic):
+    """OLS's shape-setting fields (``IMMORLConfig`` names; SPEC 6)."""
+
     ols_warm_start: bool  # S-QL at a corner starts from the set's best policy there
     ols_remainder: str  # what the calls left once the queue empties do: "stop" or "refine"
 
 
 @struct.dataclass
 class Numbers:
-    """OLS's traced number (SPEC 6's epsilon)."""
+    """OLS's traced number (SPEC 6's epsilon), MPMOQL-OLS's and GPI-LS's too."""
 
     ols_epsilon: float  # a policy joins the set if it improves its weight's value by more
 
