@@ -11,19 +11,31 @@ from pathlib import Path
 SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "step_profile.py"
 
 
-def test_a_small_profile_names_the_step_lines():
+EXPECTED_FUNCTIONS = ("immorl_jax/learners/sql.py:_block.<locals>.one_step",
+                      "immorl_jax/envs/base.py:GridEnv.step_from_uniforms",
+                      "immorl_jax/learners/sql.py:greedy_action")
+
+
+def _small_profile():
     out = subprocess.run([sys.executable, str(SCRIPT), "--envs", "dst", "--agents", "16", "--episodes", "5",
                           "--json"], capture_output=True, text=True, check=True)
     (record,) = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    return record
+
+
+def test_a_small_profile_names_the_step_lines():
+    record = _small_profile()
+    # On a loaded CI machine the profiler's trace once missed a function's kernels (its events,
+    # not the program: the same run passes alone); one second profile, then the same checks.
+    if not set(EXPECTED_FUNCTIONS) <= set(record["by_function"]):
+        record = _small_profile()
     assert record["launches"] > 0 and record["step_iterations"] > 0
     # the trace's kernels are the dumped program's: were its events named otherwise (thunk
     # names, another module's kernels), most of the time would be unmatched and the attribution
     # below meaningless (at this size the lane report's own small program is about 4 %)
     assert record["unmatched_s"] < 0.25 * record["kernels_s"], record["unmatched_s"]
     functions = set(record["by_function"])
-    for expected in ("immorl_jax/learners/sql.py:_block.<locals>.one_step",
-                     "immorl_jax/envs/base.py:GridEnv.step_from_uniforms",
-                     "immorl_jax/learners/sql.py:greedy_action"):
+    for expected in EXPECTED_FUNCTIONS:
         assert expected in functions, sorted(functions)
     # Most kernel launches trace back to a source line (here about 63 %; the rest are XLA's
     # copies). Counted in launches, not seconds: the counts are the program's, where the time
