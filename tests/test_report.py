@@ -188,6 +188,27 @@ def test_the_score_tables_equal_the_aggregate_module():
     assert "| DST | stationary | IM-MORL | – | – |" in losses  # no coverage set in these results
 
 
+def test_the_peers_section_sets_the_peers_beside_the_proposed_method():
+    # GPI-LS given OLS's hand-made values: its IQM, P(IM-MORL > GPI-LS) and the paired verdict
+    # are the ones computed by hand above for OLS, from the same cells
+    zero = {"im-morl": ZERO["im-morl"], "gpi-ls": ZERO["ols"], "null": ZERO["null"]}
+    rs = {("dst", m, "stationary"): scored_fake(m, "stationary", z, adapted=np.asarray(z) / 2) for m, z in zero.items()}
+    quality = dict(tables.quality_tables(rs))
+    [title] = [t for t in quality if t.startswith("Today's peers")]
+    assert title == "Today's peers beside IM-MORL: the cell scores of GPI-LS"
+    [row] = [line for line in quality[title].splitlines() if line.startswith("| DST |")]
+    cells = {m: np.asarray(z) / 10.0 for m, z in zero.items()}
+    peer_ci = aggregate.stratified_bootstrap_ci(cells["gpi-ls"], "iqm")
+    poi = aggregate.probability_of_improvement_ci(cells["im-morl"], cells["gpi-ls"])
+    im = aggregate.stratified_bootstrap_ci(cells["im-morl"], "iqm").estimate
+    assert row.startswith(f"| DST | stationary | GPI-LS | {peer_ci.estimate:.2f} [{peer_ci.low:.2f}, {peer_ci.high:.2f}] | "
+                          f"{im:.2f} | {poi.estimate:.2f} [{poi.low:.2f}, {poi.high:.2f}] | inconclusive (+0.02) |")
+    assert row.endswith("| inconclusive (+0.01) |")
+    # no peer, no section
+    assert not [t for t in dict(tables.quality_tables({k: v for k, v in rs.items() if k[1] != "gpi-ls"}))
+                if t.startswith("Today's peers")]
+
+
 def test_results_without_the_adapted_values_render_with_dashes(tmp_path):
     out = str(tmp_path)
     results = [scored_fake(m, c, z, digest=f"{i:012x}")

@@ -387,16 +387,59 @@ def improvement_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for (env, condition), summ in summaries.items():
         per_run = {m: compare_mod.scores(runs[(env, m, condition)]) for m in summ["cells"]}
-        for pair, by_measure in summ["improvement"].items():
-            a, b = pair.split(" vs ")
-            row = [env.upper(), condition, _pair_label(pair)]
-            for k, score in zip(compare_mod.MEASURES, compare_mod.SCORES):
-                poi = by_measure[k]
-                row.append("–" if poi is None else _fmt_interval(*poi))
-                t = claims.compare_pair(per_run[a][score], per_run[b][score], claims.SCORE_MARGIN)
-                row.append("–" if t is None else f"{t['verdict']} ({t['mean_difference']:+.2f})")
-            lines.append("| " + " | ".join(row) + " |")
+        for pair in summ["improvement"]:
+            cells = _pair_cells(summ, per_run, pair)
+            lines.append("| " + " | ".join([env.upper(), condition, _pair_label(pair)]
+                                           + [c for k in compare_mod.MEASURES for c in cells[k]]) + " |")
     return "\n".join(lines)
+
+
+def _pair_cells(summ: dict, per_run: dict, pair: str) -> dict[str, tuple[str, str]]:
+    """``{measure: (P(X > Y) [95 % CI], paired verdict (mean X − Y))}`` of one "X vs Y" pair of
+    an (env, condition)'s ``compare.score_summary``; ``per_run``: each method's
+    ``compare.scores``."""
+    a, b = pair.split(" vs ")
+    out = {}
+    for k, score in zip(compare_mod.MEASURES, compare_mod.SCORES):
+        poi = summ["improvement"][pair][k]
+        t = claims.compare_pair(per_run[a][score], per_run[b][score], claims.SCORE_MARGIN)
+        out[k] = ("–" if poi is None else _fmt_interval(*poi),
+                  "–" if t is None else f"{t['verdict']} ({t['mean_difference']:+.2f})")
+    return out
+
+
+def peers_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
+    """Today's tabular peers (role ``methods.PEER``: GPI-LS, MPMOQL-OLS) beside the paper's
+    method, in every env and condition, on the zero-shot and the adapted cell scores (SPEC 7):
+    each one's IQM with its 95 % interval, rliable's P(proposed > peer) and the paired verdict,
+    as ``improvement_table`` computes them. Empty when the runs hold no peer or no proposed
+    method. The peers are in no claim: their presence leaves the paper's verdicts as they are."""
+    proposed = (claims.roles(methods.PROPOSED) or [None])[0]
+    peers = set(claims.roles(methods.PEER))
+    head = ["env", "condition", "peer"]
+    for k in compare_mod.MEASURES:
+        what = compare_mod.MEASURE_LABELS[k]
+        head += [f"{what} IQM [95 % CI]: peer", f"{what} IQM: {label(proposed)}",
+                 f"{what}: P({label(proposed)} > peer) [95 % CI]", f"{what}: paired verdict (mean {label(proposed)} − peer)"]
+    lines = []
+    for (env, condition), summ in summaries.items():
+        if proposed not in summ["cells"]:
+            continue
+        per_run = {m: compare_mod.scores(runs[(env, m, condition)]) for m in summ["cells"]}
+        for peer in (m for m in summ["cells"] if m in peers):
+            pair = f"{proposed} vs {peer}"
+            if pair not in summ["improvement"]:
+                continue
+            cells = _pair_cells(summ, per_run, pair)
+            row = [env.upper(), condition, label(peer)]
+            for k in compare_mod.MEASURES:
+                aggs = [summ["aggregates"][m][k] for m in (peer, proposed)]
+                row += ["–" if aggs[0] is None else _fmt_interval(aggs[0]["iqm"], *aggs[0]["iqm_ci"]),
+                        "–" if aggs[1] is None else fmt_score(aggs[1]["iqm"]), *cells[k]]
+            lines.append("| " + " | ".join(row) + " |")
+    if not lines:
+        return ""
+    return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines)
 
 
 def utility_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
@@ -440,6 +483,16 @@ SELECTION_NOTE = (
     "`tlo_test_rule=\"tlo\"` (its order at the test preference) widens it (docs/decisions.md).")
 
 
+PEERS_NOTE = (
+    "GPI-LS (Alegre et al. 2023) and MPMOQL-OLS (multi-policy MO Q-learning at OLS's corner weights) "
+    "are the tabular methods of today's literature, reimplemented from morl-baselines "
+    "(`immorl_jax.methods.gpi_ls`, `methods.mpmoql`): vector Q-learning at each weight their selection "
+    "hands out, from zero tables and warm-started from the set's best one, and GPI over the set at a "
+    "test preference, so their zero-shot policy is GPI's. They train on the same episode budget, "
+    "which is not the same number of env steps (the report's experience table). "
+    "They are in no claim; `benchmarks/peers.py` checks them against morl-baselines itself.")
+
+
 UTILITY_NOTE = (
     "Against the exact convex coverage set of the run's layout (`oracle.coverage_set`, over "
     "`oracle.weight_grid(M)`: 11 weights for two objectives, 66 for three), with the method's "
@@ -469,6 +522,11 @@ def quality_tables(runs, summaries: dict[tuple[str, str], dict] | None = None) -
     out.append(("Probability of improvement and paired verdicts between methods, on the cell scores",
                 improvement_table(runs, summaries)
                 + f"\n\nPaired verdict: margin {claims.margin_words('zero_shot_score')}, alpha {ALPHA}."))
+    peers = peers_table(runs, summaries)
+    if peers:
+        present = [m for m in claims.roles(methods.PEER) if any(m in s_["cells"] for s_ in summaries.values())]
+        out.append((f"Today's peers beside {label(claims.roles(methods.PROPOSED)[0])}: the cell scores of "
+                    + " and ".join(label(m) for m in present), peers + f"\n\n{PEERS_NOTE}"))
     out.append(("Utility loss against the exact coverage set (stationary)", utility_table(runs, summaries)
                 + f"\n\n{UTILITY_NOTE}"))
     selection = selection_table(summaries)
