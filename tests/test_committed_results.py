@@ -41,7 +41,8 @@ def test_the_committed_grid_is_complete_and_current():
     want = {(e, m, c) for e in ("dst", "rg", "sar")
             for m in ("ols", "tlo", "im-morl", "rm-morl", "null", "mpmoql-ols", "gpi-ls")
             for c in ("stationary", "non-stationary")}
-    assert got == want
+    # one file per configuration: a rerun whose config hash moved leaves no stale file beside it
+    assert got == want and len(RUNS) == len(want)
     assert all(r["seeds"] == 15 and r["config"]["n_episodes"] == 2500 for r in RUNS)
 
 

@@ -133,12 +133,21 @@ def test_presets_build_without_mutating_their_input():
 @pytest.mark.parametrize("name", sorted(ablations.ABLATIONS))
 def test_every_ablation_builds_its_variants(name, quick):
     ab = ablations.ABLATIONS[name]
-    js = ablations.ablation_jobs(name, quick=quick, seeds=3)
+    readers = C.methods_reading(ab.field)  # a method's own setting is swept on that method
+    js = ablations.ablation_jobs(name, quick=quick, seeds=3, **({"method": readers[0]} if readers else {}))
     assert len({j.label for j in js}) == len(js) >= 2
     values = [getattr(j.config, ab.field) for j in js]
     assert len({repr(v) for v in values}) == len(js)  # each variant changes the field
     if ab.traced:
         assert len(jobs.groups(js)) == 1  # the whole sweep is one program
+
+
+def test_an_ablation_of_another_methods_setting_is_refused():
+    # peer-q-init sweeps the peers' own mpmoql_q_init: on IM-MORL both variants would be one run
+    with pytest.raises(ValueError, match=r"mpmoql_q_init.*method='im-morl'.*one of mpmoql-ols, gpi-ls"):
+        ablations.ablation_jobs("peer-q-init", method="im-morl")
+    js = ablations.ablation_jobs("peer-q-init", method="gpi-ls", quick=True, seeds=2)
+    assert [j.config.mpmoql_q_init for j in js] == ["zeros", "optimistic"] and len({j.hash for j in js}) == 2
 
 
 def test_episodes_per_proposal_keeps_the_warm_up_share():

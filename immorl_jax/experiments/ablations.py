@@ -20,7 +20,7 @@ from typing import Callable, Dict, List, Tuple
 from immorl_jax import methods as registry
 from immorl_jax import validation
 from immorl_jax.envs import DEFAULT as DEFAULT_ENV
-from immorl_jax.experiments.config import IMMORLConfig, allowed, default, preset, traced_fields
+from immorl_jax.experiments.config import IMMORLConfig, allowed, default, methods_reading, preset, traced_fields
 from immorl_jax.experiments.jobs import Job
 
 FUZZY_SETS = {  # "fuzzy-sets" variants, (a, b, c) of the low, medium, high sets
@@ -81,7 +81,9 @@ ABLATIONS: Dict[str, Ablation] = {
         lambda base, name: base.replace(fuzzy_sets=FUZZY_SETS[name]),
     ),
     "intrinsic-samples": Ablation("intrinsic_samples", ("earlier", "all"), "Eq. 11's accuracy gain measured on earlier or all samples"),
-    "q-init": Ablation("q_init", ("zeros", "optimistic"), "a fresh Q-table's entries"),
+    "q-init": Ablation("q_init", ("zeros", "optimistic"), "a fresh Q-table's entries (the peers': peer-q-init)"),
+    "peer-q-init": Ablation("mpmoql_q_init", ("zeros", "optimistic"),
+                            "MPMOQL-OLS's and GPI-LS's fresh vector tables (--method gpi-ls or mpmoql-ols)"),
     "robustness-returns": Ablation("robustness_returns", ("scaled", "raw"),
                                    "beta on returns scaled by the preference's bounds, or raw (the literal Eq. 4)"),
     "layout": Ablation("layout", ("random", "canonical"), "a random layout per run, or the canonical map"),
@@ -123,6 +125,11 @@ def ablation_jobs(
     """
     validation.check_choice("ablation", name, tuple(ABLATIONS))
     ab = ABLATIONS[name]
+    readers = methods_reading(ab.field)
+    if readers and method not in readers:
+        # a sweep of a field the method never reads would run the same program twice
+        raise ValueError(f"ablation {name!r} varies {ab.field}, a setting of method {' / '.join(readers)}, "
+                         f"not of method={method!r}: pass method= (--method) one of {', '.join(readers)}")
     base = preset("quick" if quick else "default", method=method, condition=condition, **overrides)
     jobs = []
     for value in ab.values:

@@ -7,7 +7,8 @@ OLS; Alegre et al. 2022, section 4, for GPI over the set; morl-baselines'
 - **Training** (paper section 3.1.2's OLS loop, SPEC 6): at each of OLS's corner weights,
   vector Q-learning (S-QL with vector tables, SPEC 3) for ``episodes_per_weight`` episodes,
   started from the set's best table there (``mpmoql_transfer``, morl-baselines'
-  ``transfer_q_table``, its default) or from a fresh one; the policy's value measured by greedy
+  ``transfer_q_table``, its default) or from a fresh one (``mpmoql_q_init``: zeros, as
+  morl-baselines', whatever the shared ``q_init`` says); the policy's value measured by greedy
   rollouts joins the set by OLS's rule (``baselines.ols.add``). Where no corner is left to
   solve, a uniform random weight is (morl-baselines' fallback; ``baselines.ols.RANDOM``), so
   the whole budget is spent.
@@ -46,6 +47,12 @@ class Settings(ols_method.SetSettings):
     # the set's best table there, not from a fresh one
     mpmoql_transfer: bool = setting(True, "MPMOQL-OLS, GPI-LS: Q-learning at a new weight starts from the set's "
                                           "best table there (morl-baselines' transfer_q_table)")
+    # The peers' own fresh tables, not the shared q_init (SPEC 3's optimism, chosen for S-QL):
+    # morl-baselines' tables start at zeros, and under GPI an optimistic entry that a member never
+    # tried outbids every learned value (benchmarks/peers.py measures it; docs/decisions.md)
+    mpmoql_q_init: str = setting("zeros", "MPMOQL-OLS, GPI-LS: a fresh vector table's entries, zeros (morl-baselines') "
+                                          "or optimistic; the shared q_init does not apply to them",
+                                 choices=sql.Q_INITS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +60,7 @@ class Static(ols_method.SetStatic):
     """MPMOQL-OLS's shape-setting fields (``IMMORLConfig`` names)."""
 
     mpmoql_transfer: bool  # Q-learning at a new weight starts from the set's best table there
+    mpmoql_q_init: str  # a fresh table's entries: "zeros" or "optimistic"
 
 
 class MPMOQL(CoverageSetMethod):
@@ -93,7 +101,7 @@ class MPMOQL(CoverageSetMethod):
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=self.table_kind(run),
-            q_init=run.q_init, warm_start=own.mpmoql_transfer, remainder=ols_algorithm.RANDOM,
+            q_init=own.mpmoql_q_init, warm_start=own.mpmoql_transfer, remainder=ols_algorithm.RANDOM,
             choose=self.choose(env, run),
         )
         return Trained(records=records, held=cs, params=after)
@@ -103,7 +111,7 @@ class MPMOQL(CoverageSetMethod):
         set (SPEC 7). Its ``source`` is the set's best slot by ``w . value``: GPI follows a slot
         per state and action, not one."""
         _, slot = coverage_set.best(held, w)
-        fresh = sql.initial_q(env, self.table_kind(run), w, run.q_init, params)
+        fresh = sql.initial_q(env, self.table_kind(run), w, run.own.mpmoql_q_init, params)
         return jnp.where(slot >= 0, gpi.gpi_table(held.q, held.mask, w), fresh), slot
 
     def summarize(self, train_records):
