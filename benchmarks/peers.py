@@ -31,9 +31,10 @@ every env and 10x (25,000: 10 of 2,500) on DST:
   (asserted equal to ours') and the same oracle and random values (asserted), each value the
   mean of 10 greedy rollouts (our ``eval_episodes``). ``--decayed-epsilon`` adds rows of theirs
   with the exploration first asked for, epsilon 1 -> 0.05 linearly over the whole budget
-  (``epsilon`` field ``"1->0.05"``; the like-for-like rows have ``"0.1"``). ``--zeros`` adds
-  rows of ours with ``q_init="zeros"`` (theirs' zero tables; the preset's are optimistic), on
-  the same episode budget (their ``budget_steps`` are their own learning steps).
+  (``epsilon`` field ``"1->0.05"``; the like-for-like rows have ``"0.1"``). Ours' fresh tables are
+  zeros, as theirs (``mpmoql_q_init``, the peers' own setting); ``--optimistic`` adds rows of
+  ours with ``mpmoql_q_init="optimistic"`` (the shared ``q_init``'s optimism, SPEC 3), on the
+  same episode budget (their ``budget_steps`` are their own learning steps).
 
 Per seed, from the 10 test preferences (both implementations alike):
 
@@ -55,7 +56,7 @@ Per seed, from the 10 test preferences (both implementations alike):
 exact references on the canonical map: the scale of ``value_sum``), ``seconds`` (ours: the timed
 call, all seeds together; theirs: training plus scoring, all seeds, one after another),
 ``seconds_per_seed``, ``seeds``, ``epsilon``, ``q_init`` (the initial tables: ours' config
-field, ``"zeros"`` for theirs), ``env_steps`` (per-seed learning and evaluation steps; for theirs the learning steps
+field ``mpmoql_q_init``, ``"zeros"`` for theirs), ``env_steps`` (per-seed learning and evaluation steps; for theirs the learning steps
 ``agent.global_step``), and per impl: ours ``compile_s``, ``first_call_s``; theirs
 ``train_s`` and ``score_s`` (per seed), ``random_weights`` (per seed, the iterations whose weight
 was random because the selection had none left) and ``env_step_us`` (the mean cost of one step of
@@ -115,14 +116,14 @@ def solved_count(value, best, rand):
 def _config(method: str, n_episodes: int, q_init: str | None = None):
     from immorl_jax.experiments import preset
 
-    extra = {} if q_init is None else {"q_init": q_init}
+    extra = {} if q_init is None else {"mpmoql_q_init": q_init}
     return preset("default", method=method, condition="stationary", layout="canonical",
                   n_episodes=n_episodes, episodes_per_weight=n_episodes // WEIGHTS, **extra)
 
 
 def run_ours(env_name: str, method: str, n_episodes: int, seeds: int, key: int, q_init: str | None = None) -> dict:
     """Ours: ``seeds`` seeds in one compiled program; the first call compiles, the second is timed.
-    ``q_init``: the config's (None: the preset's) initial tables."""
+    ``q_init``: the config's ``mpmoql_q_init`` (None: the preset's) initial tables."""
     import numpy as np
 
     from immorl_jax.experiments import jobs
@@ -144,7 +145,7 @@ def run_ours(env_name: str, method: str, n_episodes: int, seeds: int, key: int, 
     steps = {k: [int(v) for v in vs] for k, vs in result["env_steps"].items()}  # Method.env_steps
     return {
         "method": method, "impl": "ours", "env": env_name, "seeds": seeds, "epsilon": LIKE_FOR_LIKE,
-        "q_init": cfg.q_init, "n_episodes": n_episodes, "episodes": result["episodes"], "env_steps": steps,
+        "q_init": cfg.mpmoql_q_init, "n_episodes": n_episodes, "episodes": result["episodes"], "env_steps": steps,
         "budget_steps": float(np.mean(steps["learning"])),
         "value_sum": _stats(zero_shot.sum(axis=1)),
         "solved": _stats(solved_count(zero_shot, best, rand)),
@@ -253,8 +254,8 @@ def _cell(stat: dict, digits: int) -> str:
 
 def print_row(r: dict, budget: str) -> None:
     impl = r["impl"] if r["epsilon"] == LIKE_FOR_LIKE else f"{r['impl']} eps {r['epsilon']}"
-    if r["impl"] == "ours" and r["q_init"] == "zeros":
-        impl += " q_init zeros"
+    if r["impl"] == "ours" and r["q_init"] != "zeros":
+        impl += f" q_init {r['q_init']}"
     print(f"{r['env']:<4} {budget:>4} {r['method']:<11} {impl:<27} {r['budget_steps']:>11,.0f} "
           f"{_cell(r['value_sum'], 2):>18} {_cell(r['solved'], 1):>12} {_cell(r['policies'], 1):>12} "
           f"{r['seconds']:>9.1f} {r['seconds_per_seed']:>8.2f}", flush=True)
@@ -272,8 +273,9 @@ def main(argv=None) -> int:
                    help=f"a small check: {QUICK_EPISODES} episodes (1x) on each env, no 10x, 2 seeds of theirs")
     p.add_argument("--decayed-epsilon", action="store_true",
                    help="also theirs with epsilon 1 -> 0.05 decaying over the budget")
-    p.add_argument("--zeros", action="store_true",
-                   help="also ours with q_init='zeros' (theirs' zero tables) beside the preset's optimistic ones")
+    p.add_argument("--optimistic", action="store_true",
+                   help="also ours with mpmoql_q_init='optimistic' (the shared q_init's optimism) beside the "
+                        "default zero tables (theirs')")
     p.add_argument("--json", default=None, metavar="PATH", help="write the rows to this file")
     args = p.parse_args(argv)
     envs_ = args.envs.split(",")
@@ -331,11 +333,11 @@ def main(argv=None) -> int:
                     theirs["budget"] = budget
                     print_row(theirs, budget)
                     add(theirs)
-                if args.zeros:
-                    zeros = run_ours(name, m, n_episodes, args.ours_seeds, args.key, q_init="zeros")
-                    zeros["budget"] = budget
-                    print_row(zeros, budget)
-                    add(zeros)
+                if args.optimistic:
+                    optimistic = run_ours(name, m, n_episodes, args.ours_seeds, args.key, q_init="optimistic")
+                    optimistic["budget"] = budget
+                    print_row(optimistic, budget)
+                    add(optimistic)
     print(f"# total wall time {time.perf_counter() - start_all:.0f} s")
     return 0
 
