@@ -219,7 +219,15 @@ def test_the_settings_vary_one_decision_at_a_time():
     assert names[0] == "default" and "paper-budget" in names
     assert "default: epsilon=0.05" in names and "default: epsilon=0.1" not in names  # the base's own value
     assert "paper-budget: warmup_budget=inside" in names and "paper-budget: predictor_lr=0.001" in names
-    assert len(names) == 2 * (1 + 12)  # each base and 1 + 1 + 1 + 1 + 1 + 1 + 2 + 1 + 1 + 1 + 1 variants
+    assert len(names) == 2 * (1 + 13)  # each base and 1 + 1 + 1 + 1 + 1 + 1 + 2 + 1 + 1 + 1 + 1 + 1 variants
+    # GPI at the bank brings its vector tables: the methods without a bank run q_kind=vector's runs
+    study = robustness.study_jobs(envs=["dst"], methods=["ols", "null", "im-morl"], bases=["default"],
+                                  decisions=["q_kind", "bank_start"], conditions=["stationary"])
+    run = {(j.label, j.config.method): j for j in study}
+    gpi, vector = "default: bank_start=gpi", "default: q_kind=vector"
+    assert (run[gpi, "im-morl"].config.bank_start, run[gpi, "im-morl"].config.q_kind) == ("gpi", "vector")
+    assert run[gpi, "im-morl"].hash != run[vector, "im-morl"].hash
+    assert all(run[gpi, m].hash == run[vector, m].hash for m in ("ols", "null"))
     # a warm-up moved inside the paper's budget becomes the paper preset's 5 of 25 proposals
     inside = robustness.vary(C.preset("paper-budget"), "warmup_budget", "inside")
     assert (inside.warmup_proposals, inside.n_proposals) == (5, 25)

@@ -68,6 +68,9 @@ DECISIONS: tuple[Decision, ...] = (
              "how a table is carried to a new weight: its old weight's scalar values, or vector values scalarized at the new one (SPEC 3)"),
     # the values from TLO's own setting (its module owns their names)
     Decision("tlo_test_rule", allowed("tlo_test_rule"), "TLO's action rule at a test preference: w . Q, or its own order (SPEC 6)"),
+    Decision("bank_start", allowed("bank_start"),
+             "a test preference starts from its fuzzy region's policy (Algorithm 2), or from GPI over the bank "
+             "(vector tables, as q_kind=vector's setting)"),
 )
 FIELDS = tuple(d.field for d in DECISIONS)
 
@@ -98,11 +101,16 @@ def vary(config: IMMORLConfig, field: str, value) -> IMMORLConfig:
     """``config`` with one decision changed, keeping the run's other budget choices coherent:
     fewer or more episodes per proposal keep the warm-up's share of the budget when it is inside
     it (its count when outside); a warm-up moved inside takes at most a fifth of the proposals
-    (``paper-budget``'s 200 become the ``paper`` preset's 5 of 25)."""
+    (``paper-budget``'s 200 become the ``paper`` preset's 5 of 25); GPI at the bank brings the
+    vector tables it needs."""
     validation.check_choice("decision", field, FIELDS)
     if field == "episodes_per_proposal" and config.warmup_budget == "inside":
         warm = max(1, config.warmup_proposals * config.episodes_per_proposal // value)
         return config.replace(episodes_per_proposal=value, warmup_proposals=warm)
+    if field == "bank_start" and value == "gpi":
+        # GPI combines vector values: the setting is q_kind=vector's with GPI at the bank, so
+        # the methods without a bank share that setting's runs
+        return config.replace(bank_start="gpi", q_kind="vector")
     if field == "warmup_budget" and value == "inside":
         n_props = config.n_episodes // config.episodes_per_proposal
         warm = max(1, min(config.warmup_proposals, n_props // INSIDE_WARMUP_SHARE))
