@@ -175,6 +175,8 @@ CASES = [
          words=["keys", "1-D array"]),
     Case("ablation_jobs", "unknown ablation", lambda: ablations.ablation_jobs("robustnes"),
          words=["ablation='robustnes'", "did you mean 'robustness'"]),
+    Case("ablation_jobs", "another method's setting", lambda: ablations.ablation_jobs("ols-remainder", method="im-morl"),
+         words=["ols_remainder", "method='im-morl'", "one of ols"]),
     Case("IMMORLConfig", "the paper's 200 warm-up proposals inside the budget",
          lambda: C.preset("paper-budget", warmup_budget="inside"), words=["warmup_proposals (200)", "warmup_budget='outside'"]),
     Case("IMMORLConfig", "unknown OLS remainder", lambda: C.IMMORLConfig(ols_remainder="spend"),

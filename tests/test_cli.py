@@ -14,7 +14,9 @@ import time
 
 import pytest
 
-SMALL = ["--quick", "--seeds", "3", "--envs", "dst", "--methods", "tlo", "rm-morl"]
+# Two programs (one per env), so the kill after the first one's files leaves work to resume:
+# two methods of one env share a bundle, whose four files are written within milliseconds
+SMALL = ["--quick", "--seeds", "3", "--envs", "dst", "rg", "--methods", "tlo"]
 
 
 def _command():
@@ -102,7 +104,7 @@ def test_reproduce_survives_sigkill_resumes_and_reports(tmp_path):
     kept = {f: (runs / f).read_bytes() for f in os.listdir(runs) if f.endswith(".json")}
     for data in kept.values():
         json.loads(data)  # every file left behind is whole
-    assert 1 <= len(kept) < 4
+    assert 1 <= len(kept) <= 2  # the first program's configurations (its env's two conditions)
     stamps = {f: os.stat(runs / f).st_mtime_ns for f in kept}
 
     p = cli("reproduce", *SMALL, "--out", str(out))
@@ -110,7 +112,7 @@ def test_reproduce_survives_sigkill_resumes_and_reports(tmp_path):
     assert p.stderr.count(": reused") == len(kept)
     assert f"report: {out / 'report.md'}" in p.stdout
     final = sorted(f for f in os.listdir(runs) if f.endswith(".json"))
-    assert len(final) == 4  # 2 methods x 2 conditions
+    assert len(final) == 4  # 2 envs x 2 conditions
     for f, data in kept.items():  # reused unchanged
         assert (runs / f).read_bytes() == data and os.stat(runs / f).st_mtime_ns == stamps[f]
     assert not [f for f in os.listdir(runs) if ".tmp" in f]

@@ -108,8 +108,10 @@ def test_settings_that_differ_in_a_traced_choice_share_one_program():
     # paper-budget, canonical, 25 episodes per proposal), counted by hand: 3 x (6 + 14) = 60;
     # and the vector tables (q_kind, a static field): one more for OLS, TLO and null (their
     # bases share a program) and two for each of IM-MORL and RM-MORL, and TLO's tlo_test_rule
-    # one: 3 x (60 / 3 + 3 + 4 + 1) = 84
-    assert len(jobs.groups(list({j.hash: j for j in robustness.study_jobs()}.values()))) == 84
+    # one: 3 x (60 / 3 + 3 + 4 + 1) = 84; and GPI over the bank (bank_start=gpi, a static
+    # field): one more for each of IM-MORL and RM-MORL in each base (the others share
+    # q_kind=vector's runs): 84 + 3 x 4 = 96
+    assert len(jobs.groups(list({j.hash: j for j in robustness.study_jobs()}.values()))) == 96
 
 
 # --- the claims' verdicts on hand-made results -----------------------------------------------
