@@ -57,9 +57,12 @@ def _episodes_per_proposal(base: IMMORLConfig, value: int) -> IMMORLConfig:
     return base.replace(episodes_per_proposal=value, warmup_proposals=max(1, warm_episodes // value))
 
 
-def _bank_start(base: IMMORLConfig, value: str) -> IMMORLConfig:
-    # GPI combines vector tables: both variants get them, so only the start differs
-    return base.replace(q_kind="vector", bank_start=value)
+def with_bank_start(config: IMMORLConfig, value: str) -> IMMORLConfig:
+    """``config`` starting its test preferences by ``value`` (IM-MORL's ``bank_start``), with
+    the vector tables GPI over the bank combines: set for either value, so that a comparison of
+    the two differs in the start alone (the ``bank-start`` ablation; the robustness study's
+    ``bank_start`` decision)."""
+    return config.replace(q_kind="vector", bank_start=value)
 
 
 ABLATIONS: Dict[str, Ablation] = {
@@ -70,7 +73,7 @@ ABLATIONS: Dict[str, Ablation] = {
     "bootstrap": Ablation("bootstrap", (True, False), "RFPB bootstrapping of S-QL on or off (Algorithm 2)"),
     "bank-start": Ablation("bank_start", ("region", "gpi"),
                            "a test preference starts from its region's policy (Algorithm 2) or from GPI over the "
-                           "bank (both with vector tables)", _bank_start),
+                           "bank (both with vector tables)", with_bank_start),
     "episodes-per-proposal": Ablation(
         "episodes_per_proposal", (5, 25, 50, 100),
         "S-QL episodes per proposed preference (the warm-up keeps its share of the budget)",

@@ -23,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from immorl_jax import methods as registry
 from immorl_jax import validation
 from immorl_jax.experiments import claims as claims_mod
+from immorl_jax.experiments.ablations import with_bank_start
 from immorl_jax.experiments.config import CONDITIONS, PRESETS, IMMORLConfig, allowed, preset
 from immorl_jax.experiments.jobs import Job
 from immorl_jax.experiments.reproduce import grid_jobs
@@ -107,10 +108,10 @@ def vary(config: IMMORLConfig, field: str, value) -> IMMORLConfig:
     if field == "episodes_per_proposal" and config.warmup_budget == "inside":
         warm = max(1, config.warmup_proposals * config.episodes_per_proposal // value)
         return config.replace(episodes_per_proposal=value, warmup_proposals=warm)
-    if field == "bank_start" and value == "gpi":
+    if field == "bank_start":
         # GPI combines vector values: the setting is q_kind=vector's with GPI at the bank, so
         # the methods without a bank share that setting's runs
-        return config.replace(bank_start="gpi", q_kind="vector")
+        return with_bank_start(config, value)
     if field == "warmup_budget" and value == "inside":
         n_props = config.n_episodes // config.episodes_per_proposal
         warm = max(1, min(config.warmup_proposals, n_props // INSIDE_WARMUP_SHARE))

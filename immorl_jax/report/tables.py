@@ -408,12 +408,13 @@ def _pair_cells(summ: dict, per_run: dict, pair: str) -> dict[str, tuple[str, st
     return out
 
 
-def peers_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
-    """Today's tabular peers (role ``methods.PEER``: GPI-LS, MPMOQL-OLS) beside the paper's
-    method, in every env and condition, on the zero-shot and the adapted cell scores (SPEC 7):
-    each one's IQM with its 95 % interval, rliable's P(proposed > peer) and the paired verdict,
-    as ``improvement_table`` computes them. Empty when the runs hold no peer or no proposed
-    method. The peers are in no claim: their presence leaves the paper's verdicts as they are."""
+def peers_section(runs, summaries: dict[tuple[str, str], dict]) -> tuple[str, str] | None:
+    """``(title, markdown)``: today's tabular peers (role ``methods.PEER``: GPI-LS, MPMOQL-OLS)
+    beside the paper's method, in every env and condition, on the zero-shot and the adapted
+    cell scores (SPEC 7): each one's IQM with its 95 % interval, rliable's P(proposed > peer)
+    and the paired verdict, as ``improvement_table`` computes them, with ``PEERS_NOTE``. None
+    when the runs hold no peer or no proposed method. The peers are in no claim: their
+    presence leaves the paper's verdicts as they are."""
     proposed = (claims.roles(methods.PROPOSED) or [None])[0]
     peers = set(claims.roles(methods.PEER))
     head = ["env", "condition", "peer"]
@@ -421,12 +422,13 @@ def peers_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
         what = compare_mod.MEASURE_LABELS[k]
         head += [f"{what} IQM [95 % CI]: peer", f"{what} IQM: {label(proposed)}",
                  f"{what}: P({label(proposed)} > peer) [95 % CI]", f"{what}: paired verdict (mean {label(proposed)} − peer)"]
-    lines = []
+    lines, present = [], []
     for (env, condition), summ in summaries.items():
         if proposed not in summ["cells"]:
             continue
         per_run = {m: compare_mod.scores(runs[(env, m, condition)]) for m in summ["cells"]}
         for peer in (m for m in summ["cells"] if m in peers):
+            present += [peer] if peer not in present else []
             pair = f"{proposed} vs {peer}"
             if pair not in summ["improvement"]:
                 continue
@@ -438,8 +440,9 @@ def peers_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
                         "–" if aggs[1] is None else fmt_score(aggs[1]["iqm"]), *cells[k]]
             lines.append("| " + " | ".join(row) + " |")
     if not lines:
-        return ""
-    return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines)
+        return None
+    title = f"Today's peers beside {label(proposed)}: the cell scores of " + " and ".join(label(m) for m in present)
+    return title, "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines) + f"\n\n{PEERS_NOTE}"
 
 
 def utility_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
@@ -522,11 +525,9 @@ def quality_tables(runs, summaries: dict[tuple[str, str], dict] | None = None) -
     out.append(("Probability of improvement and paired verdicts between methods, on the cell scores",
                 improvement_table(runs, summaries)
                 + f"\n\nPaired verdict: margin {claims.margin_words('zero_shot_score')}, alpha {ALPHA}."))
-    peers = peers_table(runs, summaries)
+    peers = peers_section(runs, summaries)
     if peers:
-        present = [m for m in claims.roles(methods.PEER) if any(m in s_["cells"] for s_ in summaries.values())]
-        out.append((f"Today's peers beside {label(claims.roles(methods.PROPOSED)[0])}: the cell scores of "
-                    + " and ".join(label(m) for m in present), peers + f"\n\n{PEERS_NOTE}"))
+        out.append(peers)
     out.append(("Utility loss against the exact coverage set (stationary)", utility_table(runs, summaries)
                 + f"\n\n{UTILITY_NOTE}"))
     selection = selection_table(summaries)
