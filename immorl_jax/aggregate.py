@@ -214,7 +214,20 @@ def performance_profile_ci(scores, taus, reps: int = BOOTSTRAP_REPS, confidence:
     """
     x = check_scores("scores", scores)
     t = _check_taus(taus)
-    return stratified_bootstrap_ci(x, lambda s: _profile(s, t), reps=reps, confidence=confidence, seed=seed)
+    rng = _check_bootstrap(reps, confidence, seed)
+    # every rep at once, in chunks of reps that bound the (chunk, cells, taus) comparison to
+    # about 2**24 bools: the draws read the legacy stream in the order one call per rep would
+    # (as stratified_bootstrap_ci's batched path), and a share of cells is a count over the
+    # cells' number, the same float in any summation order
+    n, p = x.shape
+    chunk = max(1, 2**24 // (x.size * t.size))
+    results = np.empty((reps, t.size))
+    for start in range(0, reps, chunk):
+        stop = min(reps, start + chunk)
+        rows = rng.choice(n, (stop - start, n, p), replace=True)
+        drawn = x[rows, np.arange(p)].reshape(stop - start, -1, 1)
+        results[start:stop] = (drawn > t).mean(axis=1)
+    return _percentile_interval(_profile(x, t), results, confidence, False)
 
 
 def _check_pair(x, y):
@@ -263,10 +276,15 @@ def probability_of_improvement_ci(x, y, reps: int = BOOTSTRAP_REPS, confidence: 
         n, p = x.shape
         rows = rng.choice(n, (reps, 2, n, p), replace=True)
         cols = np.arange(p)
-        xs, ys = x[rows[:, 0], cols], y[rows[:, 1], cols]  # (reps, n, p)
-        gt = (xs[:, :, None, :] > ys[:, None, :, :]).sum(axis=(1, 2))
-        eq = (xs[:, :, None, :] == ys[:, None, :, :]).sum(axis=(1, 2))
-        results = np.mean((gt + 0.5 * eq) / (n * n), axis=1)[:, None]
+        # A rep's count #(x > y) + #(x = y)/2 per column, from the n x n comparisons of the
+        # original runs, weighted by how often the rep drew each run of X and of Y: the same
+        # half-integer _improvement counts (every product and sum is exact in float64), so the
+        # same floats, without comparing n^2 drawn pairs in every rep
+        pair = (x[:, None, :] > y[None, :, :]) + 0.5 * (x[:, None, :] == y[None, :, :])  # (n, n, p)
+        flat = (np.arange(reps)[:, None, None, None] * 2 + np.arange(2)[None, :, None, None]) * n + rows
+        counts = np.bincount((flat * p + cols).ravel(), minlength=reps * 2 * n * p).reshape(reps, 2, n, p)
+        u = (np.einsum("rac,abc->rbc", counts[:, 0].astype(np.float64), pair) * counts[:, 1]).sum(axis=1)
+        results = np.mean(u / (n * n), axis=1)[:, None]
         return _percentile_interval(np.array([_improvement(x, y)]), results, confidence, True)
     results = np.empty((reps, 1))
     for r in range(reps):

@@ -225,11 +225,6 @@ def profile_measures(summaries):
     return [k for k in MEASURES if any(cs[k] is not None for s in summaries.values() for cs in s["cells"].values())]
 
 
-def _profile_band(cells: np.ndarray):
-    """``aggregate.performance_profile_ci`` at ``PROFILE_TAUS`` (the same stratified bootstrap
-    and percentile interval; the thresholds compared in one array operation per resample, not
-    one by one, so that the report's 60 profiles take seconds, not a minute)."""
-    return aggregate.stratified_bootstrap_ci(cells, lambda s: (s.reshape(-1, 1) > PROFILE_TAUS).mean(axis=0))
 
 
 def performance_profiles(summaries, measure: str, path: str) -> str:
@@ -254,7 +249,7 @@ def performance_profiles(summaries, measure: str, path: str) -> str:
                 cells = cells[:, ~np.isnan(cells).any(axis=0)]
                 if not cells.size:
                     continue
-                band = _profile_band(cells)
+                band = aggregate.performance_profile_ci(cells, PROFILE_TAUS)
                 ax.plot(PROFILE_TAUS, band.estimate, label=label(m), color=colour(m))
                 ax.fill_between(PROFILE_TAUS, band.low, band.high, color=colour(m), alpha=0.2, lw=0)
             ax.axvline(0.0, color="black", lw=0.6, ls=":")
