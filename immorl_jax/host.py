@@ -113,7 +113,67 @@ def rng_mode():
     (``immorl_jax.parallel``: each slice draws its own agents' numbers), so partitionable draws
     buy nothing. Used as a context around our entry points only, so the user's own JAX code
     keeps the global setting, and our random streams do not depend on it.
+
+    Entering it also compiles threefry on CPU as straight-line code (``use_unrolled_threefry``).
     """
     import jax
 
+    use_unrolled_threefry()
     return jax.threefry_partitionable(False)
+
+
+# Threefry-2x32's rotation constants, 4 rounds each, alternating (Salmon et al. 2011, table 4).
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_PARITY = 0x1BD11BDA  # the key schedule's constant (Threefish)
+_unrolled = False  # the CPU lowering below is registered once per process
+
+
+def _rotate_left(x, d: int):
+    from jax import lax
+    import numpy as np
+
+    return lax.shift_left(x, np.uint32(d)) | lax.shift_right_logical(x, np.uint32(32 - d))
+
+
+def threefry2x32_unrolled(key1, key2, x1, x2):
+    """Threefry-2x32 with 20 rounds (Salmon et al. 2011): the hash of the counter words
+    ``(x1, x2)`` under the key ``(key1, key2)``, uint32 arrays broadcast together, written as
+    straight-line elementwise ops: 5 key injections of 4 rounds each. The same function as
+    ``jax.extend.random.threefry2x32_p`` (tests/test_determinism.py checks the reference
+    implementation's known answers and JAX's own lowering, bit for bit)."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    shape = jnp.broadcast_shapes(jnp.shape(key1), jnp.shape(key2), jnp.shape(x1), jnp.shape(x2))
+    key1, key2, x1, x2 = (jnp.broadcast_to(jnp.asarray(a, jnp.uint32), shape) for a in (key1, key2, x1, x2))
+    ks = (key1, key2, key1 ^ key2 ^ np.uint32(_PARITY))
+    a, b = x1 + ks[0], x2 + ks[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            a = a + b
+            b = _rotate_left(b, r) ^ a
+        a = a + ks[(i + 1) % 3]
+        b = b + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return a, b
+
+
+def use_unrolled_threefry() -> None:
+    """Lowers JAX's threefry hash on CPU as ``threefry2x32_unrolled`` from now on in this
+    process (once; ``rng_mode`` calls it).
+
+    JAX lowers it on CPU as a rolled loop (5 iterations of 4 rounds), and XLA:CPU compiles each
+    of a program's draws, splits and fold-ins into a ``while`` with a copy of every carried
+    array: about half of a program's kernels (``benchmarks/README.md``). Straight-line rounds
+    fuse into one elementwise kernel per draw instead. The hash is the same, so every key,
+    split and draw is the same bits as under JAX's own lowering, in our programs and in the
+    user's JAX code alike; only the compiled form differs (the timings are in docs/speed.md).
+    """
+    global _unrolled
+    if _unrolled:
+        return
+    from jax.extend.random import threefry2x32_p
+    from jax.interpreters import mlir
+
+    mlir.register_lowering(threefry2x32_p, mlir.lower_fun(threefry2x32_unrolled, multiple_results=True),
+                           platform="cpu")
+    _unrolled = True

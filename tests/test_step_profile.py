@@ -23,11 +23,23 @@ def _small_profile():
     return record
 
 
+UPDATE_LINE = "td * _per_row(active, td)"  # the Q update's line in sql.py
+
+
+def _lines(record) -> set:
+    return {(e["file"], e["source"].split("#")[0].strip()) for e in record["by_line"]}
+
+
+def _names_the_update(record) -> bool:
+    return any(f == "sql.py" and UPDATE_LINE in src for f, src in _lines(record))
+
+
 def test_a_small_profile_names_the_step_lines():
     record = _small_profile()
-    # On a loaded CI machine the profiler's trace once missed a function's kernels (its events,
-    # not the program: the same run passes alone); one second profile, then the same checks.
-    if not set(EXPECTED_FUNCTIONS) <= set(record["by_function"]):
+    # On a loaded machine the profiler's trace has missed a function's kernels, or the update
+    # line's (its events, not the program: the same run passes alone); one second profile,
+    # then the same checks.
+    if not (set(EXPECTED_FUNCTIONS) <= set(record["by_function"]) and _names_the_update(record)):
         record = _small_profile()
     assert record["launches"] > 0 and record["step_iterations"] > 0
     # the trace's kernels are the dumped program's: were its events named otherwise (thunk
@@ -44,8 +56,7 @@ def test_a_small_profile_names_the_step_lines():
     launches = record["launches_by_function"]
     sourced = sum(n for fn, n in launches.items() if not fn.startswith("(no source line"))
     assert sourced > 0.5 * sum(launches.values()), launches
-    lines = {(e["file"], e["source"].split("#")[0].strip()) for e in record["by_line"]}
-    assert any(f == "sql.py" and "td * _per_row(active, td)" in src for f, src in lines), lines
+    assert _names_the_update(record), _lines(record)
 
 
 def test_hlo_kernels_counts_the_kernels_of_a_hand_written_module():
