@@ -139,7 +139,7 @@ def threefry2x32_unrolled(key1, key2, x1, x2):
     """Threefry-2x32 with 20 rounds (Salmon et al. 2011): the hash of the counter words
     ``(x1, x2)`` under the key ``(key1, key2)``, uint32 arrays broadcast together, written as
     straight-line elementwise ops: 5 key injections of 4 rounds each. The same function as
-    ``jax.extend.random.threefry2x32_p`` (tests/test_determinism.py checks the reference
+    ``jax.extend.random.threefry2x32_p`` (tests/test_threefry_lowering.py checks the reference
     implementation's known answers and JAX's own lowering, bit for bit)."""
     import jax.numpy as jnp
     import numpy as np

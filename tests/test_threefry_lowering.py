@@ -65,7 +65,7 @@ def test_the_reference_implementations_known_answers():
         got = jax.jit(threefry_2x32)(np.uint32(key), np.uint32(count))
         assert [int(v) for v in got] == list(want)
         # and the function itself, eagerly
-        a, b = host.threefry2x32_unrolled(*(np.uint32(v) for v in key + count[:1] + count[1:]))
+        a, b = host.threefry2x32_unrolled(*(np.uint32(v) for v in key + count))
         assert (int(a), int(b)) == want
 
 

@@ -225,8 +225,6 @@ def profile_measures(summaries):
     return [k for k in MEASURES if any(cs[k] is not None for s in summaries.values() for cs in s["cells"].values())]
 
 
-
-
 def performance_profiles(summaries, measure: str, path: str) -> str:
     """Performance profiles (Agarwal et al. 2021; SPEC 7) of one measure's cell scores: per
     (condition, env) panel, each method's share of (run, preference) cells scoring above each
