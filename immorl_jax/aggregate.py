@@ -139,6 +139,18 @@ def _stratified_indices(rng: np.random.RandomState, shape) -> tuple:
     return rng.choice(shape[0], shape, replace=True), np.arange(shape[1])[None, :]
 
 
+def _resamples(rng: np.random.RandomState, x: np.ndarray, reps: int, cell_width: int = 1):
+    """``reps`` stratified resamples of ``x`` (as ``_stratified_indices`` draws them), in chunks
+    of ``(stop - start, runs, preferences)`` arrays with ``(start, stop)``: one draw per chunk
+    reads the legacy stream in the order one call per rep would, so the reps are the same; a
+    chunk holds about 2**24 values once each cell is widened ``cell_width`` times by the caller."""
+    n, p = x.shape
+    chunk = max(1, 2**24 // (x.size * cell_width))
+    for start in range(0, reps, chunk):
+        stop = min(reps, start + chunk)
+        yield start, stop, x[rng.choice(n, (stop - start, n, p), replace=True), np.arange(p)]
+
+
 def stratified_bootstrap_ci(scores, aggregate: str | Callable = "iqm", reps: int = BOOTSTRAP_REPS,
                             confidence: float = CONFIDENCE, seed: int = 0) -> Interval:
     """``aggregate`` of ``scores`` with its stratified bootstrap percentile interval (SPEC 7).
@@ -169,11 +181,9 @@ def stratified_bootstrap_ci(scores, aggregate: str | Callable = "iqm", reps: int
     first = aggregate(x)
     base = _as_result("aggregate", first)
     if aggregate in _BATCHED:
-        # every rep at once: the same draws (one call for all reps reads the legacy stream in
-        # the order the reps' calls would) and the same aggregate, 50x faster than a loop
-        rows = rng.choice(x.shape[0], (reps,) + x.shape, replace=True)
-        results = _BATCHED[aggregate](x[rows, np.arange(x.shape[1])])[:, None]
-        return _percentile_interval(base, results, confidence, True)
+        # the reps a chunk at a time, with the same aggregate: 50x faster than a loop
+        results = np.concatenate([_BATCHED[aggregate](drawn) for _, _, drawn in _resamples(rng, x, reps)])
+        return _percentile_interval(base, results[:, None], confidence, True)
     results = np.empty((reps, base.size))
     for r in range(reps):
         results[r] = _as_result("aggregate", aggregate(x[_stratified_indices(rng, x.shape)]))
@@ -215,18 +225,11 @@ def performance_profile_ci(scores, taus, reps: int = BOOTSTRAP_REPS, confidence:
     x = check_scores("scores", scores)
     t = _check_taus(taus)
     rng = _check_bootstrap(reps, confidence, seed)
-    # every rep at once, in chunks of reps that bound the (chunk, cells, taus) comparison to
-    # about 2**24 bools: the draws read the legacy stream in the order one call per rep would
-    # (as stratified_bootstrap_ci's batched path), and a share of cells is a count over the
-    # cells' number, the same float in any summation order
-    n, p = x.shape
-    chunk = max(1, 2**24 // (x.size * t.size))
+    # the reps a chunk at a time, each cell compared with every tau at once: a share of cells
+    # is a count over the cells' number, the same float in any summation order
     results = np.empty((reps, t.size))
-    for start in range(0, reps, chunk):
-        stop = min(reps, start + chunk)
-        rows = rng.choice(n, (stop - start, n, p), replace=True)
-        drawn = x[rows, np.arange(p)].reshape(stop - start, -1, 1)
-        results[start:stop] = (drawn > t).mean(axis=1)
+    for start, stop, drawn in _resamples(rng, x, reps, cell_width=t.size):
+        results[start:stop] = (drawn.reshape(stop - start, -1, 1) > t).mean(axis=1)
     return _percentile_interval(_profile(x, t), results, confidence, False)
 
 
