@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from immorl_jax import host
+from immorl_jax import disk_cache, host, program_cache
 
 
 def resolve_devices(devices: Union[str, int] = "all"):
@@ -79,16 +79,24 @@ class sharded:  # noqa: N801  (used like a function transform)
         row_multiple: a slice is padded up to a multiple of this many rows, so batches of
             nearby sizes (3 seeds or 5, one condition or two) run one compiled program. None:
             slices as small as the batch allows.
+        cache_key: what ``fn`` is, as a string that names it and every static value it closes
+            over (``experiments.program`` gives the env and the run's static config): with it,
+            each traced program is kept in ``immorl_jax.program_cache`` when the on-disk
+            cache is on, and a later process reads it instead of tracing it, and compiles it
+            through JAX's persistent cache. None: not kept there (JAX's own compile cache
+            still applies).
 
     The batched arguments may be device arrays or host arrays (``to_host``, ``broadcast_host``,
     ``concatenate_host``): a batch built on the host goes to the devices once, slice by slice.
     One program is compiled per argument signature (shapes and dtypes of one slice), and all
-    slices run it: ``compilations`` counts them.
+    slices run it: ``compilations`` counts them (``loaded``: those of them read from the
+    program cache, not traced).
     """
 
     def __init__(self, fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None,
-                 row_multiple: Optional[int] = None):
+                 row_multiple: Optional[int] = None, cache_key: Optional[str] = None):
         self.fn = fn
+        self.cache_key = cache_key
         self.devices = tuple(resolve_devices(devices))
         self.max_rows = None if max_rows_per_device is None else max_rows_per_device * len(self.devices)
         if row_multiple is not None and (isinstance(row_multiple, bool) or not isinstance(row_multiple, int)
@@ -99,6 +107,7 @@ class sharded:  # noqa: N801  (used like a function transform)
         self._executables = {}  # argument signature -> jax.stages.Compiled
         self._lock = threading.Lock()  # ``prepare``'s compile may finish in another thread
         self._preparing = set()  # signatures ``prepare`` has lowered and not yet compiled
+        self.loaded = 0  # programs read from the program cache instead of traced
 
     @property
     def compilations(self) -> int:
@@ -106,24 +115,50 @@ class sharded:  # noqa: N801  (used like a function transform)
         return len(self._executables)
 
     def executable(self, *args) -> "jax.stages.Compiled":
-        """The compiled program for arguments shaped like ``args``: traced and compiled on first
-        use (through JAX's persistent compile cache where one is set), then reused."""
+        """The compiled program for arguments shaped like ``args``: on first use traced (or read
+        from the program cache) and compiled (through JAX's persistent compile cache where one
+        is set), then reused."""
         signature = _signature(args)
         with self._lock:
             exe = self._executables.get(signature)
         if exe is None:
-            with host.rng_mode():
-                exe = self.compiled.lower(*args).compile()
+            exe = self._compile(*self._lower(signature, args))
             with self._lock:
                 exe = self._executables.setdefault(signature, exe)
         return exe
 
+    def _lower(self, signature, args):
+        """``(lowered, entry)``: the program for ``args``, lowered in this thread and config.
+        With the program cache in use (``cache_key``, and ``disk_cache`` on), it is read from
+        there (``entry``: counted in ``loaded``) or traced, exported and stored, then lowered
+        as a call of the exported program; else ``entry`` is None and it is ``jit``'s own."""
+        with host.rng_mode():
+            full_key = None
+            if self.cache_key is not None and disk_cache.root() is not None:
+                full_key = program_cache.key(self.cache_key, signature)
+            entry = None if full_key is None else program_cache.read(full_key)
+            if entry is not None:
+                with self._lock:
+                    self.loaded += 1
+            elif full_key is not None:
+                entry = program_cache.export(self.fn, args)
+                if entry is not None:
+                    program_cache.write(full_key, entry)
+            if entry is None:
+                return self.compiled.lower(*args), None
+            return program_cache.lower(entry, args), entry
+
+    @staticmethod
+    def _compile(lowered, entry):
+        exe = lowered.compile()
+        return exe if entry is None else program_cache.Program(exe, entry)
+
     def prepare(self, *args) -> Optional[Callable[[], None]]:
-        """Traces and lowers, in the caller's thread and config, the program ``self(*args)``
-        would run, and returns ``compile()``: the XLA compilation, which may then run in any
-        thread (``experiments.jobs.run`` compiles the next programs that way while one runs:
-        XLA:CPU compiles much of a program on one thread). None when that program is compiled, or being
-        compiled, already. Runs nothing."""
+        """Traces and lowers (or reads from the program cache), in the caller's thread and
+        config, the program ``self(*args)`` would run, and returns ``compile()``: the XLA
+        compilation, which may then run in any thread (``experiments.jobs.run`` compiles the
+        next programs that way while one runs: XLA:CPU compiles much of a program on one
+        thread). None when that program is compiled, or being compiled, already. Runs nothing."""
         n = batch_size(args)
         rows = self._slice_rows(n)
         if len(self.devices) == 1 and rows == n:
@@ -136,8 +171,7 @@ class sharded:  # noqa: N801  (used like a function transform)
                 return None
             self._preparing.add(signature)
         try:
-            with host.rng_mode():
-                lowered = self.compiled.lower(*example)
+            lowered, entry = self._lower(signature, example)
         except BaseException:
             with self._lock:
                 self._preparing.discard(signature)
@@ -145,7 +179,7 @@ class sharded:  # noqa: N801  (used like a function transform)
 
         def compile_() -> None:
             try:
-                exe = lowered.compile()
+                exe = self._compile(lowered, entry)
                 with self._lock:
                     self._executables.setdefault(signature, exe)
             finally:
@@ -274,6 +308,8 @@ def _device(x):
 
 
 def sharded_vmap(fn: Callable, devices: Union[str, int] = "all", max_rows_per_device: Optional[int] = None,
-                 row_multiple: Optional[int] = None) -> sharded:
-    """``jit(vmap(fn))`` of a per-agent ``fn``, sharded over ``devices``."""
-    return sharded(jax.vmap(fn), devices, max_rows_per_device, row_multiple)
+                 row_multiple: Optional[int] = None, cache_key: Optional[str] = None) -> sharded:
+    """``jit(vmap(fn))`` of a per-agent ``fn``, sharded over ``devices`` (``cache_key``: see
+    ``sharded``)."""
+    return sharded(jax.vmap(fn), devices, max_rows_per_device, row_multiple,
+                   None if cache_key is None else f"vmap|{cache_key}")

@@ -1,9 +1,10 @@
-"""Shared pytest set-up: long runs are opt-in with ``--slow``; one XLA compile cache per session.
+"""Shared pytest set-up: long runs are opt-in with ``--slow``; one on-disk cache per session.
 
-The cache (a fresh temporary folder, or ``$IMMORL_JAX_CACHE_DIR``) is shared with the CLI and
-notebook runs the tests start, and with both pytest-xdist workers (they inherit the variable
-set here by the controlling process), so a program compiled once in the session is loaded, not
-compiled again, by the next process that needs it.
+The cache (``immorl_jax.disk_cache``: programs, XLA's compile cache, the oracle's solutions; in
+a fresh temporary folder, or ``$IMMORL_JAX_CACHE_DIR``) is on, as in the CLI, and shared with
+the CLI and notebook runs the tests start and with both pytest-xdist workers (they inherit the
+variable set here by the controlling process), so a program traced and compiled once in the
+session is loaded, not traced or compiled again, by the next process that needs it.
 """
 
 import os
@@ -11,14 +12,13 @@ import tempfile
 
 import pytest
 
-os.environ.setdefault("IMMORL_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="immorl_jax_xla_"))
+os.environ.setdefault("IMMORL_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="immorl_jax_cache_"))
 
-import jax  # noqa: E402  (after the cache folder is chosen)
-
-import immorl_jax  # noqa: E402
+import immorl_jax  # noqa: E402  (after the cache folder is chosen)
+from immorl_jax import disk_cache  # noqa: E402
 
 immorl_jax.use_host_devices()  # one XLA CPU device per core, as the CLI does; before any JAX work
-jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])
+disk_cache.enable()  # $IMMORL_JAX_CACHE_DIR, as the CLI's default
 
 
 def pytest_addoption(parser):

@@ -282,8 +282,8 @@ sweep_jobs, run_sweep = _ns["sweep_jobs"], _ns["run_sweep"]  # the child's own
 SWEEP_WRITER = SWEEP + '''
 import os, sys
 import jax
-jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+from immorl_jax import disk_cache
+disk_cache.enable()  # the session's cache, $IMMORL_JAX_CACHE_DIR (conftest)
 from immorl_jax.experiments import jobs
 js = sweep_jobs(int(sys.argv[2]))
 print("imported", flush=True)

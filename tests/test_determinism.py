@@ -35,7 +35,8 @@ SPEC = {"quick": True, "seeds": 3, "key": 0, "envs": ["dst"], "methods": ["rm-mo
 CHILD = """
 import json, os, sys
 import jax
-jax.config.update("jax_compilation_cache_dir", os.environ["IMMORL_JAX_CACHE_DIR"])  # the session's (conftest)
+from immorl_jax import disk_cache
+disk_cache.enable()  # the session's cache, $IMMORL_JAX_CACHE_DIR (conftest)
 import immorl_jax
 from immorl_jax.experiments import jobs, reproduce
 spec, out = json.loads(sys.argv[1]), sys.argv[2]

@@ -142,13 +142,14 @@ def _option_hint(message: str, command: str) -> str:
     return message
 
 
-def _compile_cache(enabled: bool) -> None:
-    if not enabled:
-        return
-    import jax
+def _cache(enabled: bool) -> None:
+    """The on-disk cache (``immorl_jax.disk_cache``: programs, XLA's compile cache, the
+    oracle's solutions) in ``$IMMORL_JAX_CACHE_DIR`` or ``~/.cache/immorl_jax``, unless
+    ``--no-cache``."""
+    if enabled:
+        from immorl_jax import disk_cache
 
-    path = os.environ.get("IMMORL_JAX_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "immorl_jax", "xla")
-    jax.config.update("jax_compilation_cache_dir", path)
+        disk_cache.enable()
 
 
 def _print_metrics(result: dict) -> None:
@@ -177,7 +178,7 @@ def _cmd_run(o: opts.RunOptions, overrides: dict):
         cluster.check(o.cluster)
 
     def action():
-        _compile_cache(o.compile_cache)
+        _cache(o.cache)
         with cluster.executor(o.cluster) as executor:
             result = jobs.run([job], o.out, devices=devices, progress=not o.quiet, executor=executor)[0]
         _print_metrics(result)
@@ -203,7 +204,7 @@ def _execute_study(o, study: str, job_list, out: str, options: dict, devices) ->
     from immorl_jax.experiments import jobs, store
 
     store.record_study(out, study, job_list, options)
-    _compile_cache(o.compile_cache)
+    _cache(o.cache)
 
     def told(job, result, reused):
         if o.quiet:

@@ -41,8 +41,10 @@ class Common:
     key: int = _opt(0, "master PRNG seed; run i of every configuration uses split(key(KEY), seeds)[i]")
     devices: str = _opt("all", "devices to shard the runs over: all, or a count such as 1 (results do not depend on it)")
     quiet: bool = _opt(False, "no progress bar, only the final summary")
-    compile_cache: bool = _opt(True, "keep compiled programs in ~/.cache/immorl_jax/xla (or $IMMORL_JAX_CACHE_DIR), "
-                                     "so a second run skips XLA compilation")
+    cache: bool = _opt(True, "keep traced and compiled programs and the oracle's exact solutions in "
+                             "~/.cache/immorl_jax (or $IMMORL_JAX_CACHE_DIR), so a rerun neither traces, compiles "
+                             "nor solves them again (--no-compile-cache: the same as --no-cache)",
+                       aliases=("--compile-cache",))
     cluster: Optional[str] = _opt(None, "run the tasks on Dask workers: local:N (N worker processes here) or a "
                                         "scheduler address tcp://HOST:PORT (needs the 'cluster' extra)")
 
@@ -128,8 +130,9 @@ def add_options(parser: argparse.ArgumentParser, cls) -> None:
             continue
         default = f.default_factory() if f.default is dataclasses.MISSING else f.default
         kw["default"] = default
-        if hint is bool:
-            parser.add_argument(_flag(f.name), action=argparse.BooleanOptionalAction, dest=f.name, **kw)
+        if hint is bool:  # --name and --no-name (and an older spelling of them, kept working)
+            parser.add_argument(_flag(f.name), *meta.get("aliases", ()), action=argparse.BooleanOptionalAction,
+                                dest=f.name, **kw)
             continue
         kw["help"] += f" (default: {' '.join(map(str, default)) if isinstance(default, tuple) else default})"
         if typing.get_origin(hint) is tuple:

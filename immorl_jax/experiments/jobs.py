@@ -241,6 +241,7 @@ class Task:
     parts: Tuple[Part, ...]
     devices: Union[str, int] = "all"
     cache_dir: Optional[str] = None  # a compile-cache folder the worker shares, if any
+    cache_root: Optional[str] = None  # the on-disk cache (immorl_jax.disk_cache) the worker shares, if on
 
     @property
     def rows(self) -> int:
@@ -250,16 +251,19 @@ class Task:
 def run_task(task: Task):
     """Runs ``task``'s rows through their compiled program; ``(MethodRun as numpy, seconds)``.
 
-    In a worker process it first makes the host's devices and the shared compile cache
-    explicit, as the CLI does in its own process.
+    In a worker process it first makes the host's devices and the shared caches explicit, as
+    the CLI does in its own process.
     """
     import warnings
 
     import immorl_jax
+    from immorl_jax import disk_cache
 
     with warnings.catch_warnings():  # a worker that ran a task before has started JAX already
         warnings.simplefilter("ignore", RuntimeWarning)
         immorl_jax.use_host_devices()
+    if task.cache_root and disk_cache.root() is None:
+        disk_cache.enable(task.cache_root)
     if task.cache_dir and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", task.cache_dir)
     return _timed(*_call_of(task))
@@ -270,13 +274,6 @@ def _timed(fn, args):
     start = time.perf_counter()
     out = jax.tree_util.tree_map(np.asarray, fn(*args))
     return out, time.perf_counter() - start
-
-
-def prepare_task(task: Task) -> Optional[Callable[[], None]]:
-    """Traces and lowers, here, the program ``run_task(task)`` runs; returns its XLA
-    compilation as a function for any thread (None: compiled already). Runs nothing."""
-    fn, args = _call_of(task)
-    return fn.prepare(*args)
 
 
 def _call_of(task: Task):
@@ -320,7 +317,7 @@ def run_bundle(bundle: Sequence[Task]):
 
 
 def tasks(group: Sequence[Job], devices: Union[str, int] = "all", rows: Optional[int] = None,
-          cache_dir: Optional[str] = None) -> List[Task]:
+          cache_dir: Optional[str] = None, cache_root: Optional[str] = None) -> List[Task]:
     """``group`` (jobs of one program) as tasks of at most ``rows`` rows each (None: one task);
     a job's seeds may be split between tasks, and join back exactly (rows are independent)."""
     if rows is not None:
@@ -334,10 +331,10 @@ def tasks(group: Sequence[Job], devices: Union[str, int] = "all", rows: Optional
             size += stop - first
             first = stop
             if rows is not None and size == rows:
-                out.append(Task(group[0].env, tuple(current), devices, cache_dir))
+                out.append(Task(group[0].env, tuple(current), devices, cache_dir, cache_root))
                 current, size = [], 0
     if current:
-        out.append(Task(group[0].env, tuple(current), devices, cache_dir))
+        out.append(Task(group[0].env, tuple(current), devices, cache_dir, cache_root))
     return out
 
 
@@ -395,8 +392,9 @@ def run(
             "spawn" start method, Dask's ``Client.get_executor()``, ...) to run the tasks on;
             None runs them here, one after another. Workers only compute (``run_task``) and
             return their numbers; this process writes every file, so they need no shared
-            filesystem (the compile-cache folder set here, ``jax_compilation_cache_dir``, is
-            handed to them, and used where they can reach it). A task that raises stops the
+            filesystem (the compile-cache folder set here, ``jax_compilation_cache_dir``, and
+            the on-disk cache, ``immorl_jax.disk_cache``, are handed to them, and used where
+            they can reach them). A task that raises stops the
             study with its error, after cancelling the tasks not yet started; every result
             finished before is saved. Run here, an env's groups run in bundles
             (``BUNDLE``), and the next units' programs compile in threads while one runs
@@ -424,7 +422,9 @@ def run(
         elif j.hash not in {p.hash for p in pending}:
             pending.append(j)
     check(pending)
-    cache_dir = jax.config.jax_compilation_cache_dir or None
+    from immorl_jax import disk_cache
+
+    caches = (jax.config.jax_compilation_cache_dir or None, disk_cache.root())  # handed to the tasks
 
     def finished(group, outs):
         for j, result in zip(group, _results(group, outs)):
@@ -438,9 +438,9 @@ def run(
     bar = _bar(len(jobs), len(jobs) - len(pending), progress)
     try:
         if executor is None:
-            _run_here(groups(pending), devices, task_rows, cache_dir, finished, bar)
+            _run_here(groups(pending), devices, task_rows, caches, finished, bar)
         else:
-            _run_on(executor, groups(pending), devices, task_rows, cache_dir, finished, bar)
+            _run_on(executor, groups(pending), devices, task_rows, caches, finished, bar)
     finally:
         bar.close()
     return [done[j.hash] for j in jobs]
@@ -477,30 +477,36 @@ def _units(all_tasks: List[List[Task]]) -> List[List[int]]:
     return units
 
 
-def _run_here(job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
+def _run_here(job_groups, devices, task_rows, caches, finished, bar) -> None:
     """Every unit (``_units``: a group, or a bundle of groups of one env) run in this process,
     in order, while the programs of the next ``COMPILE_AHEAD`` units compile in threads (traced
     and lowered here, in the caller's config; only XLA's compilation moves to a thread). A
     unit whose compiling ahead failed compiles at its turn, and raises its error there, as it
     would have without."""
-    all_tasks = [tasks(group, devices, task_rows, cache_dir) for group in job_groups]
+    all_tasks = [tasks(group, devices, task_rows, *caches) for group in job_groups]
     units = _units(all_tasks)
     pool = concurrent.futures.ThreadPoolExecutor(COMPILE_AHEAD, thread_name_prefix="immorl-compile") \
         if COMPILE_AHEAD > 0 else None
     ahead: Dict[int, concurrent.futures.Future] = {}
+    waits: Dict[int, str] = {}  # what a unit's turn waits for: "compiling" or "loading" its program
+    envs_of = [job_groups[unit[0]][0].env for unit in units]
+    place = [envs_of[:u + 1].count(e) for u, e in enumerate(envs_of)]  # a unit's number among its env's
 
-    def prepare(u: int):
+    def calls(u: int):
         unit = units[u]
         if len(unit) > 1:
-            fn, args = _bundle_call_of([all_tasks[g][0] for g in unit])
-            return [fn.prepare(*args)]
-        return [prepare_task(t) for t in all_tasks[unit[0]]]
+            return [_bundle_call_of([all_tasks[g][0] for g in unit])]
+        return [_call_of(t) for t in all_tasks[unit[0]]]
 
     def compile_ahead(u: int) -> None:
         try:
-            steps = [c for c in prepare(u) if c is not None]
+            fns = calls(u)
+            loaded = sum(fn.loaded for fn, _ in fns)
+            steps = [c for c in (fn.prepare(*args) for fn, args in fns) if c is not None]
         except Exception:  # noqa: BLE001  (raised again, in order, by the unit's own run)
             return
+        if steps:  # a program read from the program cache still loads XLA's code from its cache
+            waits[u] = "loading" if sum(fn.loaded for fn, _ in fns) > loaded else "compiling"
         ahead[u] = pool.submit(lambda: [c() for c in steps])
 
     lowered = 0
@@ -509,9 +515,14 @@ def _run_here(job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
             while pool is not None and lowered < min(len(units), u + 1 + COMPILE_AHEAD):
                 compile_ahead(lowered)
                 lowered += 1
-            if u in ahead:
-                concurrent.futures.wait([ahead.pop(u)])  # compiled, or failed: the run below raises
             first = job_groups[unit[0]][0]
+            if u in ahead:
+                of = f"({place[u]}/{envs_of.count(first.env)})"
+                if waits.get(u) == "compiling":
+                    bar.set_description(f"compiling {first.env} {of}")
+                elif waits.get(u) == "loading":
+                    bar.set_description(f"loading {first.env} from the cache {of}")
+                concurrent.futures.wait([ahead.pop(u)])  # compiled, or failed: the run below raises
             names = "+".join(job_groups[g][0].config.method for g in unit)
             bar.set_description(f"{first.env} {names} x{sum(len(job_groups[g]) for g in unit)}")
             if len(unit) > 1:
@@ -526,12 +537,12 @@ def _run_here(job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
             pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_on(executor, job_groups, devices, task_rows, cache_dir, finished, bar) -> None:
+def _run_on(executor, job_groups, devices, task_rows, caches, finished, bar) -> None:
     """Every group's tasks submitted at once to ``executor``; a group is finished (summarized,
     saved) as soon as its last task returns."""
     owner, left, outs = {}, {}, {}
     for g, group in enumerate(job_groups):
-        ts = tasks(group, devices, task_rows, cache_dir)
+        ts = tasks(group, devices, task_rows, *caches)
         left[g], outs[g] = len(ts), []
         for t in ts:
             owner[executor.submit(run_task, t)] = (g, t)

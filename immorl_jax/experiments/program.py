@@ -27,7 +27,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from immorl_jax import host, methods, parallel, validation
+from immorl_jax import host, methods, parallel, program_cache, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
 from immorl_jax.envs.layouts import run_layouts
 from immorl_jax.experiments import protocol
@@ -140,11 +140,15 @@ PROGRAMS_KEPT = 8
 ROW_MULTIPLE = MAX_ROWS_PER_DEVICE
 
 
-def _sharded(fn, n_devices: int) -> parallel.sharded:
+def _sharded(fn, n_devices: int, name: str, env: GridEnv, statics) -> parallel.sharded:
     """``fn`` (one row) as a batch program on ``n_devices``, in calls of at most
     ``MAX_ROWS_PER_DEVICE`` rows per device on several, each slice padded to a multiple of
-    ``ROW_MULTIPLE`` rows."""
-    return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None, ROW_MULTIPLE)
+    ``ROW_MULTIPLE`` rows; kept in the program cache under ``name``, the env and the static
+    configs (``immorl_jax.program_cache``) when the env and every method are ours."""
+    ours = program_cache.cacheable(env, *(methods.get(st.method) for st in statics))
+    cache_key = f"experiments.program.{name}|{env!r}|{statics!r}" if ours else None
+    return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None, ROW_MULTIPLE,
+                                 cache_key)
 
 
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
@@ -152,7 +156,7 @@ def _program(env: GridEnv, static: RunStatic, n_devices: int):
     def one(key, params, numbers):
         return run_method(key, env, params, numbers, static)
 
-    return _sharded(one, n_devices)
+    return _sharded(one, n_devices, "run_method", env, (static,))
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
@@ -171,7 +175,7 @@ def _bundle(env: GridEnv, statics: tuple, n_devices: int):
     def bundle(keys, params, numbers):
         return tuple(run_method(k, env, p, nb, st) for st, k, p, nb in zip(statics, keys, params, numbers))
 
-    return _sharded(bundle, n_devices)
+    return _sharded(bundle, n_devices, "bundle", env, statics)
 
 
 def bundle_program(env: GridEnv, configs, devices: Union[str, int] = "all"):
