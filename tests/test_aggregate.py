@@ -80,6 +80,17 @@ def test_performance_profile_and_its_interval_equal_rliable():
     np.testing.assert_allclose(ours.high, cis["m"][1], **TIGHT)
 
 
+def test_the_profile_interval_at_unsorted_and_repeated_taus_equals_rliable():
+    # the interval counts cells against the taus sorted; each tau's column is put back in place
+    taus = np.array([0.5, -0.1, 1.0, 0.5, 0.0, 2.0, -3.0])
+    ours = aggregate.performance_profile_ci(X, taus, reps=700, confidence=0.9, seed=3)
+    np.random.seed(3)
+    profiles, cis = rly.create_performance_profile({"m": X}, taus, reps=700, confidence_interval_size=0.9)
+    np.testing.assert_allclose(ours.estimate, profiles["m"], **TIGHT)
+    np.testing.assert_allclose(ours.low, cis["m"][0], **TIGHT)
+    np.testing.assert_allclose(ours.high, cis["m"][1], **TIGHT)
+
+
 def test_probability_of_improvement_interval_equals_rliable():
     # rliable's Mann-Whitney per rep is slow (~10 ms); 300 reps check the same draws as 2000.
     ours = aggregate.probability_of_improvement_ci(X, Y, reps=300, seed=SEED)
