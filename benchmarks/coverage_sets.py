@@ -3,7 +3,7 @@
 
 Draws ``--layouts`` runs' layouts per env two ways: the generator's first draw
 (``envs.layouts.initial_layout`` from each run's layout key: uniform cells, RG's guarded
-corner) and the layout a run gets (``envs.layouts.run_layouts``: the first draw, redrawn while
+corner) and the layout a run gets (``experiments.layouts.run_layouts``: the first draw, redrawn while
 its coverage set has fewer than ``env.min_coverage_set`` points). It computes each one's exact
 convex coverage set over the default weight grid (``oracle.coverage_sets``: 11 weights for two
 objectives, 66 for three) and prints the histograms of the set sizes, with the canonical map's
@@ -43,6 +43,7 @@ def main() -> None:
 
     from immorl_jax import envs, oracle
     from immorl_jax.envs import layouts
+    from immorl_jax.experiments import layouts as screen
 
     names = args.envs or list(envs.names())
     out = []
@@ -54,7 +55,7 @@ def main() -> None:
             first = np.asarray(jax.jit(jax.vmap(
                 lambda k: layouts.initial_layout(random_env, layouts.run_layout_key(k), params).obj_pos))(run_keys))
         start = time.perf_counter()
-        screened = layouts.run_layouts(random_env, run_keys, params)
+        screened = screen.run_layouts(random_env, run_keys, params)
         screen_seconds = time.perf_counter() - start
         start = time.perf_counter()
         sizes = [len(c) for c in oracle.coverage_sets(random_env, screened.replace(obj_pos=first))]

@@ -29,6 +29,7 @@ import numpy as np
 from immorl_jax import envs, host, oracle, validation
 from immorl_jax.experiments import compare, protocol
 from immorl_jax.experiments.config import CONDITIONS, LAYOUTS, preset
+from immorl_jax.experiments.layouts import run_layouts
 
 # ``immorl-jax reproduce``'s defaults (``experiments.reproduce.paper_jobs``, the CLI's
 # ``--seeds`` and ``--key``, ``experiment2``): 15 runs, master key 0. tests/test_evaluate.py
@@ -74,7 +75,7 @@ def _make(env_name: str, layout=None):
 
 def layouts(env_name: str, *, runs: int = REPRODUCE_RUNS, key: int = REPRODUCE_KEY, layout: str | None = None) -> list:
     """The runs' layouts that ``score_policy`` plays on (SPEC 2's per-run layouts): run i's first
-    layout, ``envs.run_layouts`` from run i's key ``split(key(key), runs)[i]``, as ``immorl-jax
+    layout, ``experiments.layouts.run_layouts`` from run i's key ``split(key(key), runs)[i]``, as ``immorl-jax
     reproduce --seeds runs --key key`` draws it for every method of run i.
 
     ``layout`` is the config field's rule: None (default) the default config's, ``reproduce``'s
@@ -88,7 +89,7 @@ def layouts(env_name: str, *, runs: int = REPRODUCE_RUNS, key: int = REPRODUCE_K
     """
     env, params = _make(_env_name(env_name), layout)
     runs = validation.check_positive_int("runs", runs)
-    stack = envs.run_layouts(env, _run_keys(validation.check_int_seed("key", key), runs), params)
+    stack = run_layouts(env, _run_keys(validation.check_int_seed("key", key), runs), params)
     return [jax.tree_util.tree_map(lambda x, i=i: np.array(x[i]), stack) for i in range(runs)]
 
 
@@ -178,7 +179,7 @@ def score_policy(
     Run i is ``reproduce``'s run i: its key is ``split(key(key), runs)[i]`` (``jobs.Job``: the
     CLI's ``--key``, default 0, and ``--seeds``, default 15; run i of ``runs=3`` is run i of
     ``reproduce --seeds 3``), and its layout is the first layout every method of that run plays,
-    ``envs.run_layouts`` (SPEC 2: drawn from the run key's layout stream, ``run_layout_key``,
+    ``experiments.layouts.run_layouts`` (SPEC 2: drawn from the run key's layout stream, ``run_layout_key``,
     and screened for a trade-off) under the layout rule ``layout`` (default the default
     config's). The test
     preferences are the config's fixed set (``protocol.fixed_test_preferences``: its
@@ -242,7 +243,7 @@ def score_policy(
     from immorl_jax.interop import GridWorldEnv  # the gym extra, needed only to play
 
     keys = _run_keys(key, runs)
-    stack = envs.run_layouts(env, keys, params)
+    stack = run_layouts(env, keys, params)
     n_prefs, m = prefs.shape
     seeds = _rollout_seeds(keys, n_prefs)
 

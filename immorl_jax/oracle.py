@@ -425,7 +425,7 @@ def coverage_sets(env, params, weights=None) -> list:
     set has at least 2 points exactly when the coverage set over any grid has: a layout has one
     point exactly when one policy maximises every objective at once, and the one-hot optima
     are then that policy's vector. So a screen for a trade-off costs M DP solves a layout, not
-    a grid's (``envs.layouts.run_layouts``).
+    a grid's (``experiments.layouts.run_layouts``).
     """
     _check_env(env)
     env.check_params(params, batch=True)

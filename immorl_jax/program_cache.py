@@ -2,7 +2,7 @@
 
 JAX's own persistent compile cache (``jax_compilation_cache_dir``) keys a program by its
 lowered form: a rerun still traces and lowers every program to find its entry, which for one
-of our run programs is 2-6 s of Python (issue #39 measured 120 s of a 3 s quick study spent so).
+of our run programs is 2-6 s of Python (docs/speed.md: most of a warm rerun of a quick study).
 This cache sits above it and is keyed by what *made* the program instead: the name of the
 function and its static configuration (the env and ``RunStatic``, given by the caller), the
 arguments' tree, shapes and dtypes, and everything else that can change the program
@@ -109,6 +109,8 @@ def export(fn, args) -> Optional[Entry]:
         out_meta["impls"] = tuple(str(jax.random.key_impl(x)) if _is_key(x) else None for x in out_leaves)
         return _raw(out_leaves)
 
+    # named after the program, so XLA's logs and profiles say which one it is
+    flat.__name__ = flat.__qualname__ = getattr(fn, "__name__", "program")
     try:
         exported = jax.export.export(jax.jit(flat))(*_raw(leaves))
     except Exception as err:  # noqa: BLE001  (a program the exporter refuses still runs, uncached)
@@ -144,7 +146,12 @@ def write(full_key: str, entry: Entry) -> bool:
 def lower(entry: Entry, args) -> "jax.stages.Lowered":
     """The one-call program that runs ``entry`` on arguments shaped like ``args``, lowered
     (its compilation is JAX's: through its persistent cache)."""
-    return jax.jit(entry.exported.call).lower(*_raw(jax.tree_util.tree_leaves(args)))
+    def loaded(*raw):
+        return entry.exported.call(*raw)
+
+    # "<program>_loaded" in XLA's logs: the stored program, not a fresh trace of it
+    loaded.__name__ = loaded.__qualname__ = f"{entry.exported.fun_name}_loaded"
+    return jax.jit(loaded).lower(*_raw(jax.tree_util.tree_leaves(args)))
 
 
 class Program:

@@ -4,6 +4,8 @@
   other module asks the registries, so an outside method or env reaches every study;
 - the config and the ablations import no method, baseline, bank or predictor module, and
   neither ``experiments/`` nor ``baselines/`` imports ``explorers/`` (data flows one way);
+- a layer imports only the layers below it (docs/architecture.md's table, bottom up), inside
+  functions too;
 - comments say why, not when: no issue numbers or dates in code (measurements live in docs/);
 - the benchmarks share helpers through ``benchmarks/_common.py``, not a ``sys.path`` edit.
 
@@ -68,7 +70,7 @@ def test_experiments_and_baselines_do_not_import_the_explorers():
 
 
 def test_code_names_no_issue_numbers_or_dates():
-    pattern = re.compile(r"issue [0-9]+|20[0-9]{2}-[0-9]{2}-[0-9]{2}")
+    pattern = re.compile(r"issue #?[0-9]+|20[0-9]{2}-[0-9]{2}-[0-9]{2}")
     found = [f"{p.relative_to(ROOT)}:{i}"
              for p in _sources(PACKAGE) + sorted((ROOT / "benchmarks").glob("*.py"))
              for i, line in enumerate(p.read_text().splitlines(), 1) if pattern.search(line)]
@@ -81,3 +83,55 @@ def test_no_sys_path_edits_in_benchmarks_or_tests():
              for i, line in enumerate(p.read_text().splitlines(), 1)
              if "sys.path.insert" in line and p.name != "test_house_rules.py"]
     assert not found, found
+
+
+# docs/architecture.md's layers, bottom up: a module may import its own layer and those before
+# it. The helpers beside the layers (validation, settings, host, parallel, the caches, ...) are
+# below all of them and are not listed.
+LAYERS = [
+    ("envs", ["envs"]),
+    ("learners", ["learners"]),
+    ("region bank, explorers", ["rfpb", "explorers"]),
+    ("baselines", ["baselines"]),
+    ("methods", ["methods"]),
+    ("oracle", ["oracle", "oracle_store"]),
+    ("protocol, runner, studies", ["experiments", "evaluate"]),
+    ("report", ["report"]),
+    ("CLI", ["cli"]),
+]
+
+
+def _layer_of(top: str):
+    return next((i for i, (_, parts) in enumerate(LAYERS) if top in parts), None)
+
+
+def _imports_by_line(path: pathlib.Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            yield from ((node.lineno, a.name) for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module == "immorl_jax":
+            yield from ((node.lineno, f"immorl_jax.{a.name}") for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            yield node.lineno, node.module
+
+
+def test_no_module_imports_a_layer_above_its_own():
+    wrong = []
+    for path in _sources(PACKAGE):
+        own = _layer_of(path.relative_to(PACKAGE).parts[0].removesuffix(".py"))
+        if own is None:
+            continue
+        for line, name in _imports_by_line(path):
+            parts = name.split(".")
+            theirs = _layer_of(parts[1]) if parts[0] == "immorl_jax" and len(parts) > 1 else None
+            if theirs is not None and theirs > own:
+                wrong.append(f"{path.relative_to(ROOT)}:{line} ({LAYERS[own][0]}) imports {name} ({LAYERS[theirs][0]})")
+    assert not wrong, "\n".join(wrong)
+    assert all(any((PACKAGE / p).exists() or (PACKAGE / f"{p}.py").exists() for p in parts) for _, parts in LAYERS)
+
+
+def test_the_layer_check_sees_an_import_inside_a_function(tmp_path):
+    bad = tmp_path / "bad.py"  # an env module that imports the oracle in a function, as the screen once did
+    bad.write_text("def f():\n    from immorl_jax import oracle\n    return oracle\n")
+    assert [name for _, name in _imports_by_line(bad)] == ["immorl_jax.oracle"]
+    assert _layer_of("oracle") > _layer_of("envs")

@@ -237,7 +237,10 @@ def test_a_task_compiles_its_programs_only():
     # nothing that cuts, pads, broadcasts or joins arrays
     assert len(compiled.names) == len(set(compiled.names)), compiled.names
     assert not {"jit(dynamic_slice)", "jit(concatenate)", "jit(broadcast_in_dim)", "jit(reshape)"} & set(compiled.names)
-    assert compiled.names.count("jit(one)") == 1
+    # the run's program once: traced and compiled (the cache off); or, the cache on (as here,
+    # conftest), traced and exported as "one" and compiled from the stored program, "one_loaded"
+    runs = [n for n in compiled.names if n in ("jit(one)", "jit(one_loaded)")]
+    assert runs in (["jit(one)"], ["jit(one)", "jit(one_loaded)"], ["jit(one_loaded)"]), compiled.names
 
 
 def test_the_next_programs_compile_ahead_once_each_and_change_no_number(sweep, monkeypatch):

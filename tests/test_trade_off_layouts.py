@@ -1,4 +1,4 @@
-"""Random layouts keep their env's trade-off (SPEC 2; ``envs.layouts.run_layouts``).
+"""Random layouts keep their env's trade-off (SPEC 2; ``experiments.layouts.run_layouts``).
 
 A random layout is accepted only if its exact coverage set has at least ``env.min_coverage_set``
 points (2 for DST, SAR and RG), and is redrawn from the run key's own stream otherwise; RG's
@@ -16,6 +16,7 @@ import pytest
 import immorl_jax
 from immorl_jax import host, oracle
 from immorl_jax.envs import layouts
+from immorl_jax.experiments import layouts as screen
 from immorl_jax.envs.dst import DeepSeaTreasure
 
 # 1,000 layouts per env. SAR's DP (1,296 states a step) costs about 18 ms a weight and layout,
@@ -33,7 +34,7 @@ def _keys(n, seed=0):
 def test_every_random_layout_has_a_trade_off_after_redrawing(name):
     env, params = immorl_jax.make(name, layout="random")
     assert env.min_coverage_set == 2
-    rows = layouts.run_layouts(env, _keys(N_LAYOUTS[name]), params)
+    rows = screen.run_layouts(env, _keys(N_LAYOUTS[name]), params)
     sizes = np.array([len(c) for c in oracle.coverage_sets(env, rows)])
     assert (sizes >= 2).all(), (name, np.bincount(sizes))
 
@@ -41,7 +42,7 @@ def test_every_random_layout_has_a_trade_off_after_redrawing(name):
 @pytest.mark.slow
 def test_every_sar_layout_of_a_thousand_has_a_trade_off_after_redrawing():
     env, params = immorl_jax.make("sar", layout="random")
-    rows = layouts.run_layouts(env, _keys(1000), params)
+    rows = screen.run_layouts(env, _keys(1000), params)
     sizes = oracle.coverage_set_sizes(env, rows, "extremes")
     assert (sizes >= 2).all(), np.bincount(sizes)
 
@@ -55,18 +56,18 @@ def test_a_first_draw_that_passes_is_kept_and_one_that_fails_is_redrawn():
         first = np.asarray(jax.vmap(lambda k: layouts.initial_layout(env, layouts.run_layout_key(k), params).obj_pos)(keys))
     one_point = oracle.coverage_set_sizes(env, immorl_jax.parallel.broadcast_host(params, 64).replace(obj_pos=first)) < 2
     assert 0 < one_point.sum() < 64
-    got = np.asarray(layouts.run_layouts(env, keys, params).obj_pos)
+    got = np.asarray(screen.run_layouts(env, keys, params).obj_pos)
     np.testing.assert_array_equal(got[~one_point], first[~one_point])
     assert all(not np.array_equal(got[i], first[i]) for i in np.flatnonzero(one_point))
     # a function of the key: the same keys, in another order and a fresh memo, give the same layouts
-    layouts._SCREENED.clear()
-    again = np.asarray(layouts.run_layouts(env, keys[::-1], params).obj_pos)[::-1]
+    screen._SCREENED.clear()
+    again = np.asarray(screen.run_layouts(env, keys[::-1], params).obj_pos)[::-1]
     np.testing.assert_array_equal(again, got)
 
 
 def test_rg_random_layouts_guard_a_resource_in_a_corner():
     env, params = immorl_jax.make("rg", layout="random")
-    obj = np.asarray(layouts.run_layouts(env, _keys(200, seed=5), params).obj_pos)
+    obj = np.asarray(screen.run_layouts(env, _keys(200, seed=5), params).obj_pos)
     corners = {(0, 0): {(0, 1), (1, 0)}, (0, 4): {(0, 3), (1, 4)}, (4, 0): {(3, 0), (4, 1)},
                (4, 4): {(3, 4), (4, 3)}}  # each corner's two neighbours, by hand
     for gold, gem, e1, e2 in obj.tolist():
@@ -81,7 +82,7 @@ def test_rg_random_layouts_guard_a_resource_in_a_corner():
 def test_canonical_layouts_are_not_screened():
     # the canonical RG map has one coverage-set point (tests/test_coverage_set.py) and stays an option
     env, params = immorl_jax.make("rg")
-    rows = layouts.run_layouts(env, _keys(3), params)
+    rows = screen.run_layouts(env, _keys(3), params)
     np.testing.assert_array_equal(np.asarray(rows.obj_pos), np.repeat(np.asarray(params.obj_pos)[None], 3, axis=0))
 
 
@@ -95,12 +96,12 @@ def test_a_minimum_no_layout_meets_is_a_value_error_naming_it():
     base, params = immorl_jax.make("dst", layout="random")
     env = _Impossible(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
     with pytest.raises(ValueError, match="min_coverage_set=12"):
-        layouts.run_layouts(env, _keys(2), params)
+        screen.run_layouts(env, _keys(2), params)
 
 
 def test_coverage_sets_of_a_stack_equal_coverage_set_one_by_one():
     env, params = immorl_jax.make("dst", layout="random")
-    rows = layouts.run_layouts(env, _keys(5, seed=8), params)
+    rows = screen.run_layouts(env, _keys(5, seed=8), params)
     batch = oracle.coverage_sets(env, rows)
     for i, c in enumerate(batch):
         one = oracle.coverage_set(env, jax.tree_util.tree_map(lambda x, i=i: x[i], rows))

@@ -8,7 +8,7 @@ env implements.
 
 from immorl_jax.envs.base import ACTION_NAMES, MOVES, N_ACTIONS, GridEnv
 from immorl_jax.envs.dst import DeepSeaTreasure
-from immorl_jax.envs.layouts import initial_layout, random_layout, reachable_cells, relocate, run_layouts
+from immorl_jax.envs.layouts import initial_layout, random_layout, reachable_cells, relocate
 from immorl_jax.envs.registry import (
     DEFAULT,
     ENTRY_POINT_GROUP,
@@ -55,7 +55,6 @@ __all__ = [
     "reachable_cells",
     "register",
     "relocate",
-    "run_layouts",
     "spec",
     "unregister",
 ]

@@ -147,7 +147,7 @@ class GridEnv(abc.ABC):
     oracle_bound_reason: ClassVar[str] = ""
     # The fewest points a random layout's exact coverage set may have (SPEC 2: a layout with
     # one optimal policy for every preference cannot tell coverage sets apart): a draw with
-    # fewer is redrawn from the run's key (``envs.layouts.run_layouts``). 1 screens nothing.
+    # fewer is redrawn from the run's key (``experiments.layouts.run_layouts``). 1 screens nothing.
     min_coverage_set: ClassVar[int] = 1
 
     LAYOUTS: ClassVar[Tuple[str, ...]] = ("canonical", "random")

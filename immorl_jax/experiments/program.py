@@ -8,7 +8,7 @@ method picking its starting policy (``Method.start``) and revising what it holds
 (``Method.finish``).
 
 Every method of run i draws its initial layout, its moves and its test preferences from the
-same streams of the run's key (``envs.layouts.run_layouts`` from the key's first split, on the host;
+same streams of the run's key (``experiments.layouts.run_layouts`` from the key's first split, on the host;
 ``learners.nonstationary``; ``protocol``), so methods are compared on the same worlds and the
 same questions.
 
@@ -29,7 +29,7 @@ import jax.numpy as jnp
 
 from immorl_jax import host, methods, parallel, program_cache, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
-from immorl_jax.envs.layouts import run_layouts
+from immorl_jax.experiments.layouts import run_layouts
 from immorl_jax.experiments import protocol
 from immorl_jax.experiments.config import IMMORLConfig, RunNumbers, RunStatic
 from immorl_jax.learners import nonstationary, sql
@@ -68,7 +68,7 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
 
 
 def run_layout(env: GridEnv, key: chex.PRNGKey, params):
-    """One run's initial layout (``envs.layouts.run_layouts`` for one key, typed or legacy)."""
+    """One run's initial layout (``experiments.layouts.run_layouts`` for one key, typed or legacy)."""
     typed = key if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key) else jax.random.wrap_key_data(key)
     return jax.tree_util.tree_map(lambda x: x[0], run_layouts(env, typed[None], params))
 
@@ -205,7 +205,7 @@ def clear_cache() -> None:
 
 def call_seeds(fn, env: GridEnv, keys, params, config: IMMORLConfig):
     """Calls a batch program ``fn(keys, params, numbers)`` (a ``parallel.sharded``, which takes
-    host arrays) with each run's initial layout (``envs.layouts.run_layouts``: ``params``, or
+    host arrays) with each run's initial layout (``experiments.layouts.run_layouts``: ``params``, or
     a random layout of the run's key) and ``config``'s traced numbers, one row per key."""
     validation.check_key("keys", keys, batch=True)
     n = keys.shape[0]

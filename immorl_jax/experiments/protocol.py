@@ -279,9 +279,10 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     the adapted greedy value is scored against); ``"random_zero_shot"`` and
     ``"random_adapted"``, the uniform random policy's exact value on those two layouts
     (``oracle.random_values``: the 0 of a cell score, where the oracle is its 1). Values already
-    computed in this process (another method of the same runs) are reused.
+    computed in this process (another method of the same runs) are reused, and a batch solved
+    by an earlier run is read from the cache (``immorl_jax.oracle_store``).
     """
-    from immorl_jax import host, oracle
+    from immorl_jax import host, oracle_store
 
     static = _ClockFields(*(getattr(config, f) for f in _ClockFields._fields))
     flag = jnp.float32(config.condition == "non-stationary")
@@ -299,7 +300,7 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
     tag = (env, b"".join(np.asarray(getattr(params, f.name)).tobytes()
                           for f in dataclasses.fields(params) if f.name != "obj_pos"))
 
-    def solve(rule, solver, rows_of):
+    def solve(rule, rows_of):
         keys_of = [(rule, tag, flat[i].tobytes(), ws[i].tobytes()) for i in rows_of]
         todo = list(dict.fromkeys(k for k in keys_of if k not in _ORACLE_MEMO))
         if todo:
@@ -307,14 +308,14 @@ def oracle_values(env: GridEnv, params, keys, config, test: TestRecords) -> Dict
             rows = [index[k] for k in todo]
             # built on the host (device broadcasts would compile a program per leaf shape)
             stack = parallel.broadcast_host(params, len(rows)).replace(obj_pos=flat[rows])
-            _ORACLE_MEMO.update(zip(todo, solver(env, stack, ws[rows].astype(np.float64)).tolist()))
+            _ORACLE_MEMO.update(zip(todo, oracle_store.values(rule, env, stack, ws[rows].astype(np.float64)).tolist()))
         return np.array([_ORACLE_MEMO[k] for k in keys_of], np.float64)
 
     n_chunks = s * t * c
     first = [i for i in range(n_chunks) if i % c == 0]  # each preference's zero-shot layout
     last = list(range(n_chunks, n_chunks + s * t))  # each preference's layout at its episodes' end
-    v = solve("optimal", oracle.optimal_values, list(range(n_chunks)) + last)
-    random = solve("random", oracle.random_values, first + last)
+    v = solve("optimal", list(range(n_chunks)) + last)
+    random = solve("random", first + last)
     return {"zero_shot": v[:n_chunks].reshape(s, t, c)[:, :, 0], "adaptation": v[:n_chunks].reshape(s, t, c).mean(axis=-1),
             "adapted": v[n_chunks:].reshape(s, t), "random_zero_shot": random[:s * t].reshape(s, t),
             "random_adapted": random[s * t:].reshape(s, t)}

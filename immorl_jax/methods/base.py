@@ -79,7 +79,7 @@ class Trained:
 def run_streams(env, key: chex.PRNGKey, params):
     """``(layout, (k1, k2, k3))``: the run's initial layout and its three other streams.
 
-    ``params`` is the run's initial layout already (``envs.layouts.run_layouts`` draws it on
+    ``params`` is the run's initial layout already (``experiments.layouts.run_layouts`` draws it on
     the host from the first of the key's ``RUN_STREAMS``, screened for a trade-off, before the
     run's program), so all methods of run i start on the same layout: SPEC 7's paired runs.
     Every method splits its run key the same way and uses the other three streams.
