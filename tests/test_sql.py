@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import immorl_jax
-from immorl_jax.learners import sql
+from immorl_jax.learners import loop, sql
 
 
 def dst_value_iteration(env, params, w, gamma=0.99, sweeps=400):
@@ -229,7 +229,7 @@ def test_make_rollout_under_vmap_equals_the_per_agent_loop():
     q0 = sql.zero_q(env)
     with host.rng_mode():
         got = jax.jit(jax.vmap(rollout, in_axes=(0, None, 0, None, None)))(keys, params, w, q0, hp)
-        want = jax.jit(jax.vmap(lambda k, w_: sql._rollout(k, env, params, w_, q0, hp, 20)))(keys, w)
+        want = jax.jit(jax.vmap(lambda k, w_: loop.rollout_one(k, env, params, w_, q0, hp, 20)))(keys, w)
     for g, x in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
         assert bool(jnp.all(g == x))
     for i in range(5):
