@@ -13,7 +13,7 @@ pytest.importorskip("matplotlib")
 
 from test_report import ZERO, fake, runs, scored_fake  # noqa: E402
 
-from immorl_jax.report import figures, tables  # noqa: E402
+from immorl_jax.report import figures, score_tables, tables  # noqa: E402
 from immorl_jax.report.tables import label  # noqa: E402
 
 METHODS = ("ols", "tlo", "im-morl", "rm-morl")
@@ -100,7 +100,7 @@ def test_a_long_method_name_stays_inside_the_figure(tmp_path, drawn):
 def test_the_score_figures_have_a_panel_per_condition_and_measure(tmp_path, drawn):
     rs = {("dst", m, c): scored_fake(m, c, z, adapted=np.asarray(z) / 2)
           for m, z in ZERO.items() for c in ("stationary", "non-stationary")}
-    summaries = tables.score_summaries(rs)
+    summaries = score_tables.score_summaries(rs)
     measures = figures.profile_measures(summaries)
     assert measures == ["zero_shot", "adapted"]
     names = [label(m) for m in tables.method_order(ZERO)]

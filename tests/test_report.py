@@ -15,7 +15,7 @@ import pytest
 
 from immorl_jax import aggregate, report
 from immorl_jax.experiments import store
-from immorl_jax.report import tables
+from immorl_jax.report import score_tables, tables
 
 SEEDS, T, P = 4, 3, 6
 
@@ -155,7 +155,7 @@ ZERO = {  # (SEEDS, T) zero-shot values; score = value / 10
 
 def test_the_score_tables_equal_the_aggregate_module():
     rs = {("dst", m, "stationary"): scored_fake(m, "stationary", z, adapted=np.asarray(z) / 2) for m, z in ZERO.items()}
-    quality = dict(tables.quality_tables(rs))
+    quality = dict(score_tables.quality_tables(rs))
     zero = quality["Zero-shot cell scores: the greedy value of the start policies (no learning)"]
     cells = {m: np.asarray(z) / 10.0 for m, z in ZERO.items()}  # (v - 0) / (10 - 0), by hand
     ci = aggregate.stratified_bootstrap_ci(cells["im-morl"], "iqm")
@@ -193,7 +193,7 @@ def test_the_peers_section_sets_the_peers_beside_the_proposed_method():
     # are the ones computed by hand above for OLS, from the same cells
     zero = {"im-morl": ZERO["im-morl"], "gpi-ls": ZERO["ols"], "null": ZERO["null"]}
     rs = {("dst", m, "stationary"): scored_fake(m, "stationary", z, adapted=np.asarray(z) / 2) for m, z in zero.items()}
-    quality = dict(tables.quality_tables(rs))
+    quality = dict(score_tables.quality_tables(rs))
     [title] = [t for t in quality if t.startswith("Today's peers")]
     assert title == "Today's peers beside IM-MORL: the cell scores of GPI-LS"
     [row] = [line for line in quality[title].splitlines() if line.startswith("| DST |")]
@@ -205,7 +205,7 @@ def test_the_peers_section_sets_the_peers_beside_the_proposed_method():
                           f"{im:.2f} | {poi.estimate:.2f} [{poi.low:.2f}, {poi.high:.2f}] | inconclusive (+0.02) |")
     assert row.endswith("| inconclusive (+0.01) |")
     # no peer, no section
-    assert not [t for t in dict(tables.quality_tables({k: v for k, v in rs.items() if k[1] != "gpi-ls"}))
+    assert not [t for t in dict(score_tables.quality_tables({k: v for k, v in rs.items() if k[1] != "gpi-ls"}))
                 if t.startswith("Today's peers")]
 
 
@@ -228,12 +228,12 @@ def test_results_without_the_adapted_values_render_with_dashes(tmp_path):
 
 def test_the_trade_off_line_counts_layouts_with_two_or_more_points():
     # hand-made: two DST runs with 2 and 1 coverage-set points, one RG run with 3
-    from immorl_jax.report import tables
+    from immorl_jax.report import score_tables
 
     runs = {("dst", "ols", "stationary"): {"coverage_set": [[[0, 1], [1, 0]], [[1, 1]]], "config": {"layout": "random"}},
             ("dst", "ols", "non-stationary"): {"coverage_set": None, "config": {"layout": "random"}},
             ("rg", "tlo", "stationary"): {"coverage_set": [[[0, 1], [1, 0], [0.6, 0.6]]], "config": {"layout": "canonical"}}}
-    line = tables.trade_off_line(runs)
+    line = score_tables.trade_off_line(runs)
     assert "DST 1 of 2 (random layouts; 1 points: 1, 2 points: 1)" in line
     assert "RG 1 of 1 (canonical layouts; 3 points: 1)" in line
-    assert tables.trade_off_line({("dst", "ols", "stationary"): {"coverage_set": None, "config": {}}}) == ""
+    assert score_tables.trade_off_line({("dst", "ols", "stationary"): {"coverage_set": None, "config": {}}}) == ""

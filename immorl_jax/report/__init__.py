@@ -11,7 +11,7 @@ import datetime
 import os
 
 from immorl_jax.experiments import store
-from immorl_jax.report import figures, tables
+from immorl_jax.report import figures, score_tables, tables
 
 REPORT = "report.md"
 DIFFERENCES = (
@@ -113,8 +113,8 @@ def _paper_section(out_dir: str, study: dict, draw: bool) -> list[str]:
     used = tables.experience_table(runs)
     if used:
         lines += ["### Experience: the episodes each method's training used", "", EXPERIENCE_TEXT, "", used, ""]
-    summaries = tables.score_summaries(runs)
-    quality = tables.quality_tables(runs, summaries)
+    summaries = score_tables.score_summaries(runs)
+    quality = score_tables.quality_tables(runs, summaries)
     if quality:
         lines += ["## What the coverage sets are worth: cell scores between a random walk (0) and the oracle (1)", "",
                   SCORES_TEXT, ""]

@@ -14,7 +14,7 @@
 - ``robustness_heatmap``: the robustness study's verdict words.
 
 Each function takes ``runs`` (``{(env, method, condition): result}``), a list of results, the
-score summaries (``tables.score_summaries``) or the robustness data, and a file path, and
+score summaries (``score_tables.score_summaries``) or the robustness data, and a file path, and
 writes one PNG.
 """
 
@@ -323,7 +323,7 @@ def _summary_methods(summaries):
 
 @_drawing
 def normalized_scores(summaries, path: str) -> str:
-    """Every method's cell scores (SPEC 7; ``summaries`` from ``tables.score_summaries``): the IQM
+    """Every method's cell scores (SPEC 7; ``summaries`` from ``score_tables.score_summaries``): the IQM
     over its (run, preference) cells with the stratified bootstrap 95 % interval, one panel per
     (condition, measure), envs side by side; 0 is a random walk, 1 the oracle. No bar where a
     result lacks the values, no panel for a measure none has (``profile_measures``). (The file
