@@ -219,7 +219,7 @@ def score_policy(
         ``"layouts"`` (runs, n_objects, 2) int32 object cells (the rest of each layout is the
         env's canonical params), ``"value"``, ``"oracle"``, ``"random"``, ``"cells"`` (each
         (runs, T) float64), ``"vector"`` (runs, T, M) mean vector returns, ``"score"`` (runs,)
-        each run's mean over its scorable cells (``compare.scores``; NaN for a run with none),
+        each run's run score over its scorable cells (``compare.scores``, the ratio of the sums; NaN for a run with none),
         ``"aggregates"`` (``compare.aggregates(cells)``: IQM, its stratified bootstrap 95 %
         interval, mean, optimality gap and counts)``}``.
 

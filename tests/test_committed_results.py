@@ -185,3 +185,24 @@ def test_the_paper_budget_gives_im_morl_nine_times_the_experience(study):
             assert used == [22500] * 15  # (200 + 25) proposals x 100 episodes
         elif r["method"] in ("ols", "tlo"):
             assert used == [2500] * 15  # OLS refines its corners with what its queue leaves
+
+
+def test_the_paired_verdicts_agree_with_the_intervals_beside_them():
+    # SPEC 7: the verdicts test the run score (the ratio of sums over a run's preferences). The
+    # report prints beside each verdict the cells' IQM and P(X > Y) with its 95 % interval; a
+    # verdict that contradicts both, or P's whole interval, says the score tested is not the one
+    # the intervals describe (as the mean of cells was: 14 of 135 decisive verdicts contradicted
+    # both, 5 stood against P's interval). Allowed: one mild disagreement, none against P.
+    from immorl_jax.experiments import claims, compare
+
+    checks = []
+    for env in ("dst", "rg", "sar"):
+        for condition in ("stationary", "non-stationary"):
+            results = {r["method"]: r for r in RUNS if r["env"] == env and r["condition"] == condition}
+            summary = compare.score_summary(results)  # the report's intervals: same reps and seed
+            checks += [dict(c, env=env, condition=condition) for c in claims.verdict_agreement(results, summary)]
+    assert len(checks) > 50  # decisive verdicts exist to check
+    both = [c for c in checks if c["contradicts_both"]]
+    against = [c for c in checks if c["against_interval"]]
+    assert len(both) <= 1, both
+    assert not against, against

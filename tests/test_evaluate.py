@@ -84,7 +84,9 @@ def test_always_right_value_by_hand(right):
     np.testing.assert_allclose(r["value"], hand @ r["preferences"].T, rtol=0, atol=1e-9)
     # the score formula of SPEC 7 on the returned references
     np.testing.assert_allclose(r["cells"], (r["value"] - r["random"]) / (r["oracle"] - r["random"]), atol=1e-12)
-    np.testing.assert_allclose(r["score"], r["cells"].mean(axis=1))
+    # each run's score, SPEC 7's run score: the ratio of the sums over its preferences
+    gained = r["value"].sum(axis=1) - r["random"].sum(axis=1)
+    np.testing.assert_allclose(r["score"], gained / (r["oracle"].sum(axis=1) - r["random"].sum(axis=1)))
     # a fixed move can be optimal: run 1 of key 0 has 50 three cells east of the start, the
     # best reach when time weighs 0.97; elsewhere it falls short
     assert (r["cells"] <= 1 + 1e-9).all() and (r["cells"] < 1 - 1e-6).any()

@@ -84,17 +84,21 @@ def result(method, zero, best, rand, adapted=None, condition="stationary", extra
 
 
 def test_the_cell_score_by_hand():
-    # Run 0: (5 - 1) / (9 - 1) = 0.5 and (2 - 2) / (4 - 2) = 0, mean 0.25.
+    # Run 0: (5 - 1) / (9 - 1) = 0.5 and (2 - 2) / (4 - 2) = 0.
     # Run 1: (3 - 1) / (3 - 1) = 1 (the optimum) and (-4 - 1) / (6 - 1) = -1 (below the random
-    # walk by a whole gap: no floor, no clipping), mean 0.
+    # walk by a whole gap: no floor, no clipping).
+    # The run scores are the ratios of the sums (SPEC 7; they were the cells' means, 0.25 and 0,
+    # until the verdicts moved to the run score): run 0 ((5 + 2) - (1 + 2)) / ((9 + 4) - (1 + 2))
+    # = 4 / 10, run 1 ((3 - 4) - (1 + 1)) / ((3 + 6) - (1 + 1)) = -3 / 7.
     r = result("ols", [[5.0, 2.0], [3.0, -4.0]], [[9.0, 4.0], [3.0, 6.0]], [[1.0, 2.0], [1.0, 1.0]],
                adapted=([[9.0, 3.0], [2.0, 1.0]], [[9.0, 4.0], [3.0, 6.0]], [[1.0, 2.0], [1.0, 1.0]]))
     np.testing.assert_allclose(compare.cell_scores(r, "zero_shot"), [[0.5, 0.0], [1.0, -1.0]])
-    # adapted, same references: (9-1)/8 = 1, (3-2)/2 = 0.5; (2-1)/2 = 0.5, (1-1)/5 = 0
+    # adapted, same references: (9-1)/8 = 1, (3-2)/2 = 0.5; (2-1)/2 = 0.5, (1-1)/5 = 0; run
+    # scores (12 - 3) / 10 and (3 - 2) / 7
     np.testing.assert_allclose(compare.cell_scores(r, "adapted"), [[1.0, 0.5], [0.5, 0.0]])
     s = compare.scores(r)
-    assert s["zero_shot_score"] == pytest.approx([0.25, 0.0])
-    assert s["adaptation_score"] == pytest.approx([0.75, 0.25])
+    assert s["zero_shot_score"] == pytest.approx([0.4, -3 / 7])
+    assert s["adaptation_score"] == pytest.approx([0.9, 1 / 7])
     # the relative gaps (oracle - random) / return range: 8 / 111.5, 2 / 119; 2 / 111.5, 5 / 119
     np.testing.assert_allclose(compare.relative_gaps(r, "zero_shot"), [[8 / 111.5, 2 / 119], [2 / 111.5, 5 / 119]])
 
@@ -115,7 +119,7 @@ def test_a_result_without_the_adapted_values_has_none_adapted_scores():
     assert compare.cell_scores(r, "adapted") is None and compare.measure_values(r, "adapted") is None
     s = compare.scores(r)
     assert s["adaptation_score"] == [None, None]
-    assert s["zero_shot_score"] == pytest.approx([0.25, 1.0])  # (0.5 + 0) / 2, (1 + 1) / 2
+    assert s["zero_shot_score"] == pytest.approx([0.4, 1.0])  # (7 - 3) / (13 - 3), (9 - 2) / (9 - 2)
     # no random reference at all (a file from before it): no zero-shot scores either
     del r["random"]
     assert compare.scores(r) == {"zero_shot_score": [None, None], "adaptation_score": [None, None]}
@@ -135,8 +139,10 @@ def test_a_degenerate_denominator_is_nan_counted_and_left_out():
     cells = compare.cell_scores(r, "zero_shot")
     by_hand = np.array([[0.5, 0.5, 0.5], [1.0, np.nan, 1.0], [0.0, 1.0, 1.0 / tiny]])
     np.testing.assert_allclose(cells, by_hand, equal_nan=True)
-    # its run's mean leaves the cell out: (1 + 1) / 2
-    assert compare.scores(r)["zero_shot_score"] == pytest.approx([0.5, 1.0, (1.0 + 1.0 / tiny) / 3])
+    # the run scores, ratios of sums: run 0 (11 - 4) / (18 - 4); run 1 leaves the degenerate cell
+    # out of both sums, (14 - 2) / (14 - 2); run 2's tiny gap cannot blow its score up, as it
+    # did a mean of cells ((1 + 1 / tiny) / 3, about 3e5): (7 - 4) / (14 + tiny - 4)
+    assert compare.scores(r)["zero_shot_score"] == pytest.approx([0.5, 1.0, 3.0 / (10.0 + tiny)])
     agg = compare.aggregates(cells, reps=200)
     # the aggregates need whole preference columns: the second column (3 cells) is left out
     kept = by_hand[:, [0, 2]]
@@ -185,7 +191,7 @@ def test_compare_scores_and_pairs_by_hand():
     im = result("im-morl", [[5.0, 10.0], [10.0, 10.0], [0.0, 5.0]], best, rand)
     ols = result("ols", [[0.0, 0.0], [5.0, 5.0], [0.0, 0.0]], best, rand)
     out = compare.compare({"ols": ols, "null": null, "im-morl": im})
-    # zero-shot score per run: mean over preferences of (z - 0) / (10 - 0): 0.75, 1.0, 0.25
+    # zero-shot score per run: (sum of z - 0) / (20 - 0): 0.75, 1.0, 0.25
     assert out["scores"]["im-morl"]["zero_shot_score"] == pytest.approx([0.75, 1.0, 0.25])
     assert out["scores"]["im-morl"]["adaptation_score"] == [None] * 3  # no adapted values here
     assert out["scores"]["null"]["zero_shot_score"] == [0.0, 0.0, 0.0]
@@ -219,3 +225,18 @@ def test_the_selection_gap_by_hand():
     r["records"]["test"]["source"] = [[-1, 0], [1, 0]]  # a fresh table somewhere: no slot to compare
     assert compare.selection_gaps(r) is None
     assert compare.selection_gaps(result("null", [[1.0, 1.0]], [[2.0, 2.0]], [[0.0, 0.0]])) is None
+
+
+def test_the_run_score_is_the_ratio_of_the_sums_by_hand():
+    # Two runs, three preferences. Run 0 loops at its second preference, a time-heavy one whose
+    # oracle - random gap is 2 reward units: its cell scores (-50 - 0) / 2 = -25, and the mean of
+    # its cells (1 - 25 + 1) / 3 = -7.67 would be decided by that one cell; the ratio of the sums
+    # weighs it by what it loses: (10 - 50 + 10 - 0) / (10 + 2 + 10 - 0) = -30 / 22.
+    v = [[10.0, -50.0, 10.0], [5.0, 1.0, 5.0]]
+    best = [[10.0, 2.0, 10.0], [10.0, 2.0, 10.0]]
+    rand = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    ok = np.ones((2, 3), bool)
+    assert compare.run_scores(v, best, rand, ok) == pytest.approx([-30 / 22, 11 / 22])
+    # a cell left out (degenerate) is out of both sums; a run with none left has no score
+    ok = np.array([[True, False, True], [False, False, False]])
+    assert compare.run_scores(v, best, rand, ok) == [pytest.approx(1.0), None]

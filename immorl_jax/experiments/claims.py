@@ -187,8 +187,8 @@ def roles(role: str):
 
 def per_run(result: dict, metric: str) -> list | None:
     """``metric``'s per-run list of ``result``: a per-seed metric, or a score of
-    ``compare.SCORES`` (SPEC 7's cell scores, each run's mean; None per run where the result
-    lacks the values). None where the result has no such metric."""
+    ``compare.SCORES`` (SPEC 7's run score, the ratio of the sums over the run's preferences;
+    None per run where the result lacks the values). None where the result has no such metric."""
     if metric in compare.SCORES:
         return compare.scores(result)[metric]
     return result["metrics"].get(metric)
@@ -247,3 +247,36 @@ def judge(claim: Claim, runs: Mapping[tuple[str, str, str], dict], env: str) -> 
     return Judgement(verdict=tests[decisive]["verdict"],
                      holds=all(holds(claim.direction, t["verdict"], claim.metric) for t in tests.values()),
                      tests=tests, decisive=decisive, margin=m)
+
+
+def verdict_agreement(results: Mapping[str, dict], summary: dict) -> list[dict]:
+    """Every decisive paired verdict ("better" / "worse", ``compare_pair`` on the run scores
+    with ``SCORE_MARGIN``) between two methods of one (env, condition), beside what the cells'
+    aggregates say of the same pair (SPEC 7: a verdict must agree with the intervals printed
+    beside it). ``results``: ``{method: result}``; ``summary``: their ``compare.score_summary``.
+
+    One dict per decisive (pair, measure): ``pair`` ("a vs b", the verdict of a against b),
+    ``measure``, ``verdict``, ``mean_difference``, ``iqm_difference`` (a's cell IQM minus b's),
+    ``p`` (P(a > b) with ``p_low`` and ``p_high``, its 95 % interval), ``contradicts_both``
+    (the IQM difference and P - 1/2 both have the sign opposite to the verdict's) and
+    ``against_interval`` ("better" with P's whole interval below 1/2, or "worse" above it).
+    """
+    per = {m: compare.scores(r) for m, r in results.items()}
+    out = []
+    for pair, by_measure in summary["improvement"].items():
+        a, b = pair.split(" vs ")
+        for measure, score in zip(compare.MEASURES, compare.SCORES):
+            poi = by_measure.get(measure)
+            agg_a, agg_b = (summary["aggregates"][m][measure] for m in (a, b))
+            t = compare_pair(per[a][score], per[b][score], SCORE_MARGIN)
+            if t is None or poi is None or agg_a is None or agg_b is None or t["verdict"] not in ("better", "worse"):
+                continue
+            sign = 1.0 if t["verdict"] == "better" else -1.0
+            d_iqm = float(agg_a["iqm"] - agg_b["iqm"])
+            p, low, high = (float(x) for x in poi)
+            out.append({"pair": pair, "measure": measure, "verdict": t["verdict"],
+                        "mean_difference": float(t["mean_difference"]), "iqm_difference": d_iqm,
+                        "p": p, "p_low": low, "p_high": high,
+                        "contradicts_both": sign * d_iqm < 0 and sign * (p - 0.5) < 0,
+                        "against_interval": (high < 0.5) if sign > 0 else (low > 0.5)})
+    return out

@@ -12,8 +12,9 @@ Every method of run *i* shares its key: the same layout, moves and test preferen
   layout in force then (``cell_scores``). The reference is fixed by the layout, not by another
   method, so no score divides by a gap a method can close (the old (m - null) / (oracle - null)
   reached -76 where null adapted to the optimum);
-- ``scores`` gives each run's mean over its cells, the per-run values the paired verdicts
-  (``experiments.claims``) and tests use;
+- ``scores`` gives each run's run score, the ratio of its sums over its preferences
+  (``run_scores``), the per-run values the paired verdicts (``experiments.claims``) and tests
+  use;
 - ``aggregates`` summarizes all (run, preference) cells of a method as Agarwal et al. 2021 do
   (``immorl_jax.aggregate``, rliable's numbers): the IQM with a stratified bootstrap 95 %
   interval, the mean, the optimality gap; ``improvement`` gives P(X > Y) between two methods;
@@ -139,19 +140,34 @@ def cell_scores(result: dict, measure: str) -> np.ndarray | None:
     return np.where(ok, (v - rand) / np.where(ok, gap, 1.0), np.nan)
 
 
+def run_scores(values, oracle, random, ok) -> list[float | None]:
+    """SPEC 7's run score of each run (row): ``(sum_t v - sum_t random) / (sum_t oracle -
+    sum_t random)`` over the run's preferences ``t`` where ``ok`` (the cells that are not
+    degenerate); None for a run with none. (runs, T) arrays in, one number per run out.
+
+    The ratio of the sums, not the mean of the cells' ratios: a cell's denominator, oracle -
+    random, is a few reward units at some preferences (DST's time-heavy ones), where a greedy
+    policy that loops to the step cap scores -11 to -27 and would outweigh every other cell of
+    the run; summed first, each preference weighs in proportion to the reward at stake, and the
+    denominator is the run's whole gap, which no single preference can make small."""
+    v, best, rand, ok = (np.asarray(x) for x in (values, oracle, random, ok))
+    gained = np.where(ok, v - rand, 0.0).sum(axis=1)
+    gap = np.where(ok, best - rand, 0.0).sum(axis=1)
+    return [float(g / d) if k else None for g, d, k in zip(gained, gap, ok.any(axis=1))]
+
+
 def scores(result: dict) -> dict[str, list[float | None]]:
-    """``{"zero_shot_score", "adaptation_score"}``: per run, the mean of ``result``'s cell scores
-    (``cell_scores``; SPEC 7) over its preferences, degenerate cells left out; None for a run
-    with no scorable cell, and for every run of a result without the measure's values."""
+    """``{"zero_shot_score", "adaptation_score"}``: per run, SPEC 7's run score of ``result``
+    (``run_scores``: the ratio of the sums over its preferences, degenerate cells left out, as
+    ``cell_scores`` leaves them out); None for a run with no scorable cell, and for every run of
+    a result without the measure's values. What the paired verdicts test."""
     out = {}
     for name, measure in SCORES.items():
-        cells = cell_scores(result, measure)
-        if cells is None:
+        vals = measure_values(result, measure)
+        if vals is None:
             out[name] = [None] * int(result["seeds"])
             continue
-        n = (~np.isnan(cells)).sum(axis=1)
-        total = np.where(np.isnan(cells), 0.0, cells).sum(axis=1)
-        out[name] = [float(t / k) if k else None for t, k in zip(total, n)]
+        out[name] = run_scores(*vals, ~np.isnan(cell_scores(result, measure)))
     return out
 
 

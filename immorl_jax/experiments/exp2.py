@@ -86,8 +86,9 @@ def experiment2(
         ``hypervolume``, ``expected_utility``, ``zero_shot`` (the sum over the test
         preferences of the start policies' greedy values), ``early_adaptation`` (of the mean
         of their first 25 episodes) and, for an env with an oracle, ``zero_shot_score`` and
-        ``adaptation_score`` (the mean cell score of the start policies' and the adapted tables'
-        greedy values: 0 the random walk, 1 the oracle; ``experiments.compare``) (lists of
+        ``adaptation_score`` (the run score of the start policies' and the adapted tables'
+        greedy values, the ratio of their sums over the preferences: 0 the random walk's, 1
+        the oracle's; ``experiments.compare.scores``) (lists of
         per-run floats);
         ``bank_replacements`` for IM-MORL and RM-MORL (per run); ``mean`` and ``std``
         (``{metric: float}``, std with ddof 1), ``per_preference_median`` ((seeds, T) list;

@@ -69,9 +69,11 @@ SCORES_TEXT = (
     "interquartile mean (IQM) with a stratified bootstrap 95 % interval (runs resampled within "
     "each preference), the mean and the optimality gap (the mean shortfall below 1); the "
     "probability of improvement P(X > Y); performance profiles (the share of cells scoring above "
-    "each threshold). The paired verdicts (X − Y on the per-run mean scores; every method of run i "
-    "shares its layout, moves and test preferences) are SPEC 7's four words: better, worse, "
-    "equivalent (within ±0.05) or inconclusive."
+    "each threshold). The paired verdicts test X − Y on each run's run score, the ratio of its "
+    "sums over the test preferences, (Σ v − Σ random) / (Σ oracle − Σ random), which a loop at "
+    "one preference cannot blow up as it can a cell (every method of run i shares its layout, "
+    "moves and test preferences); they are SPEC 7's four words: better, worse, equivalent "
+    "(within ±0.05) or inconclusive."
 )
 
 
