@@ -135,3 +135,10 @@ def test_the_layer_check_sees_an_import_inside_a_function(tmp_path):
     bad.write_text("def f():\n    from immorl_jax import oracle\n    return oracle\n")
     assert [name for _, name in _imports_by_line(bad)] == ["immorl_jax.oracle"]
     assert _layer_of("oracle") > _layer_of("envs")
+
+
+def test_no_source_file_is_over_500_lines():
+    # a room per thing: a module that grows past this is two things (the brief's house rule)
+    sources = _sources(PACKAGE) + _sources(ROOT / "tests") + sorted((ROOT / "benchmarks").glob("*.py"))
+    long = [f"{p.relative_to(ROOT)}: {n}" for p in sources if (n := len(p.read_text().splitlines())) > 500]
+    assert not long, long
