@@ -31,3 +31,22 @@ class Compiled:
         self.logger.removeHandler(self.handler)
         self.logger.setLevel(self.level)
 
+
+
+class NoDiskCache:
+    """The on-disk cache (``immorl_jax.disk_cache``, on for the session: conftest) off inside the
+    block, for a test that counts traces: a program an earlier test stored would be read, not
+    traced, and the count would say nothing of how often the code traces it."""
+
+    def __enter__(self):
+        from immorl_jax import disk_cache
+
+        self.root = disk_cache.root()
+        disk_cache.disable()
+        return self
+
+    def __exit__(self, *exc):
+        from immorl_jax import disk_cache
+
+        if self.root is not None:
+            disk_cache.enable(self.root)

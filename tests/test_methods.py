@@ -189,8 +189,10 @@ def test_a_throwaway_method_runs_through_jobs_and_reaches_the_report(one_weight,
     real_save = figures._save
 
     def keep(fig, path):
+        # tick labels, and the figure's one legend (figures._figure_legend) or a panel's
         drawn[os.path.basename(path)] = [t.get_text() for ax in fig.axes for t in ax.get_xticklabels()] + [
-            t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+            t.get_text() for lg in fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+            for t in lg.get_texts()]
         return real_save(fig, path)
 
     with pytest.MonkeyPatch.context() as mp:
@@ -243,7 +245,9 @@ def test_another_methods_field_does_not_retrace_a_method():
         traced.append(static.method)
         return real(key, env_, params_, numbers, static)
 
-    with pytest.MonkeyPatch.context() as mp:
+    from compiles import NoDiskCache
+
+    with pytest.MonkeyPatch.context() as mp, NoDiskCache():  # traced here, not read from disk
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
         a = both_conditions("dst", "null", key=7)

@@ -11,9 +11,9 @@ from pathlib import Path
 SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "step_profile.py"
 
 
-EXPECTED_FUNCTIONS = ("immorl_jax/learners/sql.py:_block.<locals>.one_step",
+EXPECTED_FUNCTIONS = ("immorl_jax/learners/loop.py:_block.<locals>.one_step",
                       "immorl_jax/envs/base.py:GridEnv.step_from_uniforms",
-                      "immorl_jax/learners/sql.py:greedy_action")
+                      "immorl_jax/learners/qtable.py:greedy_action")
 
 
 def _small_profile():
@@ -23,7 +23,7 @@ def _small_profile():
     return record
 
 
-UPDATE_LINE = "td * _per_row(active, td)"  # the Q update's line in sql.py
+UPDATE_LINE = "td * _per_row(active, td)"  # the Q update's line in loop.py
 
 
 def _lines(record) -> set:
@@ -31,7 +31,7 @@ def _lines(record) -> set:
 
 
 def _names_the_update(record) -> bool:
-    return any(f == "sql.py" and UPDATE_LINE in src for f, src in _lines(record))
+    return any(f == "loop.py" and UPDATE_LINE in src for f, src in _lines(record))
 
 
 def test_a_small_profile_names_the_step_lines():

@@ -103,8 +103,8 @@ def test_adapted_value_follows_learning_and_never_beats_the_oracle(down):
 
 def test_experiment2_carries_the_scores_oracle_and_paired_tests(down):
     """The keys SPEC 7's measures add to ``experiment2``, and the zero-shot score recomputed by
-    hand from the per-preference values: the mean over preferences of (down - random) /
-    (oracle - random), the oracle by hand from DST's front, the random walk's exact value from
+    hand from the per-preference values: the sum over preferences of (down - random) over
+    the sum of (oracle - random), the oracle by hand from DST's front, the random walk's exact value from
     the result (tested against Monte Carlo in tests/test_coverage_set.py)."""
     from immorl_jax.experiments import exp2
 
@@ -116,7 +116,9 @@ def test_experiment2_carries_the_scores_oracle_and_paired_tests(down):
     down_z = np.asarray(res["down-test"]["result"]["per_preference_zero_shot"], float)
     null_z = np.asarray(res["null"]["result"]["per_preference_zero_shot"], float)
     rand = np.asarray(res["down-test"]["result"]["random"]["zero_shot"], float)
-    by_hand = np.mean((down_z - rand) / (best - rand), axis=1)
+    # SPEC 7's run score, the ratio of the sums over the preferences (it was the mean of the
+    # cells until the verdicts moved to the run score)
+    by_hand = (down_z - rand).sum(axis=1) / (best - rand).sum(axis=1)
     np.testing.assert_allclose(res["down-test"]["zero_shot_score"], by_hand, rtol=1e-6)
     assert len(res["down-test"]["adaptation_score"]) == 2
     t = res["paired_tests"]["zero_shot"]["down-test vs null"]
