@@ -21,6 +21,22 @@ immorl_jax.use_host_devices()  # one XLA CPU device per core, as the CLI does; b
 disk_cache.enable()  # $IMMORL_JAX_CACHE_DIR, as the CLI's default
 
 
+@pytest.fixture
+def disk_cache_dir(tmp_path):
+    """The on-disk cache in a fresh folder for one test (its path), then the session's again."""
+    import jax
+
+    before = disk_cache.root()
+    xla = jax.config.jax_compilation_cache_dir
+    root = disk_cache.enable(str(tmp_path / "cache"))
+    yield root
+    if before is None:
+        disk_cache.disable()
+    else:
+        disk_cache.enable(before)
+    jax.config.update("jax_compilation_cache_dir", xla)
+
+
 def pytest_addoption(parser):
     parser.addoption("--slow", action="store_true", default=False, help="also run the long tests")
 

@@ -19,20 +19,6 @@ from immorl_jax import disk_cache, oracle, oracle_store
 
 
 @pytest.fixture
-def cache(tmp_path):
-    """The on-disk cache in a fresh folder for one test, then the session's again (conftest)."""
-    before = disk_cache.root()
-    xla = jax.config.jax_compilation_cache_dir
-    root = disk_cache.enable(str(tmp_path / "cache"))
-    yield root
-    if before is None:
-        disk_cache.disable()
-    else:
-        disk_cache.enable(before)
-    jax.config.update("jax_compilation_cache_dir", xla)
-
-
-@pytest.fixture
 def solves(monkeypatch):
     """Counts the oracle's batched solves (each call of one of its three batched functions)."""
     calls = []
@@ -68,7 +54,7 @@ def off(fn):
 
 
 @pytest.mark.parametrize("rule", ["optimal", "random"])
-def test_a_solved_batch_is_read_back_with_the_same_bits(cache, solves, rule):
+def test_a_solved_batch_is_read_back_with_the_same_bits(disk_cache_dir, solves, rule):
     env, stack, w = batch()
     expected = off(lambda: (oracle.optimal_values if rule == "optimal" else oracle.random_values)(env, stack, w))
     solves.clear()
@@ -77,10 +63,10 @@ def test_a_solved_batch_is_read_back_with_the_same_bits(cache, solves, rule):
     again = oracle_store.values(rule, env, stack, w)
     assert solves == [f"{rule}_values"]  # read, not solved
     assert again.dtype == np.float64 and np.array_equal(again, expected) and np.array_equal(first, expected)
-    assert os.listdir(os.path.join(cache, "oracle"))
+    assert os.listdir(os.path.join(disk_cache_dir, "oracle"))
 
 
-def test_another_layout_preference_or_rule_is_solved_not_served(cache, solves):
+def test_another_layout_preference_or_rule_is_solved_not_served(disk_cache_dir, solves):
     env, stack, w = batch()
     base = oracle_store.values("optimal", env, stack, w)
     moved = stack.replace(obj_pos=np.asarray(stack.obj_pos)[::-1].copy())
@@ -95,7 +81,7 @@ def test_another_layout_preference_or_rule_is_solved_not_served(cache, solves):
     assert not np.array_equal(oracle_store.values("random", env, stack, w), base)
 
 
-def test_coverage_sets_are_read_back(cache, solves):
+def test_coverage_sets_are_read_back(disk_cache_dir, solves):
     env, stack, _ = batch(3, seed=2)
     expected = off(lambda: oracle.coverage_sets(env, stack))
     solves.clear()
@@ -112,10 +98,10 @@ def test_coverage_sets_are_read_back(cache, solves):
     assert solves == ["coverage_sets", "coverage_sets"]
 
 
-def test_a_corrupt_entry_is_dropped_with_a_warning_and_solved_again(cache, solves):
+def test_a_corrupt_entry_is_dropped_with_a_warning_and_solved_again(disk_cache_dir, solves):
     env, stack, w = batch()
     expected = oracle_store.values("optimal", env, stack, w)
-    folder = os.path.join(cache, "oracle")
+    folder = os.path.join(disk_cache_dir, "oracle")
     for name in os.listdir(folder):
         with open(os.path.join(folder, name), "r+b") as f:
             f.seek(-3, os.SEEK_END)
@@ -148,7 +134,7 @@ def test_an_unknown_rule_is_refused_by_name():
         oracle_store.values("greedy", env, stack, w)
 
 
-def test_the_screen_reads_the_store(cache, solves):
+def test_the_screen_reads_the_store(disk_cache_dir, solves):
     # a second screen of the same runs in a fresh process would find the sizes on disk: here the
     # process's own memo is cleared to stand for that process
     from immorl_jax.experiments import layouts as screen

@@ -57,31 +57,17 @@ def same(a, b) -> bool:
             and all(x.dtype == y.dtype and np.array_equal(x, y) for x, y in zip(la, lb)))
 
 
-@pytest.fixture
-def cache(tmp_path):
-    """The on-disk cache in a fresh folder for one test, then the session's again (conftest)."""
-    before = disk_cache.root()
-    xla = jax.config.jax_compilation_cache_dir
-    root = disk_cache.enable(str(tmp_path / "cache"))
-    yield root
-    if before is None:
-        disk_cache.disable()
-    else:
-        disk_cache.enable(before)
-    jax.config.update("jax_compilation_cache_dir", xla)
-
-
 def fresh(cache_key="tests.program_cache.one"):
     return parallel.sharded_vmap(one, 1, cache_key=cache_key)
 
 
-def test_a_rerun_reads_the_program_and_gives_the_same_numbers(cache):
+def test_a_rerun_reads_the_program_and_gives_the_same_numbers(disk_cache_dir):
     expected = reference(*inputs())  # no cache anywhere on this path
     TRACES.clear()
     first = fresh()
     out1 = first(*inputs())
     assert len(TRACES) == 1 and first.loaded == 0 and first.compilations == 1
-    assert len(os.listdir(os.path.join(cache, "programs"))) == 1
+    assert len(os.listdir(os.path.join(disk_cache_dir, "programs"))) == 1
     second = fresh()  # as a new process would: nothing in memory
     out2 = second(*inputs())
     assert len(TRACES) == 1, "the rerun traced the function again"
@@ -90,7 +76,7 @@ def test_a_rerun_reads_the_program_and_gives_the_same_numbers(cache):
     assert out2[0].label == "pair" and jnp.issubdtype(out2[0].key.dtype, jax.dtypes.prng_key)
 
 
-def test_prepare_reads_the_program_too(cache):
+def test_prepare_reads_the_program_too(disk_cache_dir):
     fresh()(*inputs())
     TRACES.clear()
     fn = fresh()
@@ -102,7 +88,7 @@ def test_prepare_reads_the_program_too(cache):
 
 
 @pytest.mark.parametrize("change", ["shape", "name", "code", "x64"])
-def test_anything_that_shapes_the_program_is_part_of_its_key(cache, change, monkeypatch):
+def test_anything_that_shapes_the_program_is_part_of_its_key(disk_cache_dir, change, monkeypatch):
     fresh()(*inputs())
     TRACES.clear()
     args, key_name = inputs(), "tests.program_cache.one"
@@ -119,20 +105,20 @@ def test_anything_that_shapes_the_program_is_part_of_its_key(cache, change, monk
     else:
         out = fn(*args)
     assert len(TRACES) == 1 and fn.loaded == 0, f"a changed {change} read the stored program"
-    assert len(os.listdir(os.path.join(cache, "programs"))) == 2
+    assert len(os.listdir(os.path.join(disk_cache_dir, "programs"))) == 2
     if change != "x64":
         assert same(out, reference(*args))
 
 
-def _only_entry(cache) -> str:
-    (name,) = os.listdir(os.path.join(cache, "programs"))
-    return os.path.join(cache, "programs", name)
+def _only_entry(disk_cache_dir) -> str:
+    (name,) = os.listdir(os.path.join(disk_cache_dir, "programs"))
+    return os.path.join(disk_cache_dir, "programs", name)
 
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "bad payload"])
-def test_a_corrupt_entry_is_dropped_with_a_warning_and_traced_again(cache, damage):
+def test_a_corrupt_entry_is_dropped_with_a_warning_and_traced_again(disk_cache_dir, damage):
     fresh()(*inputs())
-    path = _only_entry(cache)
+    path = _only_entry(disk_cache_dir)
     blob = open(path, "rb").read()
     if damage == "garbage":
         blob = b"not an entry at all"
@@ -162,13 +148,13 @@ def _key_of(path: str) -> str:
     return blob[head + 8:head + 8 + n].decode()
 
 
-def test_an_entry_written_for_another_key_is_never_served(cache):
+def test_an_entry_written_for_another_key_is_never_served(disk_cache_dir):
     """Two keys whose files collide (forced here by copying one entry over the other's name)."""
     fresh()(*inputs())
-    small = _only_entry(cache)
+    small = _only_entry(disk_cache_dir)
     fresh()(*inputs(m=5))
-    other = [p for p in os.listdir(os.path.join(cache, "programs")) if not small.endswith(p)][0]
-    other = os.path.join(cache, "programs", other)
+    other = [p for p in os.listdir(os.path.join(disk_cache_dir, "programs")) if not small.endswith(p)][0]
+    other = os.path.join(disk_cache_dir, "programs", other)
     with open(small, "rb") as f:
         blob = f.read()
     with open(other, "wb") as f:  # the m=5 key's file now holds the m=3 program
@@ -180,12 +166,12 @@ def test_an_entry_written_for_another_key_is_never_served(cache):
     assert len(TRACES) == 1 and same(out, reference(*inputs(m=5)))
 
 
-def test_nothing_is_kept_when_the_cache_is_off_or_the_code_is_not_ours(cache):
+def test_nothing_is_kept_when_the_cache_is_off_or_the_code_is_not_ours(disk_cache_dir):
     disk_cache.disable()
     TRACES.clear()
     fresh()(*inputs())
     fresh()(*inputs())
-    assert len(TRACES) == 2 and not os.path.exists(os.path.join(cache, "programs"))
+    assert len(TRACES) == 2 and not os.path.exists(os.path.join(disk_cache_dir, "programs"))
 
     class Outside:  # an env or method of another package: its code is not in the key
         pass
@@ -195,7 +181,7 @@ def test_nothing_is_kept_when_the_cache_is_off_or_the_code_is_not_ours(cache):
     assert not program_cache.cacheable(Outside())
 
 
-def test_a_run_of_a_method_gives_the_same_numbers_with_the_cache_on_and_off(cache):
+def test_a_run_of_a_method_gives_the_same_numbers_with_the_cache_on_and_off(disk_cache_dir):
     """A real program (DST, null, quick preset, 2 seeds): read back from the cache, traced with
     it off; every record equal bit for bit."""
     from immorl_jax.experiments import jobs, program
