@@ -185,7 +185,7 @@ def test_the_score_tables_equal_the_aggregate_module():
                         + " | inconclusive (+0.01) |")
     assert "| DST | stationary | IM-MORL vs null |" in pairs  # every pair
     losses = quality["Utility loss against the exact coverage set (stationary)"]
-    assert "| DST | stationary | IM-MORL | – | – |" in losses  # no coverage set in these results
+    assert "| DST | stationary | every method | – | – |" in losses  # no coverage set in these results
 
 
 def test_the_peers_section_sets_the_peers_beside_the_proposed_method():
@@ -220,7 +220,7 @@ def test_results_without_the_adapted_values_render_with_dashes(tmp_path):
         text = f.read()
     assert "### Adapted cell scores" in text and "| DST | non-stationary | IM-MORL | – | – | – | – | – | – |" in text
     assert "a results file written before the adapted greedy values were recorded" in text
-    assert "| DST | non-stationary | IM-MORL | – | – |" in text.split("### Utility loss", 1)[1]  # non-stationary
+    assert "| DST | non-stationary | every method | – | – |" in text.split("### Utility loss", 1)[1]  # non-stationary
     figs = os.listdir(os.path.join(out, "figures"))
     assert "normalized_scores.png" in figs and "performance_profiles_zero_shot.png" in figs
     assert "performance_profiles_adapted.png" not in figs  # nothing to draw
@@ -237,3 +237,26 @@ def test_the_trade_off_line_counts_layouts_with_two_or_more_points():
     assert "DST 1 of 2 (random layouts; 1 points: 1, 2 points: 1)" in line
     assert "RG 1 of 1 (canonical layouts; 3 points: 1)" in line
     assert score_tables.trade_off_line({("dst", "ols", "stationary"): {"coverage_set": None, "config": {}}}) == ""
+
+
+def test_the_score_notes_read_as_a_researcher_reads_them():
+    rs = {("dst", m, c): scored_fake(m, c, z, adapted=np.asarray(z) / 2)
+          for m, z in ZERO.items() for c in ("stationary", "non-stationary")}
+    quality = dict(score_tables.quality_tables(rs))
+    zero = quality["Zero-shot cell scores: the greedy value of the start policies (no learning)"]
+    # the smallest gap per env: oracle - random = 10 at every cell, over the largest return range
+    # of PREFS (w . hi - w . lo with scored_fake's bounds, time in [-100, -1], treasure in
+    # [0, 124]), by hand: 0.2 * 99 + 0.8 * 124 = 119
+    ranges = [w[0] * 99.0 + w[1] * 124.0 for w in PREFS]
+    assert f"per env: DST {10.0 / max(ranges):.3g} " in zero
+    # no method's optimality gap is above 1 here (null's is exactly 1: its cells are the random walk's)
+    assert "optimality gap above 1" not in zero
+    # a method below the random walk at every cell (value -50: score -5, gap 1 - (-5) = 6)
+    worse = {**rs, ("dst", "tlo", "stationary"): scored_fake("tlo", "stationary", np.full((SEEDS, T), -50.0))}
+    zero = dict(score_tables.quality_tables(worse))["Zero-shot cell scores: the greedy value of the start policies (no learning)"]
+    assert "| 6.00 |" in next(line for line in zero.splitlines() if line.startswith("| DST | stationary | TLO |"))
+    assert "An optimality gap above 1 means" in zero
+    # no result holds a coverage set: one line per (env, condition), not a row of dashes per method
+    losses = quality["Utility loss against the exact coverage set (stationary)"]
+    assert "| DST | non-stationary | every method | – | – |" in losses
+    assert "| DST | non-stationary | IM-MORL |" not in losses

@@ -86,13 +86,21 @@ def score_table(runs, summaries: dict[tuple[str, str], dict], measure: str) -> s
 def _score_notes(summaries: dict[tuple[str, str], dict], measure: str) -> str:
     aggs = [a for s in summaries.values() for per in s["aggregates"].values() for a in [per[measure]] if a is not None]
     missing = any(per[measure] is None for s in summaries.values() for per in s["cells"].values())
-    gaps = [s["min_gap"][measure] for s in summaries.values() if s["min_gap"][measure] is not None]
+    gaps = {}  # per env, the smallest oracle − random gap of any of its cells (both conditions)
+    for (env, _), summ in summaries.items():
+        if summ["min_gap"][measure] is not None:
+            gaps[env] = min(gaps.get(env, np.inf), summ["min_gap"][measure])
     notes = []
     if gaps:
         degenerate = sum(a["degenerate"] for a in aggs)
+        per_env = ", ".join(f"{env.upper()} {gap:.3g}" for env, gap in gaps.items())
         notes.append(f"Degenerate cells (oracle − random ≤ {compare_mod.DEGENERATE_GAP:g} of the preference's "
-                     f"return range; left out and counted): {degenerate}. The smallest oracle − random gap of any cell: "
-                     f"{min(gaps):.3g} of its preference's return range.")
+                     f"return range; left out and counted): {degenerate}. The smallest oracle − random gap of any cell, "
+                     f"as a share of its preference's return range, per env: {per_env} (an env whose bounds are wide "
+                     "has small shares without small gaps in reward).")
+    if any(a["optimality_gap"] > 1 for a in aggs):
+        notes.append("An optimality gap above 1 means the cells' mean (each counted at most 1) lies below the "
+                     "random walk's 0: the method's greedy policies do worse than moving at random.")
     if missing:
         notes.append("– : the result holds no such values"
                      + (" (a results file written before the adapted greedy values were recorded)" if measure == "adapted" else "")
@@ -198,12 +206,17 @@ def peers_section(runs, summaries: dict[tuple[str, str], dict]) -> tuple[str, st
 def utility_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
     """Every env, condition and method: the expected and maximum utility loss (Zintgraf et al.
     2015; ``compare.utility_losses``) of the zero-shot value vectors against the exact coverage
-    set of the run's layout, mean ± std over runs; "–" in the non-stationary condition and where
-    a result holds no coverage set."""
+    set of the run's layout, mean ± std over runs; "–" where a result holds no coverage set, and
+    one line of "every method" for an (env, condition) where none does (the non-stationary
+    condition)."""
     lines = ["| env | condition | method | expected utility loss (mean ± std) | maximum utility loss (mean ± std) |",
              "|---|---|---|---|---|"]
     for (env, condition), summ in summaries.items():
-        for m, loss in summ["utility_loss"].items():
+        losses = summ["utility_loss"]
+        if all(loss is None for loss in losses.values()):  # one line for an (env, condition) with none
+            lines.append(f"| {env.upper()} | {condition} | every method | – | – |")
+            continue
+        for m, loss in losses.items():
             cells = ["–", "–"] if loss is None else [_mean_std(loss["expected"]), _mean_std(loss["maximum"])]
             lines.append(f"| {env.upper()} | {condition} | {label(m)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
