@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from immorl_jax import aggregate, report
-from immorl_jax.experiments import store
+from immorl_jax.experiments import compare, store
 from immorl_jax.report import score_tables, tables
 
 SEEDS, T, P = 4, 3, 6
@@ -165,10 +165,10 @@ def test_the_score_tables_equal_the_aggregate_module():
     # halved for the adapted values: 7.50 ± 6.36); 1 cell below 0,
     # 1 outside +-1.5 (the -2.0)
     assert row == (f"| DST | stationary | IM-MORL | 15.0 ± 12.7 | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}] | "
-                   f"{mean_:.2f} | {gap:.2f} | 1 of 12 | 1 |")
-    assert "| DST | stationary | oracle | 30.0 ± 0.0 | 1 | 1 | 0 | | |" in zero
-    assert "| DST | stationary | random walk | 0.000 ± 0.000 | 0 | 0 | 1 | | |" in zero
-    assert "null | 0.000 ± 0.000 | 0.00 [0.00, 0.00] | 0.00 | 1.00 | 0 of 12 | 0 |" in zero
+                   f"{mean_:.2f} | {gap:.2f} | 1 of 12 | 1 | – |")  # no value vectors: loops unknown
+    assert "| DST | stationary | oracle | 30.0 ± 0.0 | 1 | 1 | 0 | | | |" in zero
+    assert "| DST | stationary | random walk | 0.000 ± 0.000 | 0 | 0 | 1 | | | |" in zero
+    assert "null | 0.000 ± 0.000 | 0.00 [0.00, 0.00] | 0.00 | 1.00 | 0 of 12 | 0 | – |" in zero
     assert "Degenerate cells" in zero and ": 0." in zero
     adapted = quality["Adapted cell scores: the greedy value after the 250 episodes of continued learning"]
     a_ci = aggregate.stratified_bootstrap_ci(cells["im-morl"] / 2, "iqm")
@@ -218,7 +218,7 @@ def test_results_without_the_adapted_values_render_with_dashes(tmp_path):
     store.record_study(out, "paper", [_Job(r) for r in results], {})
     with open(report.render(out), encoding="utf-8") as f:
         text = f.read()
-    assert "### Adapted cell scores" in text and "| DST | non-stationary | IM-MORL | – | – | – | – | – | – |" in text
+    assert "### Adapted cell scores" in text and "| DST | non-stationary | IM-MORL | – | – | – | – | – | – | – |" in text
     assert "a results file written before the adapted greedy values were recorded" in text
     assert "| DST | non-stationary | every method | – | – |" in text.split("### Utility loss", 1)[1]  # non-stationary
     figs = os.listdir(os.path.join(out, "figures"))
@@ -260,3 +260,26 @@ def test_the_score_notes_read_as_a_researcher_reads_them():
     losses = quality["Utility loss against the exact coverage set (stationary)"]
     assert "| DST | non-stationary | every method | – | – |" in losses
     assert "| DST | non-stationary | IM-MORL |" not in losses
+
+
+def test_looping_cells_are_counted_from_the_time_objective():
+    # DST's time objective (0) pays -1 a step, the cap is 100 steps: a greedy policy whose
+    # rollouts all reach the cap has mean time return -100 there (by hand); -99 ended a step
+    # before it. Two looping zero-shot cells, one looping adapted cell.
+    z = scored_fake("ols", "stationary", ZERO["ols"], adapted=np.asarray(ZERO["ols"]) / 2)
+    vec = np.zeros((SEEDS, T, 2))
+    vec[..., 0] = -12.0
+    vec[0, 1, 0] = vec[2, 0, 0] = -100.0
+    vec[1, 1, 0] = -99.0
+    z["records"]["test"] = {"zero_shot_vector": vec.tolist()}
+    adapted = np.full((SEEDS, T, 2), -5.0)
+    adapted[0, 2, 0] = -100.0
+    z["adapted"]["vector"] = adapted.tolist()
+    assert compare.looping_cells(z, "zero_shot").sum() == 2
+    assert compare.looping_cells(z, "adapted").sum() == 1
+    quality = dict(score_tables.quality_tables({("dst", "ols", "stationary"): z}))
+    row = next(line for line in quality["Zero-shot cell scores: the greedy value of the start policies (no learning)"]
+               .splitlines() if line.startswith("| DST | stationary | OLS |"))
+    assert row.endswith("| 2 |")
+    # RG pays nothing a step: a loop cannot be told from its returns
+    assert compare.looping_cells({**z, "env": "rg"}, "zero_shot") is None

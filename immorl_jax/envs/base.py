@@ -133,6 +133,10 @@ class GridEnv(abc.ABC):
     name: ClassVar[str] = "grid"
     params_type: ClassVar[type] = object  # the subclass's params struct
     objective_names: ClassVar[Tuple[str, ...]] = ()
+    # The objective that pays -1 at every step (a step count), if any: a greedy rollout that
+    # reaches ``max_steps`` without ending collects exactly -max_steps there (the report counts
+    # such looping cells).
+    time_objective: ClassVar[Optional[int]] = None
     n_step_uniforms: ClassVar[int] = 0
     n_reset_uniforms: ClassVar[int] = 0
     # Object slots (rows of params.obj_pos) that must stay reachable from the start, and those

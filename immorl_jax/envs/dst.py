@@ -63,6 +63,7 @@ class DeepSeaTreasure(GridEnv):
     name: ClassVar[str] = "dst"
     params_type: ClassVar[type] = DSTParams
     objective_names: ClassVar[Tuple[str, ...]] = ("time", "treasure")
+    time_objective: ClassVar[int] = 0  # -1 a step (SPEC 2)
     goal_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))
     min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off
     stop_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))

@@ -86,6 +86,16 @@ class EnvSpec:
         return bool(self.env_type.oracle_exact)
 
     @property
+    def time_objective(self):
+        """``GridEnv.time_objective``: the objective that pays -1 a step, or None."""
+        return self.env_type.time_objective
+
+    @property
+    def max_steps(self) -> int:
+        """The episode cap of the env as ``make`` builds it with no overrides (SPEC 2)."""
+        return int(self.env_type.max_steps)
+
+    @property
     def oracle_bound_reason(self) -> str:
         """``GridEnv.oracle_bound_reason``: why the oracle is a bound (empty when exact; SPEC 7)."""
         return "" if self.oracle_exact else str(self.env_type.oracle_bound_reason)

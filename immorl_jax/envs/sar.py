@@ -101,6 +101,7 @@ class SearchAndRescue(GridEnv):
     name: ClassVar[str] = "sar"
     params_type: ClassVar[type] = SARParams
     objective_names: ClassVar[Tuple[str, ...]] = ("victim", "fire", "time")
+    time_objective: ClassVar[int] = 2  # -1 a step (SPEC 2)
     n_reset_uniforms: ClassVar[int] = N_VICTIMS
     goal_slots: ClassVar[Tuple[int, ...]] = VICTIM_SLOTS
     min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off

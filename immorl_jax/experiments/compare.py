@@ -107,6 +107,30 @@ def measure_values(result: dict, measure: str) -> tuple[np.ndarray, np.ndarray, 
     return out
 
 
+def looping_cells(result: dict, measure: str) -> np.ndarray | None:
+    """(runs, T) bool: the cells of one of ``MEASURES`` whose greedy rollouts all reached the
+    episode cap without ending, a policy that loops: their mean return on the env's time
+    objective (``GridEnv.time_objective``, -1 a step) is -max_steps. None for an env without a
+    time objective (RG: a loop costs nothing there, so it cannot be told from the returns), one
+    this installation has not registered, or a result without the value vectors."""
+    validation.check_choice("measure", measure, MEASURES)
+    from immorl_jax import envs
+
+    if result.get("env") not in envs.names():
+        return None
+    spec = envs.spec(result["env"])
+    if spec.time_objective is None:
+        return None
+    if measure == "zero_shot":
+        vec = ((result.get("records") or {}).get("test") or {}).get("zero_shot_vector")
+    else:
+        vec = (result.get("adapted") or {}).get("vector")
+    if vec is None:
+        return None
+    time = np.asarray(vec, np.float64)[..., spec.time_objective]
+    return time <= -spec.max_steps + 1e-6  # float32 sums of -1s: exact to far below this
+
+
 def return_ranges(result: dict) -> np.ndarray:
     """Each test preference's return range ``w . hi - w . lo`` (``objective_bounds``): (T,) for the
     fixed set of preferences, (runs, T) for per-run draws."""

@@ -54,31 +54,37 @@ def _reference_rows(env: str, condition: str, rs: dict[str, dict], measure: str)
     if vals is None:
         return []
     _, best, rand = vals
-    return [f"| {env.upper()} | {condition} | {oracle_label(env)} | {_mean_std(best.sum(1))} | 1 | 1 | 0 | | |",
-            f"| {env.upper()} | {condition} | random walk | {_mean_std(rand.sum(1))} | 0 | 0 | 1 | | |"]
+    return [f"| {env.upper()} | {condition} | {oracle_label(env)} | {_mean_std(best.sum(1))} | 1 | 1 | 0 | | | |",
+            f"| {env.upper()} | {condition} | random walk | {_mean_std(rand.sum(1))} | 0 | 0 | 1 | | | |"]
 
 
 def score_table(runs, summaries: dict[tuple[str, str], dict], measure: str) -> str:
     """Every env, condition and method for one of ``compare.MEASURES`` (SPEC 7): the sum of its
     values over the test preferences (mean ± std over runs), then over all (run, preference)
     cell scores the IQM with its stratified bootstrap 95 % interval, the mean, the optimality
-    gap, and how many cells lie below 0 and outside [-1.5, 1.5]; the oracle's and the random
+    gap, how many cells lie below 0 and outside [-1.5, 1.5], and how many loop (every greedy
+    rollout at the step cap: ``compare.looping_cells``; "–" where an env's returns cannot show
+    it); the oracle's and the random
     walk's rows (scores 1 and 0; ``oracle_label``: "a bound" for SAR's). "–" where a result lacks
     the values."""
     head = (f"| env | condition | method | {compare_mod.MEASURE_LABELS[measure]} value, sum over the preferences "
-            f"(mean ± std) | IQM [95 % CI] | mean | optimality gap | cells < 0 | cells outside ±{compare_mod.OUTSIDE:g} |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+            f"(mean ± std) | IQM [95 % CI] | mean | optimality gap | cells < 0 | cells outside ±{compare_mod.OUTSIDE:g} "
+            "| looping cells |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for (env, condition), summ in summaries.items():
         rs = {m: runs[(env, m, condition)] for m in summ["cells"]}
         for m, r in rs.items():
             vals = compare_mod.measure_values(r, measure)
             agg = summ["aggregates"][m][measure]
             if vals is None or agg is None:
-                lines.append(f"| {env.upper()} | {condition} | {label(m)} | – | – | – | – | – | – |")
+                lines.append(f"| {env.upper()} | {condition} | {label(m)} | – | – | – | – | – | – | – |")
                 continue
+            loops = compare_mod.looping_cells(r, measure)
+            looping = "–" if loops is None else str(int(loops.sum()))
             lines.append(f"| {env.upper()} | {condition} | {label(m)} | {_mean_std(vals[0].sum(1))} | "
                          f"{_fmt_interval(agg['iqm'], *agg['iqm_ci'])} | {fmt_score(agg['mean'])} | "
-                         f"{fmt_score(agg['optimality_gap'])} | {agg['below_zero']} of {agg['cells']} | {agg['outside']} |")
+                         f"{fmt_score(agg['optimality_gap'])} | {agg['below_zero']} of {agg['cells']} | {agg['outside']} "
+                         f"| {looping} |")
         lines += _reference_rows(env, condition, rs, measure)
     return "\n".join(lines)
 
