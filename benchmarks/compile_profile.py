@@ -20,10 +20,22 @@ group compiled (its ``programs``: the method's, both conditions in one, or the b
 the oracle's DPs and the layout screen where this group is the first to need them): what its
 compile time follows.
 
+``rollout_traces`` counts how often S-QL's batch-level loop (``learners.loop.rollout_batch``)
+was traced for the unit: once per inlined copy (and again where ``vmap``'s batching rule traces
+a copy), the count the one-engine design would bring to one.
+
+``--cache DIR`` turns the on-disk cache on in ``DIR`` (``immorl_jax.disk_cache``: traced
+programs, XLA's compile cache, the oracle's solutions), as the CLI does. ``--cold-and-rerun``
+runs this benchmark twice in fresh processes on one new, empty cache folder: ``phase`` "cold"
+(the cache empty: trace, lower, compile, and store), then "rerun" (what a second ``reproduce``
+with the same HOME does: read the programs, lower their one-call wrappers, load the executables
+from XLA's cache); the other options are passed on.
+
 ``--json`` prints one JSON object per group (``env``, ``method``, ``configs``, ``trace_s``,
-``lower_s``, ``compile_s``, ``run_s``, ``wall_s``, ``programs``, ``kernels``), then a total line
-(``total_s``, ``trace_s``, ``lower_s``, ``compile_s``, ``run_s``, ``kernels``). Run it on a quiet
-machine (``other_processes_cores``).
+``lower_s``, ``compile_s``, ``run_s``, ``wall_s``, ``programs``, ``kernels``,
+``rollout_traces``, ``phase``), then a total line (``total_s``, ``trace_s``, ``lower_s``,
+``compile_s``, ``run_s``, ``kernels``, ``rollout_traces``). ``compile_s`` is XLA's compile, or
+its load of a cached executable. Run it on a quiet machine (``other_processes_cores``).
 """
 
 from __future__ import annotations
@@ -32,12 +44,17 @@ import immorl_jax
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import jax
 
+from immorl_jax import disk_cache
 from immorl_jax.experiments import jobs, reproduce
+from immorl_jax.learners import loop
 
 from _common import CompileTimer, OtherLoad, hlo_kernels, machine_info
 
@@ -80,7 +97,22 @@ def main(argv=None) -> int:
     p.add_argument("--methods", default=",".join(reproduce.default_methods()))
     p.add_argument("--bundled", action="store_true", help="each env's groups in one jobs.run call (one program per bundle)")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--cache", default=None, help="turn the on-disk cache on in this folder (default: off)")
+    p.add_argument("--cold-and-rerun", action="store_true",
+                   help="run twice in fresh processes on one new cache folder: cold, then rerun")
+    p.add_argument("--phase", default=None, help=argparse.SUPPRESS)  # set by --cold-and-rerun
     args = p.parse_args(argv)
+    if args.cold_and_rerun:
+        rest = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--cold-and-rerun"]
+        with tempfile.TemporaryDirectory(prefix="immorl_jax_profile_") as cache:
+            for phase in ("cold", "rerun"):
+                print(f"--- {phase}", flush=True)
+                subprocess.run([sys.executable, os.path.abspath(__file__), *rest, "--cache", cache, "--phase", phase],
+                               check=True)
+        return 0
+    if args.cache:
+        disk_cache.enable(args.cache)
+    phase = args.phase or ("cached" if args.cache else "no cache")
     job_list = reproduce.paper_jobs(quick=args.quick, envs=args.envs.split(","), methods=args.methods.split(","))
     load = OtherLoad()
     rows, start_all = [], time.perf_counter()
@@ -95,6 +127,14 @@ def main(argv=None) -> int:
         return exe
 
     jax.stages.Lowered.compile = spy
+    rollouts = [0]
+    real_rollout = loop.rollout_batch
+
+    def counting_rollout(*a, **kw):  # runs once per trace of an inlined copy
+        rollouts[0] += 1
+        return real_rollout(*a, **kw)
+
+    loop.rollout_batch = counting_rollout
     units = jobs.groups(job_list)
     if args.bundled:
         by_env = {}
@@ -103,6 +143,7 @@ def main(argv=None) -> int:
         units = list(by_env.values())
     for group in units:
         compiled.clear()
+        rollouts[0] = 0
         with StageTimer() as timer:
             start = time.perf_counter()
             jobs.run(group)
@@ -113,14 +154,14 @@ def main(argv=None) -> int:
         row = {"env": group[0].env, "method": names, "configs": len(group), **s,
                "run_s": wall - sum(s.values()), "wall_s": wall,
                "programs": [t.split()[1].rstrip(",") if t.startswith("HloModule") else "?" for t in texts],
-               "kernels": sum(len(hlo_kernels(t)) for t in texts)}
+               "kernels": sum(len(hlo_kernels(t)) for t in texts), "rollout_traces": rollouts[0], "phase": phase}
         rows.append(row)
         print(f"{row['env']:<4} {row['method']:<8} {row['configs']:>7} {s['trace_s']:>8.1f} {s['lower_s']:>8.1f} "
               f"{s['compile_s']:>9.1f} {row['run_s']:>7.1f} {row['kernels']:>7}", flush=True)
         if args.json:
             print(json.dumps(row), flush=True)
-    total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s", "kernels")}
-    summary = {"bench": "compile_profile", "quick": args.quick, "bundled": args.bundled,
+    total = {k: sum(r[k] for r in rows) for k in ("trace_s", "lower_s", "compile_s", "run_s", "kernels", "rollout_traces")}
+    summary = {"bench": "compile_profile", "quick": args.quick, "bundled": args.bundled, "phase": phase,
                "programs": sum(len(r["programs"]) for r in rows), "configs": len(job_list),
                "total_s": time.perf_counter() - start_all, **total, "other_processes_cores": load.cores(),
                **machine_info()}
