@@ -4,8 +4,8 @@
   other module asks the registries, so an outside method or env reaches every study;
 - the config and the ablations import no method, baseline, bank or predictor module, and
   neither ``experiments/`` nor ``baselines/`` imports ``explorers/`` (data flows one way);
-- a layer imports only the layers below it (docs/architecture.md's table, bottom up), inside
-  functions too;
+- a layer imports only the layers below it (docs/architecture.md's layers), inside functions
+  too;
 - comments say why, not when: no issue numbers or dates in code (measurements live in docs/);
 - the benchmarks share helpers through ``benchmarks/_common.py``, not a ``sys.path`` edit.
 
@@ -85,9 +85,10 @@ def test_no_sys_path_edits_in_benchmarks_or_tests():
     assert not found, found
 
 
-# docs/architecture.md's layers, bottom up: a module may import its own layer and those before
-# it. The helpers beside the layers (validation, settings, host, parallel, the caches, ...) are
-# below all of them and are not listed.
+# docs/architecture.md's layers, bottom up (its table lists the oracle beside the metrics; the
+# protocol scores with it, so it sits below the protocol here): a module may import its own
+# layer and those before it. The helpers beside the layers (validation, settings, host,
+# parallel, the caches, metrics, ...) are below all of them and are not listed.
 LAYERS = [
     ("envs", ["envs"]),
     ("learners", ["learners"]),
