@@ -203,7 +203,12 @@ def test_the_peers_section_sets_the_peers_beside_the_proposed_method():
     im = aggregate.stratified_bootstrap_ci(cells["im-morl"], "iqm").estimate
     assert row.startswith(f"| DST | stationary | GPI-LS | {peer_ci.estimate:.2f} [{peer_ci.low:.2f}, {peer_ci.high:.2f}] | "
                           f"{im:.2f} | {poi.estimate:.2f} [{poi.low:.2f}, {poi.high:.2f}] | inconclusive (+0.02) |")
-    assert row.endswith("| inconclusive (+0.01) |")
+    assert row.endswith("| inconclusive (+0.01) | – |")  # no slots recorded in these results
+    # the slots its set holds, counted over runs by hand: 3 runs with one policy, 1 with two
+    rs[("dst", "gpi-ls", "stationary")]["records"]["held"] = {"mask": [[1, 0, 0], [1, 0, 0], [0, 1, 1], [1, 0, 0]]}
+    quality = dict(score_tables.quality_tables(rs))
+    [row] = [line for line in quality[title].splitlines() if line.startswith("| DST |")]
+    assert row.endswith("| inconclusive (+0.01) | 1: 3, 2: 1 |")
     # no peer, no section
     assert not [t for t in dict(score_tables.quality_tables({k: v for k, v in rs.items() if k[1] != "gpi-ls"}))
                 if t.startswith("Today's peers")]

@@ -176,7 +176,8 @@ def peers_section(runs, summaries: dict[tuple[str, str], dict]) -> tuple[str, st
     """``(title, markdown)``: today's tabular peers (role ``methods.PEER``: GPI-LS, MPMOQL-OLS)
     beside the paper's method, in every env and condition, on the zero-shot and the adapted
     cell scores (SPEC 7): each one's IQM with its 95 % interval, rliable's P(proposed > peer)
-    and the paired verdict, as ``improvement_table`` computes them, with ``PEERS_NOTE``. None
+    and the paired verdict, as ``improvement_table`` computes them, and how many slots each run's
+    set holds (``_slots_held``), with ``PEERS_NOTE``. None
     when the runs hold no peer or no proposed method. The peers are in no claim: their
     presence leaves the paper's verdicts as they are."""
     proposed = (claims.roles(methods.PROPOSED) or [None])[0]
@@ -186,6 +187,7 @@ def peers_section(runs, summaries: dict[tuple[str, str], dict]) -> tuple[str, st
         what = compare_mod.MEASURE_LABELS[k]
         head += [f"{what} IQM [95 % CI]: peer", f"{what} IQM: {label(proposed)}",
                  f"{what}: P({label(proposed)} > peer) [95 % CI]", f"{what}: paired verdict (mean {label(proposed)} − peer)"]
+    head += ["slots held: runs"]
     lines, present = [], []
     for (env, condition), summ in summaries.items():
         if proposed not in summ["cells"]:
@@ -202,11 +204,22 @@ def peers_section(runs, summaries: dict[tuple[str, str], dict]) -> tuple[str, st
                 aggs = [summ["aggregates"][m][k] for m in (peer, proposed)]
                 row += ["–" if aggs[0] is None else _fmt_interval(aggs[0]["iqm"], *aggs[0]["iqm_ci"]),
                         "–" if aggs[1] is None else fmt_score(aggs[1]["iqm"]), *cells[k]]
-            lines.append("| " + " | ".join(row) + " |")
+            lines.append("| " + " | ".join(row + [_slots_held(runs[(env, peer, condition)])]) + " |")
     if not lines:
         return None
     title = f"Today's peers beside {label(proposed)}: the cell scores of " + " and ".join(label(m) for m in present)
     return title, "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines) + f"\n\n{PEERS_NOTE}"
+
+
+def _slots_held(result: dict) -> str:
+    """How many of its slots a set method filled, counted over runs (``records["held"]["mask"]``):
+    ``1: 12, 2: 3`` is 12 runs with one policy and 3 with two. A set that collapses to one slot
+    in most runs shows here (a peer at DST's nearest treasure). "–" without the records."""
+    mask = ((result.get("records") or {}).get("held") or {}).get("mask")
+    if mask is None:
+        return "–"
+    filled = np.asarray(mask, bool).reshape(len(mask), -1).sum(axis=1)
+    return ", ".join(f"{k}: {n}" for k, n in enumerate(np.bincount(filled)) if n)
 
 
 def utility_table(runs, summaries: dict[tuple[str, str], dict]) -> str:
@@ -262,6 +275,9 @@ PEERS_NOTE = (
     "hands out, from zero tables and warm-started from the set's best one, and GPI over the set at a "
     "test preference, so their zero-shot policy is GPI's. They train on the same episode budget, "
     "which is not the same number of env steps (the report's experience table). "
+    "The last column counts the policies each run's set holds (number of slots: runs): a set of one "
+    "slot starts every preference from the same policy, so its zero-shot and adapted values cannot "
+    "follow the preference. "
     "They are in no claim; `benchmarks/peers.py` checks them against morl-baselines itself.")
 
 
