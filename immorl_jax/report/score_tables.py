@@ -276,8 +276,7 @@ PEERS_NOTE = (
     "test preference, so their zero-shot policy is GPI's. They train on the same episode budget, "
     "which is not the same number of env steps (the report's experience table). "
     "The last column counts the policies each run's set holds (number of slots: runs): a set of one "
-    "slot starts every preference from the same policy, so its zero-shot and adapted values cannot "
-    "follow the preference. "
+    "slot starts every preference from the same policy, whatever the preference. "
     "They are in no claim; `benchmarks/peers.py` checks them against morl-baselines itself.")
 
 
