@@ -116,16 +116,16 @@ def test_a_corrupt_entry_is_dropped_with_a_warning_and_solved_again(disk_cache_d
         np.testing.assert_array_equal(oracle_store.values("optimal", env, stack, w), expected)
 
 
-def test_with_the_cache_off_nothing_is_written(tmp_path, solves):
-    before = disk_cache.root()
+def test_with_the_cache_off_nothing_is_written(disk_cache_dir, solves):
     disk_cache.disable()
     try:
-        env, stack, w = batch()
+        env, stack, w = batch()  # its layout screen solves through the store too
         oracle_store.values("optimal", env, stack, w)
         oracle_store.values("optimal", env, stack, w)
-        assert solves.count("optimal_values") == 2
     finally:
-        disk_cache.enable(before)
+        disk_cache.enable(disk_cache_dir)
+    assert solves.count("optimal_values") == 2  # solved both times
+    assert not os.path.exists(os.path.join(disk_cache_dir, "oracle"))  # and stored nowhere
 
 
 def test_an_unknown_rule_is_refused_by_name():

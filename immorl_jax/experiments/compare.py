@@ -35,7 +35,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from immorl_jax import aggregate, methods, metrics, validation
+from immorl_jax import aggregate, envs, methods, metrics, validation
 from immorl_jax.experiments import protocol
 from immorl_jax.oracle import weight_grid
 
@@ -114,8 +114,6 @@ def looping_cells(result: dict, measure: str) -> np.ndarray | None:
     time objective (RG: a loop costs nothing there, so it cannot be told from the returns), one
     this installation has not registered, or a result without the value vectors."""
     validation.check_choice("measure", measure, MEASURES)
-    from immorl_jax import envs
-
     if result.get("env") not in envs.names():
         return None
     spec = envs.spec(result["env"])
@@ -159,9 +157,15 @@ def cell_scores(result: dict, measure: str) -> np.ndarray | None:
     if vals is None:
         return None
     v, best, rand = vals
+    ok = _scorable(result, best, rand)
+    return np.where(ok, (v - rand) / np.where(ok, best - rand, 1.0), np.nan)
+
+
+def _scorable(result: dict, best: np.ndarray, rand: np.ndarray) -> np.ndarray:
+    """(runs, T) bool: the cells whose oracle - random gap is above ``DEGENERATE_GAP`` times
+    their preference's return range (the others are degenerate: NaN, left out)."""
     gap = best - rand
-    ok = gap > DEGENERATE_GAP * np.broadcast_to(return_ranges(result), gap.shape)
-    return np.where(ok, (v - rand) / np.where(ok, gap, 1.0), np.nan)
+    return gap > DEGENERATE_GAP * np.broadcast_to(return_ranges(result), gap.shape)
 
 
 def run_scores(values, oracle, random, ok) -> list[float | None]:
@@ -191,7 +195,7 @@ def scores(result: dict) -> dict[str, list[float | None]]:
         if vals is None:
             out[name] = [None] * int(result["seeds"])
             continue
-        out[name] = run_scores(*vals, ~np.isnan(cell_scores(result, measure)))
+        out[name] = run_scores(*vals, _scorable(result, *vals[1:]))
     return out
 
 

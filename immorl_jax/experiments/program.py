@@ -140,15 +140,21 @@ PROGRAMS_KEPT = 8
 ROW_MULTIPLE = MAX_ROWS_PER_DEVICE
 
 
+def cache_key(name: str, env: GridEnv, statics) -> str | None:
+    """The program cache's name (``immorl_jax.program_cache``) of a run program: ``name``, the
+    env and the static configs; None when the env or a method is not ours (its code is not in
+    the cache's source hash, so its programs are not kept)."""
+    if not program_cache.cacheable(env, *(methods.get(st.method) for st in statics)):
+        return None
+    return f"experiments.{name}|{env!r}|{statics!r}"
+
+
 def _sharded(fn, n_devices: int, name: str, env: GridEnv, statics) -> parallel.sharded:
     """``fn`` (one row) as a batch program on ``n_devices``, in calls of at most
     ``MAX_ROWS_PER_DEVICE`` rows per device on several, each slice padded to a multiple of
-    ``ROW_MULTIPLE`` rows; kept in the program cache under ``name``, the env and the static
-    configs (``immorl_jax.program_cache``) when the env and every method are ours."""
-    ours = program_cache.cacheable(env, *(methods.get(st.method) for st in statics))
-    cache_key = f"experiments.program.{name}|{env!r}|{statics!r}" if ours else None
+    ``ROW_MULTIPLE`` rows; kept in the program cache (``cache_key``)."""
     return parallel.sharded_vmap(fn, n_devices, MAX_ROWS_PER_DEVICE if n_devices > 1 else None, ROW_MULTIPLE,
-                                 cache_key)
+                                 cache_key(name, env, statics))
 
 
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
@@ -156,7 +162,7 @@ def _program(env: GridEnv, static: RunStatic, n_devices: int):
     def one(key, params, numbers):
         return run_method(key, env, params, numbers, static)
 
-    return _sharded(one, n_devices, "run_method", env, (static,))
+    return _sharded(one, n_devices, "program.run_method", env, (static,))
 
 
 def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"):
@@ -175,7 +181,7 @@ def _bundle(env: GridEnv, statics: tuple, n_devices: int):
     def bundle(keys, params, numbers):
         return tuple(run_method(k, env, p, nb, st) for st, k, p, nb in zip(statics, keys, params, numbers))
 
-    return _sharded(bundle, n_devices, "bundle", env, statics)
+    return _sharded(bundle, n_devices, "program.bundle", env, statics)
 
 
 def bundle_program(env: GridEnv, configs, devices: Union[str, int] = "all"):

@@ -16,10 +16,11 @@ from typing import Optional, Tuple, Union
 import chex
 import jax
 
-from immorl_jax import host, parallel, program_cache, validation
+from immorl_jax import host, parallel, validation
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import IMMORLConfig, RunStatic
-from immorl_jax.experiments.program import PROGRAMS_KEPT, call_seeds, check_env_config, run_layout, traced_numbers
+from immorl_jax.experiments.program import (PROGRAMS_KEPT, cache_key, call_seeds, check_env_config, run_layout,
+                                           traced_numbers)
 from immorl_jax.methods.immorl import IMMORL, ProposalRecords, RunState, training_run
 
 __all__ = ["ProposalRecords", "RunState", "program", "run", "run_seeds"]
@@ -78,10 +79,7 @@ def _program(env: GridEnv, static: RunStatic, n_devices: int):
     def one(key, params, numbers):
         return _one(key, env, params, numbers, static)
 
-    from immorl_jax import methods
-
-    ours = program_cache.cacheable(env, methods.get(static.method))
-    return parallel.sharded_vmap(one, n_devices, cache_key=f"experiments.training|{env!r}|{static!r}" if ours else None)
+    return parallel.sharded_vmap(one, n_devices, cache_key=cache_key("training", env, (static,)))
 
 
 def clear_cache() -> None:
