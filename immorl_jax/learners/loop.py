@@ -34,7 +34,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.learners.qtable import SQLHyperparams, choose, weights_of
+from immorl_jax.learners.qtable import SQLHyperparams, as_float32, choose, epsilon_at, weights_of
 
 BLOCK = 32
 
@@ -42,11 +42,18 @@ BLOCK = 32
 @struct.dataclass
 class EpisodeStats:
     """Per-episode records of one agent (leading axis: episodes): the vector and scalarized
-    returns S-QL reports per episode (SPEC 3)."""
+    returns S-QL reports per episode (SPEC 3).
+
+    A rollout with a step cap (``SQLHyperparams.step_cap``) may end before its episode count:
+    its rows past the last episode are zeros, and the episode the cap cut short, if any, is the
+    row after the last finished one, ``finished`` False (its steps count, its return is not an
+    episode's). Without a cap every row is a finished episode.
+    """
 
     vector_return: chex.Array  # (n_episodes, M) float32 undiscounted vector return
     scalar_return: chex.Array  # (n_episodes,) float32 ``w . vector_return``
     length: chex.Array  # (n_episodes,) int32 steps
+    finished: chex.Array  # (n_episodes,) bool: the row is an episode that ended (not cut short, nor unused)
 
 
 def _words_per_step(env: GridEnv) -> int:
@@ -97,6 +104,7 @@ class _Lanes:
     episode: chex.Array  # (L,) int32 episodes the agent has finished
     ret: chex.Array  # (L, M) return of the running episode
     length: chex.Array  # (L,) int32 steps of the running episode
+    steps: chex.Array  # (L,) int32 steps the running agent has taken in this rollout
 
 
 @struct.dataclass
@@ -107,6 +115,7 @@ class _Loop:
     q: chex.Array  # (n, S, 4) or (n, S, 4, M)
     out_ret: chex.Array  # (n, n_episodes, M)
     out_len: chex.Array  # (n, n_episodes)
+    out_fin: chex.Array  # (n, n_episodes) bool: a finished episode
     waiting: chex.Array  # () int32: the first agent no lane has taken yet
     blocks: chex.Array  # () int32: blocks run
 
@@ -153,6 +162,16 @@ def _lane_inputs(agents: _Agents, index, shared: bool):
     return (p, t, _rows(agents.w, index), _rows(agents.hp, index)), (None if shared else 0, None if shared else 0, 0, 0)
 
 
+def _finished(lanes: _Lanes, cap, n_episodes: int) -> chex.Array:
+    """(L,) bool: the lane's agent has run its episodes, or reached its step cap."""
+    return (lanes.episode >= n_episodes) | (lanes.steps >= cap)
+
+
+def _lane_caps(agents: _Agents, lanes: _Lanes, refill: bool) -> chex.Array:
+    """(L,) int32: the step cap of each lane's agent."""
+    return _rows(agents.hp.step_cap, lanes.agent if refill else None)
+
+
 def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool, refill: bool) -> _Loop:
     """``BLOCK`` steps of every lane, with one draw of random bits per lane for all of them.
 
@@ -172,9 +191,9 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
     n_step_u = env.n_step_uniforms
     vector_q = loop.q.ndim == 4
 
-    def act(q_s, w_, hp_, word, u_env, state, p_, t_):
+    def act(q_s, w_, hp_, steps, word, u_env, state, p_, t_):
         u_explore, a_random, u_tie = _agent_draws(word, env.n_actions)
-        a = jnp.where(u_explore < hp_.epsilon, a_random, choose(q_s, w_, u_tie))
+        a = jnp.where(u_explore < epsilon_at(hp_, steps), a_random, choose(q_s, w_, u_tie))
         return (a, u_tie) + tuple(env.step_from_uniforms(u_env, state, a, p_, t_))
 
     def td_of(q_s, q_n, a, u_tie, w_, hp_, r, terminated):
@@ -186,12 +205,12 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
 
     def one_step(carry, words):
         lanes, q = carry
-        active = lanes.episode < n_episodes
+        active = (lanes.episode < n_episodes) & (lanes.steps < hp.step_cap)
         u_env = _to_unit(words[:, 1 : 1 + n_step_u], 24)
         u_reset = _to_unit(words[:, 1 + n_step_u :], 24)
         q_s = row(q, lanes.s)  # one gather serves the action choice and the update
-        a, u_tie, obs, nstate, r, terminated, truncated = jax.vmap(act, in_axes=(0, 0, 0, 0, 0, 0) + axes[:2])(
-            q_s, w, hp, words[:, 0], u_env, lanes.state, p, t
+        a, u_tie, obs, nstate, r, terminated, truncated = jax.vmap(act, in_axes=(0, 0, 0, 0, 0, 0, 0) + axes[:2])(
+            q_s, w, hp, lanes.steps, words[:, 0], u_env, lanes.state, p, t
         )
         s_next = jax.vmap(env.state_index)(obs)
         td = jax.vmap(td_of)(q_s, row(q, s_next), a, u_tie, w, hp, r, terminated)
@@ -205,8 +224,11 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         ret = lanes.ret + r
         length = lanes.length + 1
         done = terminated | truncated
-        # Where this step's finished episode goes (out of range, i.e. dropped, if none).
-        slot = jnp.where(done & active, lanes.episode, n_episodes)
+        steps = lanes.steps + active.astype(jnp.int32)
+        # The step cap cuts the running episode short: its row is written, not finished.
+        cut = active & ~done & (steps >= hp.step_cap)
+        # Where this step's finished (or cut) episode goes (out of range, i.e. dropped, if none).
+        slot = jnp.where((done & active) | cut, lanes.episode, n_episodes)
         # Auto-reset: the next episode starts from a fresh state.
         obs_r, state_r = jax.vmap(env.reset_from_uniforms, in_axes=(0, axes[0]))(u_reset, p)
         lanes = lanes.replace(
@@ -215,12 +237,13 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
             episode=lanes.episode + (done & active).astype(jnp.int32),
             ret=jnp.where(done[:, None], 0.0, ret),
             length=jnp.where(done, 0, length),
+            steps=steps,
         )
-        return (lanes, q), (slot, ret, length)
+        return (lanes, q), (slot, ret, length, done)
 
     key, sub = jax.vmap(jax.random.split, out_axes=1)(lanes.key)
     words = jax.vmap(lambda k: jax.random.bits(k, (BLOCK, _words_per_step(env)), dtype=jnp.uint32))(sub)
-    (lanes, q), (slot, ret, length) = jax.lax.scan(
+    (lanes, q), (slot, ret, length, done) = jax.lax.scan(
         one_step, (lanes.replace(key=key), loop.q), jnp.swapaxes(words, 0, 1)
     )
     # The block's finished episodes are written with one scatter rather than one per step.
@@ -230,6 +253,7 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         q=q,
         out_ret=loop.out_ret.at[who, slot].set(ret, mode="drop"),
         out_len=loop.out_len.at[who, slot].set(length, mode="drop"),
+        out_fin=loop.out_fin.at[who, slot].set(done, mode="drop"),
         blocks=loop.blocks + 1,
     )
     return _refill(loop, env, agents, n_episodes, shared) if refill else loop
@@ -243,7 +267,7 @@ def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared:
     """
     n = agents.keys.shape[0]
     lanes = loop.lanes
-    free = (lanes.episode >= n_episodes) & (lanes.agent < n)
+    free = _finished(lanes, _lane_caps(agents, lanes, True), n_episodes) & (lanes.agent < n)
     rank = jnp.cumsum(free.astype(jnp.int32)) - 1
     agent = jnp.where(free, jnp.minimum(loop.waiting + rank, n), lanes.agent)
     started = free & (agent < n)
@@ -251,7 +275,7 @@ def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared:
     key, state, s = jax.vmap(lambda k, p_: _start(k, env, p_), in_axes=(0, axes[0]))(_rows(agents.keys, agent), p)
     fresh = lanes.replace(
         agent=agent, key=key, state=state, s=s, episode=jnp.zeros_like(lanes.episode),
-        ret=jnp.zeros_like(lanes.ret), length=jnp.zeros_like(lanes.length),
+        ret=jnp.zeros_like(lanes.ret), length=jnp.zeros_like(lanes.length), steps=jnp.zeros_like(lanes.steps),
     )
     lanes = _where_rows(started, fresh, lanes.replace(agent=agent))
     return loop.replace(lanes=lanes, waiting=jnp.minimum(loop.waiting + jnp.sum(free), n))
@@ -287,6 +311,9 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
     n = keys.shape[0]
     n_lanes = lane_count(n, lanes)
     refill = n_lanes < n
+    # every field one row per agent (a default left as a Python number is shared)
+    hp = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)[1:] if jnp.ndim(x) else (n,)),
+                                as_float32(hp))
     tables = env.tables(params) if shared else jax.vmap(env.tables)(params)
     agents = _Agents(keys=keys, params=params, tables=tables, w=w, hp=hp)
     first = jnp.arange(n_lanes)
@@ -298,21 +325,24 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
         lanes=_Lanes(
             agent=first.astype(jnp.int32), key=key, state=state, s=s, episode=jnp.zeros((n_lanes,), jnp.int32),
             ret=jnp.zeros((n_lanes, m), jnp.float32), length=jnp.zeros((n_lanes,), jnp.int32),
+            steps=jnp.zeros((n_lanes,), jnp.int32),
         ),
         q=q,
         out_ret=jnp.zeros((n, n_episodes, m), jnp.float32),
         out_len=jnp.zeros((n, n_episodes), jnp.int32),
+        out_fin=jnp.zeros((n, n_episodes), bool),
         waiting=jnp.int32(n_lanes),
         blocks=jnp.int32(0),
     )
     loop = jax.lax.while_loop(
-        lambda c: jnp.any((c.lanes.episode < n_episodes) & (c.lanes.agent < n)),
+        lambda c: jnp.any(~_finished(c.lanes, _lane_caps(agents, c.lanes, refill), n_episodes) & (c.lanes.agent < n)),
         lambda c: _block(c, env, agents, n_episodes, shared, refill),
         loop,
     )
     w_vec = weights_of(w)
     stats = EpisodeStats(
-        vector_return=loop.out_ret, scalar_return=jnp.einsum("nem,nm->ne", loop.out_ret, w_vec), length=loop.out_len
+        vector_return=loop.out_ret, scalar_return=jnp.einsum("nem,nm->ne", loop.out_ret, w_vec), length=loop.out_len,
+        finished=loop.out_fin,
     )
     return loop.q, stats, loop.blocks
 
@@ -321,7 +351,7 @@ def rollout_one(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes:
     """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0 (a batch of one)."""
     one = lambda x: x[None]  # noqa: E731
     q, stats, _ = rollout_batch(
-        one(key), env, params, jax.tree_util.tree_map(one, w), one(q), jax.tree_util.tree_map(one, hp),
+        one(key), env, params, jax.tree_util.tree_map(one, w), one(q), jax.tree_util.tree_map(one, as_float32(hp)),
         n_episodes, shared=True,
     )
     return q[0], jax.tree_util.tree_map(lambda x: x[0], stats)

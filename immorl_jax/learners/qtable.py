@@ -20,30 +20,63 @@ Q_KINDS = ("scalar", "vector")
 Q_INITS = ("zeros", "optimistic")
 
 
+# A rollout with no step cap: the episode count alone ends it (the int32 maximum).
+NO_STEP_CAP = 2**31 - 1
+# The int fields of ``SQLHyperparams``: step counts, exact as int32 (float32 would round them).
+_STEP_FIELDS = ("step_offset", "step_cap")
+
+
 @struct.dataclass
 class SQLHyperparams:
     """Traced S-QL hyperparameters (vmap over a stacked instance to sweep them).
 
-    Defaults from SPEC section 3 (the paper leaves gamma unspecified).
+    Defaults from SPEC section 3 (the paper leaves gamma unspecified). The last four are the
+    budget in environment steps and the epsilon schedule (SPEC 7's step budget; morl-baselines'
+    ``initial_epsilon``/``epsilon_decay_steps``): off by default, so a rollout runs its
+    episodes at a constant epsilon.
     """
 
     alpha: chex.Array = 0.1  # learning rate
-    epsilon: chex.Array = 0.1  # exploration rate of epsilon-greedy
+    epsilon: chex.Array = 0.1  # exploration rate of epsilon-greedy (the final one under a schedule)
     gamma: chex.Array = 0.99  # discount
+    # epsilon decays linearly from initial_epsilon to epsilon over the run's first
+    # epsilon_decay_steps environment steps (0: no schedule, epsilon throughout)
+    initial_epsilon: chex.Array = 1.0
+    epsilon_decay_steps: chex.Array = 0.0
+    step_offset: chex.Array = 0  # int32: the run's environment steps before this rollout (the schedule's clock)
+    step_cap: chex.Array = NO_STEP_CAP  # int32: the rollout stops after this many steps, mid-episode if need be
 
 
 def as_float32(hp: SQLHyperparams) -> SQLHyperparams:
-    """``hp`` as float32 arrays: Python floats would trace as weak types and compile apart
-    from float32 arrays."""
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), hp)
+    """``hp`` as arrays: float32 numbers and int32 step counts. Python floats would trace as
+    weak types and compile apart from float32 arrays."""
+    return hp.replace(**{
+        f: jnp.asarray(getattr(hp, f), jnp.int32 if f in _STEP_FIELDS else jnp.float32)
+        for f in ("alpha", "epsilon", "gamma", "initial_epsilon", "epsilon_decay_steps") + _STEP_FIELDS
+    })
+
+
+def epsilon_at(hp: SQLHyperparams, steps) -> chex.Array:
+    """The exploration rate of the run's step ``hp.step_offset + steps`` (steps taken before
+    it): morl-baselines' ``linearly_decaying_value`` (the Nature-DQN schedule, no warm-up),
+    ``epsilon + (initial_epsilon - epsilon) * (D - t) / D`` clipped to the two ends, or
+    ``epsilon`` itself without a schedule (``epsilon_decay_steps`` = 0)."""
+    t = (hp.step_offset + steps).astype(jnp.float32)
+    d = hp.epsilon_decay_steps
+    lo, hi = jnp.minimum(hp.initial_epsilon, hp.epsilon), jnp.maximum(hp.initial_epsilon, hp.epsilon)
+    decayed = jnp.clip(hp.epsilon + (hp.initial_epsilon - hp.epsilon) * (d - t) / jnp.maximum(d, 1.0), lo, hi)
+    return jnp.where(d > 0, decayed, hp.epsilon)
 
 
 def greedy_hyperparams(hp: SQLHyperparams = SQLHyperparams()) -> SQLHyperparams:
-    """``hp`` with learning and exploration off (traced zeros), for the greedy rollouts that
-    measure a policy's value (SPEC 6, SPEC 7's zero-shot): evaluation is the same program as
-    training, so training and evaluating a configuration share one compilation."""
+    """``hp`` with learning and exploration off (traced zeros, no schedule, no step cap), for
+    the greedy rollouts that measure a policy's value (SPEC 6, SPEC 7's zero-shot): evaluation
+    is the same program as training, so training and evaluating a configuration share one
+    compilation."""
     hp = as_float32(hp)
-    return hp.replace(alpha=jnp.zeros_like(hp.alpha), epsilon=jnp.zeros_like(hp.epsilon))
+    return hp.replace(alpha=jnp.zeros_like(hp.alpha), epsilon=jnp.zeros_like(hp.epsilon),
+                      epsilon_decay_steps=jnp.zeros_like(hp.epsilon_decay_steps),
+                      step_cap=jnp.full_like(hp.step_cap, NO_STEP_CAP))
 
 
 def zero_q(env: GridEnv, q_kind: str = "scalar") -> chex.Array:

@@ -215,9 +215,8 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
     # A vector table ends in (actions, objectives); a scalar one in (states, actions).
     vector = q.ndim >= 3 and q.shape[-2:] == (env.n_actions, env.n_objectives)
     q = _lead("q_init", q, n, 3 if vector else 2)
-    hp = SQLHyperparams(
-        **{f: _lead(f, jnp.asarray(getattr(hp, f), jnp.float32), n, 0) for f in ("alpha", "epsilon", "gamma")}
-    )
+    hp = as_float32(hp)
+    hp = hp.replace(**{f: _lead(f, getattr(hp, f), n, 0) for f in hp.__dataclass_fields__})
     return keys, params, w, q, hp
 
 
