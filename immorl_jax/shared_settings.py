@@ -21,6 +21,22 @@ CONDITIONS = ("stationary", "non-stationary")
 TEST_PREFERENCE_DRAWS = ("fixed", "per-run")
 
 
+# The largest step budget and decay: float32 traced numbers hold every integer up to 2**24
+# exactly (``learners.budget.MAX_STEP_BUDGET``).
+_MAX_STEPS = 2**24
+
+
+def _optional_steps(field):
+    def check(value):
+        if value is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= _MAX_STEPS:
+            raise ValueError(f"{field} must be None (off) or an integer in [1, {_MAX_STEPS}], got {value!r}")
+        return int(value)
+
+    return check
+
+
 def _key_seed(seed):
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
         raise ValueError(f"test_preference_seed must be an integer in [0, 2**32), got {seed!r}")
@@ -33,6 +49,12 @@ class SharedSettings:
 
     # Budget (paper 5.1.1: 2,500 episodes per run)
     n_episodes: int = setting(2500, "training episodes per run (paper 5.1.1: 2500)", positive=True)
+    # or a budget in environment steps (SPEC 7; morl-baselines' total_timesteps): the same
+    # segments (proposals, solver calls, preferences) share N steps, the last episode of each
+    # cut short; None keeps the episode budget
+    step_budget: int = setting(None, "training environment steps per run instead of n_episodes' episodes, split "
+                                     "evenly over the method's segments (SPEC 7); None: the episode budget",
+                               check=_optional_steps("step_budget"))
     # a "random" layout per run (SPEC 2, 7: the paper's runs "differ in the distribution of
     # objects"), or the "canonical" map for every run
     layout: str = setting("random", "canonical map for every run, or a random layout per run (SPEC 2)",
@@ -41,6 +63,14 @@ class SharedSettings:
     alpha: float = setting(0.1, "S-QL learning rate, in [0, 1] (Algorithm 1)", low=0.0, high=1.0)
     epsilon: float = setting(0.1, "S-QL exploration rate, in [0, 1] (Algorithm 1)", low=0.0, high=1.0)
     gamma: float = setting(0.99, "S-QL discount, in [0, 1] (SPEC 3)", low=0.0, high=1.0)
+    # morl-baselines' schedule: epsilon decays linearly from initial_epsilon to epsilon over
+    # the run's first epsilon_decay_steps training steps (None: constant epsilon, the paper's)
+    initial_epsilon: float = setting(1.0, "S-QL's exploration rate at the run's first step when epsilon decays, "
+                                          "in [0, 1] (morl-baselines' initial_epsilon)", low=0.0, high=1.0)
+    epsilon_decay_steps: int = setting(None, "training steps over which epsilon decays linearly from "
+                                             "initial_epsilon to epsilon (needs step_budget); None: constant "
+                                             "epsilon (morl-baselines' epsilon_decay_steps)",
+                                       check=_optional_steps("epsilon_decay_steps"))
     q_kind: str = setting("scalar", "Q-table kind: scalar (w . r learned directly) or vector (one value per "
                                     "objective; SPEC 3)", choices=Q_KINDS)
     # a fresh table's entries (sql.initial_q): "optimistic" (SPEC 3: from zeros epsilon-greedy

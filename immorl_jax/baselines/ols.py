@@ -60,7 +60,7 @@ from immorl_jax import choices, validation
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines.coverage_set import CoverageSet
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.learners import nonstationary, sql
+from immorl_jax.learners import budget, nonstationary, sql
 from immorl_jax.preferences import uniform_preference
 
 TOLERANCE = 1e-9
@@ -216,6 +216,7 @@ class OLSRecords:
     # measured its policy (``train``'s solver; None for another solver)
     steps: chex.Array = None
     eval_steps: chex.Array = None
+    episodes: chex.Array = None  # (N,) int32 of the call's S-QL episodes, those it finished
 
 
 def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
@@ -351,7 +352,7 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, epsilon, *,
           n_calls: int, episodes_per_weight: int, eval_episodes: int, capacity: int,
           q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False, remainder: str = "stop",
-          choose: Optional[Callable] = None):
+          choose: Optional[Callable] = None, plan: Optional[budget.Plan] = None):
     """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
 
     ``n_calls`` solver calls, each S-QL for ``episodes_per_weight`` episodes of the run's
@@ -359,7 +360,9 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     ``warm_start`` and on a ``remainder="refine"`` call, from the set's best policy there), its
     policy's value the mean return of ``eval_episodes`` greedy rollouts; a coverage set of
     ``capacity`` slots. ``choose``: another weight selection than OLS's (``ols``'s argument;
-    GPI-LS's, ``baselines.gpi``), its ``carry`` the layout in force.
+    GPI-LS's, ``baselines.gpi``), its ``carry`` the layout in force. ``plan``: the run's budget
+    over the ``n_calls`` calls (``learners.budget``; a step budget caps each call's steps), or
+    None for ``episodes_per_weight`` episodes each at ``hp``.
 
     Returns:
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
@@ -382,11 +385,15 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
             q0 = jnp.where(refine & (slot >= 0), q0, fresh)
         else:
             q0 = fresh
-        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
+        if plan is None:
+            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
+        else:
+            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, plan.hp_of(it),
+                                                            it * per, plan.rows, plan.capped)
         value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, w)
-        return q, value, params, (moved, jnp.sum(stats.length), eval_steps)
+        return q, value, params, (moved, jnp.sum(stats.length), eval_steps, budget.episodes_run(stats))
 
     cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
     state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder, choose)
-    moved, steps, eval_steps = records.info
-    return state.cs, params, records.replace(info=moved, steps=steps, eval_steps=eval_steps)
+    moved, steps, eval_steps, episodes = records.info
+    return state.cs, params, records.replace(info=moved, steps=steps, eval_steps=eval_steps, episodes=episodes)

@@ -13,15 +13,16 @@ dominated one is never picked at test time, so keeping it changes no result).
 
 from __future__ import annotations
 
+from typing import Optional
+
+import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-import chex
-
 from immorl_jax.baselines import coverage_set
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.learners import nonstationary, sql
+from immorl_jax.learners import budget, nonstationary, sql
 from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.preferences import uniform_preference
 
@@ -36,13 +37,17 @@ class TLORecords:
     moved: chex.Array  # (P,) int32 objects moved during its episodes
     steps: chex.Array  # (P,) int32 environment steps of its training episodes
     eval_steps: chex.Array  # (P,) int32 environment steps of the rollouts measuring its value
+    episodes: chex.Array  # (P,) int32 training episodes it finished (a step budget cuts the last short)
 
 
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, *,
-          n_preferences: int, episodes: int, eval_episodes: int, q_init: str = "zeros"):
+          n_preferences: int, episodes: int, eval_episodes: int, q_init: str = "zeros",
+          plan: Optional[budget.Plan] = None):
     """TLO training (SPEC 6), one seed, traced: ``n_preferences`` uniform preferences, ``episodes``
     episodes of the run's clock each from a fresh ``q_init`` vector table, each policy's value
-    from ``eval_episodes`` greedy TLO rollouts. Returns ``(cs, params, records)``."""
+    from ``eval_episodes`` greedy TLO rollouts; ``plan``: the run's budget over the preferences
+    (``learners.budget``; a step budget caps each one's steps), or None for ``episodes`` each at
+    ``hp``. Returns ``(cs, params, records)``."""
     sql.check_inputs(key, env, params, hp)
     n_pref = n_preferences
     per = episodes
@@ -54,10 +59,16 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         k_sql, k_eval = jax.random.split(jax.random.fold_in(k_loop, i))
         pref = tlo_learner.preference(weights[i], env.objective_bounds(params))
         q0 = sql.initial_q(env, "vector", weights[i], q_init, params)
-        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
+        if plan is None:
+            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
+            ret = jnp.mean(stats.scalar_return)
+        else:
+            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, plan.hp_of(i),
+                                                            i * per, plan.rows, plan.capped)
+            ret = budget.mean_over_episodes(plan, stats, stats.scalar_return)
         value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, pref)
-        return params, (q, TLORecords(weights[i], value, jnp.mean(stats.scalar_return), moved,
-                                      jnp.sum(stats.length), eval_steps))
+        return params, (q, TLORecords(weights[i], value, ret, moved, jnp.sum(stats.length), eval_steps,
+                                      budget.episodes_run(stats)))
 
     params, (qs, records) = jax.lax.scan(one, params, jnp.arange(n_pref))
     cs = coverage_set.CoverageSet(q=qs, value=records.value, weight=weights, mask=jnp.ones((n_pref,), bool))

@@ -45,6 +45,7 @@ from immorl_jax import methods as method_registry
 from immorl_jax import settings, validation
 from immorl_jax.choices import TRACED
 from immorl_jax.choices import index as choice_index
+from immorl_jax.learners import budget
 from immorl_jax.learners.sql import SQLHyperparams
 # the shared part's names are the config's too (experiments.CONDITIONS, protocol's draws, ...)
 from immorl_jax.shared_settings import (  # noqa: F401
@@ -73,6 +74,9 @@ class RunStatic:
     test_preference_draw: str  # "fixed": one set for every run (SPEC 7); "per-run": from each run's key
     test_preference_seed: int  # the key of the fixed set
     eval_episodes: int  # greedy rollouts measuring a policy's value (zero-shot; OLS's, TLO's set)
+    # 0: the episode budget; else the power of two at or above step_budget (learners.budget:
+    # the size a step-budgeted program is built for, so a budget in its bucket shares it)
+    step_bucket: int
     own: Any  # the method's Static (a frozen dataclass)
 
     def traced(self, choices) -> "RunStatic":
@@ -93,6 +97,9 @@ class RunNumbers:
     epsilon: Any  # S-QL exploration rate
     gamma: Any  # S-QL discount
     nonstationary: Any  # 1.0 for condition="non-stationary", else 0.0: one program serves both
+    step_budget: Any  # training steps per run (0: the episode budget; learners.budget)
+    initial_epsilon: Any  # epsilon at the run's first step under the schedule
+    epsilon_decay_steps: Any  # steps of the linear decay to epsilon (0: no schedule)
     own: Any  # the method's Numbers (a flax struct)
     # the traced choices, {field: index of the value in its allowed names} (immorl_jax.choices):
     # TRACED_CHOICES and the method's own traced_choices
@@ -106,7 +113,7 @@ class RunNumbers:
 
 # The fields every method shares: those of RunStatic and RunNumbers, the layout (part of the
 # env) and the condition (traced as RunNumbers.nonstationary).
-SHARED_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(RunStatic) if f.name != "own")
+SHARED_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(RunStatic) if f.name not in ("own", "step_bucket"))
 # Shared choices between computations of the same shapes: traced (immorl_jax.choices), so a
 # setting of one is not a program of its own.
 TRACED_CHOICES = ("q_init", "test_preference_draw")
@@ -211,6 +218,7 @@ class IMMORLConfig:
                 others.append((k, v))
         for name, value in (("method", method), ("shared", shared), ("own", own), ("others", tuple(sorted(others)))):
             object.__setattr__(self, name, value)
+        _check_step_budget(self)
         # The method's own checks (budget splits, ...): only the method that reads a field checks
         # it, so a short IM-MORL run is not refused for an OLS setting it does not use.
         m.check_config(self)
@@ -289,6 +297,9 @@ class IMMORLConfig:
         return RunNumbers(
             **{f: float(getattr(self, f)) for f in SHARED_NUMBER_FIELDS},
             nonstationary=float(self.condition == "non-stationary"),
+            step_budget=float(self.step_budget or 0),
+            initial_epsilon=float(self.initial_epsilon),
+            epsilon_decay_steps=float(self.epsilon_decay_steps or 0),
             own=method.numbers_of(self),
             choices={f: choice_index(getattr(self, f), allowed(f)) for f in traced},
         )
@@ -298,11 +309,28 @@ class IMMORLConfig:
         """The shape-setting fields the method's program depends on: the key of one compilation
         (the traced choices as ``choices.TRACED``; SPEC 1)."""
         return RunStatic(**{f: TRACED if f in TRACED_CHOICES else getattr(self, f) for f in SHARED_STATIC_FIELDS},
+                         step_bucket=budget.bucket(self.step_budget),
                          own=self.method_object.static_of(self))
 
     def used_fields(self) -> Tuple[str, ...]:
         """The fields this config's run depends on: the shared ones and its method's own."""
         return tuple(self.as_dict())
+
+
+def _check_step_budget(config: "IMMORLConfig") -> None:
+    """The step budget's and the epsilon schedule's checks across fields (SPEC 7)."""
+    if config.epsilon_decay_steps is not None and config.step_budget is None:
+        raise ValueError(
+            f"epsilon_decay_steps ({config.epsilon_decay_steps}) needs a step_budget: the schedule runs on the "
+            "run's step clock, which only a budget in steps fixes in advance (set step_budget, or leave "
+            "epsilon_decay_steps=None for a constant epsilon)"
+        )
+    if config.step_budget is not None and config.condition != "stationary":
+        raise ValueError(
+            f"step_budget ({config.step_budget}) needs condition='stationary': the non-stationary condition "
+            "moves objects every relocate_every episodes (SPEC 2), a clock a budget in steps does not keep; "
+            "use the episode budget (step_budget=None) for condition='non-stationary'"
+        )
 
 
 def _rebuild(given: Dict[str, Any]) -> IMMORLConfig:

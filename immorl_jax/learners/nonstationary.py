@@ -99,9 +99,14 @@ def chunk_layouts(env: GridEnv, clk: Clock, params, first_episode, n_episodes: i
     return jax.lax.scan(chunk, params, jnp.arange(n_episodes // size))[1]
 
 
-def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams, first_episode, n_episodes: int):
+def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams, first_episode, n_episodes: int,
+            capped: bool = False):
     """S-QL (Algorithm 1) for ``n_episodes`` starting at run episode ``first_episode``, objects
     moving as paper section 5.1.2 says (SPEC 2).
+
+    ``capped``: a segment of a step budget (``learners.budget``): one rollout that stops at
+    ``hp.step_cap`` steps, ``n_episodes`` its records' rows. The config allows a step budget in
+    the stationary condition only, so no object moves.
 
     ``w`` is a weight vector or a ``learners.tlo.TLOPreference``. The episodes run in chunks
     of ``gcd(n_episodes, clk.every)``, the layout possibly moving before each chunk; callers
@@ -111,6 +116,9 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
         ``(params, q, stats, moved)``: the layout after the segment, the learned table, the
         per-episode ``sql.EpisodeStats`` (``n_episodes`` rows) and the number of objects moved.
     """
+    if capped:
+        q, stats = sql.make_rollout(env, n_episodes)(key, params, w, q, hp)
+        return params, q, stats, jnp.int32(0)
     size = chunk_size(clk, n_episodes)
     n_chunks = n_episodes // size
     rollout = sql.make_rollout(env, size)

@@ -9,7 +9,6 @@ Q-table must not always pick "up"). ``immorl_jax.learners.sql`` re-exports every
 from __future__ import annotations
 
 import chex
-import jax
 import jax.numpy as jnp
 from flax import struct
 

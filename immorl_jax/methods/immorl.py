@@ -52,7 +52,7 @@ from immorl_jax import choices, metrics
 from immorl_jax.baselines import gpi
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.explorers import ddpg, predictor, replay
-from immorl_jax.learners import nonstationary, sql
+from immorl_jax.learners import budget, nonstationary, sql
 from immorl_jax.methods.base import CONTROL, PROPOSED, Method, Trained, run_streams
 from immorl_jax.preferences import uniform_preference
 from immorl_jax.rfpb import bank as rfpb_bank
@@ -214,6 +214,7 @@ class ProposalRecords:
     warmup: chex.Array  # (P,) bool: a warm-up proposal (not counted in the prediction error)
     moved: chex.Array  # (P,) int32 objects moved during the proposal (non-stationary condition)
     steps: chex.Array  # (P,) int32 environment steps of the proposal's S-QL episodes
+    episodes: chex.Array  # (P,) int32 of those episodes, those it finished (a step budget cuts the last short)
 
 
 def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
@@ -242,8 +243,8 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
     n_props = run.n_episodes // static.episodes_per_proposal + n_before
     spec = ddpg.DDPG(n_regions, m, tuple(static.explorer_hidden))
     ddpg_hp = _ddpg_hp(own)
-    sql_hp = numbers.sql
     n_per = static.episodes_per_proposal
+    plan = budget.plan(run, numbers, n_props, n_per)  # a step budget: the config has no warm-up outside it
     clk = nonstationary.clock(key, numbers.nonstationary, run)
     im = intrinsic
 
@@ -296,10 +297,11 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
         # 2-4. RFPB bootstrap, S-QL, commit
         q_init, source = start_table(env, bank_cfg, run, state.params, state.bank, w)
         params, q, stats, moved = nonstationary.segment(
-            env, clk, k_sql, state.params, w, q_init, sql_hp, (p - n_before) * n_per, n_per
+            env, clk, k_sql, state.params, w, q_init, plan.hp_of(p), (p - n_before) * n_per, plan.rows, plan.capped
         )
-        ret = jnp.mean(stats.scalar_return)
-        beta = policy_beta(env, static, state.params, w, stats.scalar_return)
+        ret = budget.mean_over_episodes(plan, stats, stats.scalar_return)
+        beta = policy_beta(env, static, state.params, w, stats.scalar_return,
+                           budget.episode_mask(stats) if plan.capped else None)
         replaced = rfpb_bank.replaces(bank_cfg, state.bank, w, beta)
         bank = rfpb_bank.commit(bank_cfg, state.bank, w, q, beta)
 
@@ -331,21 +333,22 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
                        explorer=explorer, replay=buf, region=g)
         rec = ProposalRecords(
             preference=w, region=g, source=source, scalar_return=ret,
-            vector_return=jnp.mean(stats.vector_return, axis=0), target=y, prediction=pred,
+            vector_return=budget.mean_over_episodes(plan, stats, stats.vector_return), target=y, prediction=pred,
             error=100.0 * predictor.relative_error(pred, y), intrinsic_reward=r_int, beta=beta,
             replaced=replaced, warmup=warm, moved=moved, steps=jnp.sum(stats.length),
+            episodes=budget.episodes_run(stats),
         )
         return new, rec
 
     return jax.lax.scan(proposal, state, jnp.arange(n_props))
 
 
-def policy_beta(env: GridEnv, static: "Static", params, w, returns) -> chex.Array:
+def policy_beta(env: GridEnv, static: "Static", params, w, returns, mask=None) -> chex.Array:
     """The robustness beta (Eq. 4) of a policy from its scalarized episode ``returns`` under
     ``w``: on the returns scaled to [0, 1] by ``env.scalar_return_bounds(w, params)`` with the
     std floor ``rfpb.bank.SCALED_STD_FLOOR`` (SPEC 4), or on the raw returns
-    (``robustness_returns="raw"``, the literal Eq. 4)."""
-    mask = jnp.ones_like(returns, bool)
+    (``robustness_returns="raw"``, the literal Eq. 4); over the episodes ``mask`` marks (all)."""
+    mask = jnp.ones_like(returns, bool) if mask is None else mask
     raw = choices.is_(static.robustness_returns, rfpb_bank.RETURN_SCALES, "raw")
     if raw is True:
         return rfpb_bank.robustness(returns, mask, static.robustness)
@@ -411,6 +414,10 @@ class IMMORL(Method):
                 f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_proposal "
                 f"({config.episodes_per_proposal})"
             )
+        budget.check_split(self.name, config.step_budget, config.n_proposals, "proposals")
+        if config.step_budget is not None and config.warmup_budget != "inside":
+            raise ValueError(f"step_budget needs warmup_budget='inside', got {config.warmup_budget!r}: "
+                             "a step budget splits over the run's proposals, the warm-up's included")
         if config.bank_start == "gpi" and (config.q_kind != "vector" or not config.bootstrap):
             raise ValueError(
                 f"bank_start='gpi' needs q_kind='vector' and bootstrap=True (GPI combines the bank's "
@@ -455,10 +462,9 @@ class IMMORL(Method):
         return {"beta": held.beta, "occupied": held.occupied}
 
     def experience(self, run, train_records):
-        # every proposal, the warm-up's included, ran episodes_per_proposal S-QL episodes
-        seeds, n_props = np.shape(train_records.warmup)
-        return {"learning": np.full(seeds, n_props * run.own.episodes_per_proposal),
-                "evaluation": np.zeros(seeds, int)}
+        # every proposal's S-QL episodes, the warm-up's included
+        episodes = np.asarray(train_records.episodes)
+        return {"learning": episodes.sum(axis=-1), "evaluation": np.zeros(episodes.shape[0], int)}
 
     def env_steps(self, run, train_records):
         steps = np.asarray(train_records.steps)

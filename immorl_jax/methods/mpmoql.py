@@ -30,7 +30,7 @@ import numpy as np
 
 from immorl_jax.baselines import coverage_set, gpi
 from immorl_jax.baselines import ols as ols_algorithm
-from immorl_jax.learners import sql
+from immorl_jax.learners import budget, sql
 from immorl_jax.methods.base import PEER, Trained, run_streams
 from immorl_jax.methods import ols as ols_method
 from immorl_jax.methods.ols import CoverageSetMethod, check_budget_split, check_one_hot_weights
@@ -100,6 +100,7 @@ class MPMOQL(CoverageSetMethod):
         cs, after, records = ols_algorithm.train(
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
+            plan=budget.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=self.table_kind(run),
             q_init=own.mpmoql_q_init, warm_start=own.mpmoql_transfer, remainder=ols_algorithm.RANDOM,
             choose=self.choose(env, run),
@@ -122,12 +123,12 @@ class MPMOQL(CoverageSetMethod):
                     "selection_evaluated": np.asarray(train_records.evaluated).sum(axis=-1)}
 
     def experience(self, run, train_records):
-        # each weight: episodes_per_weight of Q-learning and eval_episodes greedy rollouts of its
+        # each weight: its episodes of Q-learning and eval_episodes greedy rollouts of its
         # policy; GPI-LS's selection adds eval_episodes rollouts of GPI at each corner it measured
-        used = (np.asarray(train_records.active) | np.asarray(train_records.random)).sum(axis=-1)
+        used = np.asarray(train_records.active) | np.asarray(train_records.random)
         measured = np.asarray(train_records.evaluated).sum(axis=-1)
-        return {"learning": used * run.own.episodes_per_weight,
-                "evaluation": (used + measured) * run.eval_episodes}
+        return {"learning": (np.asarray(train_records.episodes) * used).sum(axis=-1),
+                "evaluation": (used.sum(axis=-1) + measured) * run.eval_episodes}
 
     def env_steps(self, run, train_records):
         # the steps of those episodes and rollouts

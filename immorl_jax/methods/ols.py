@@ -14,7 +14,7 @@ from flax import struct
 
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines import ols as ols_algorithm
-from immorl_jax.learners import sql
+from immorl_jax.learners import budget, sql
 from immorl_jax.methods.base import BASELINE, Method, Trained, run_streams
 from immorl_jax.settings import setting
 
@@ -70,13 +70,15 @@ class Numbers:
 
 
 def check_budget_split(method: str, config) -> None:
-    """The training budget splits into ``episodes_per_weight`` solver calls (SPEC 6): the check of
-    every method whose weights are OLS's corners (OLS, MPMOQL-OLS, GPI-LS)."""
+    """The training budget splits into ``episodes_per_weight`` solver calls (SPEC 6), and a step
+    budget gives each call a step or more: the check of every method whose weights are OLS's
+    corners (OLS, MPMOQL-OLS, GPI-LS)."""
     if config.n_episodes % config.episodes_per_weight:
         raise ValueError(
             f"n_episodes ({config.n_episodes}) must be a multiple of episodes_per_weight "
             f"({config.episodes_per_weight}) for method={method!r}, so the training budget splits evenly"
         )
+    budget.check_split(method, config.step_budget, config.n_episodes // config.episodes_per_weight, "solver calls")
 
 
 def check_one_hot_weights(env, config) -> None:
@@ -150,6 +152,7 @@ class OLS(CoverageSetMethod):
         cs, after, records = ols_algorithm.train(
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
+            plan=budget.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=run.q_kind,
             q_init=run.q_init, warm_start=own.ols_warm_start, remainder=own.ols_remainder,
         )
@@ -162,9 +165,10 @@ class OLS(CoverageSetMethod):
 
     def experience(self, run, train_records):
         # the calls whose policy the set could keep: OLS's own and the refine calls; each ran
-        # episodes_per_weight S-QL episodes and eval_episodes greedy rollouts
-        used = (np.asarray(train_records.active) | np.asarray(train_records.refine)).sum(axis=-1)
-        return {"learning": used * run.own.episodes_per_weight, "evaluation": used * run.eval_episodes}
+        # its S-QL episodes and eval_episodes greedy rollouts
+        used = np.asarray(train_records.active) | np.asarray(train_records.refine)
+        return {"learning": (np.asarray(train_records.episodes) * used).sum(axis=-1),
+                "evaluation": used.sum(axis=-1) * run.eval_episodes}
 
     def env_steps(self, run, train_records):
         # the steps of the calls experience counts

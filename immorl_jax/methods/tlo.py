@@ -11,6 +11,7 @@ import dataclasses
 import numpy as np
 
 from immorl_jax.baselines import tlo as tlo_algorithm
+from immorl_jax.learners import budget
 from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.methods.base import BASELINE, NoNumbers, Trained, run_streams
 from immorl_jax.methods.ols import CoverageSetMethod
@@ -62,6 +63,7 @@ class TLO(CoverageSetMethod):
                 f"n_episodes ({config.n_episodes}) must be a multiple of tlo_preferences "
                 f"({config.tlo_preferences}) for method={self.name!r}, so the training budget splits evenly"
             )
+        budget.check_split(self.name, config.step_budget, config.tlo_preferences, "preferences")
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
         """A TLO policy at each of the uniform preferences (SPEC 6; paper section 3.1.2)."""
@@ -70,6 +72,7 @@ class TLO(CoverageSetMethod):
             k_method, env, clk, layout, numbers.sql, n_preferences=run.own.tlo_preferences,
             episodes=run.n_episodes // run.own.tlo_preferences, eval_episodes=run.eval_episodes,
             q_init=run.q_init,
+            plan=budget.plan(run, numbers, run.own.tlo_preferences, run.n_episodes // run.own.tlo_preferences),
         )
         return Trained(records=records, held=cs, params=after)
 
@@ -86,11 +89,11 @@ class TLO(CoverageSetMethod):
         return tlo_learner.preference(w, env.objective_bounds(params))
 
     def experience(self, run, train_records):
-        # each of its preferences: n_episodes / tlo_preferences of S-QL, then the greedy
-        # rollouts that measure the policy's value
-        seeds, n_pref = np.shape(train_records.value)[:2]
-        return {"learning": np.full(seeds, n_pref * (run.n_episodes // run.own.tlo_preferences)),
-                "evaluation": np.full(seeds, n_pref * run.eval_episodes)}
+        # each of its preferences: its S-QL episodes, then the greedy rollouts that measure the
+        # policy's value
+        episodes = np.asarray(train_records.episodes)
+        return {"learning": episodes.sum(axis=-1),
+                "evaluation": np.full(episodes.shape[0], episodes.shape[1] * run.eval_episodes)}
 
     def env_steps(self, run, train_records):
         return {"learning": np.asarray(train_records.steps).sum(axis=-1),
