@@ -41,6 +41,7 @@ from immorl_jax.learners.qtable import (
     action_values,
     as_float32,
     choose,
+    epsilon_at,
     greedy_action,
     greedy_hyperparams,
     initial_q,
@@ -52,17 +53,21 @@ from immorl_jax.learners.rollouts import make_rollout, make_rollouts
 __all__ = [
     "BLOCK", "LANES", "Q_INITS", "Q_KINDS", "EpisodeStats", "LaneReport", "SQLHyperparams", "action_values",
     "as_float32", "check_actions", "check_hyperparams", "check_inputs", "check_run", "choose", "evaluate",
-    "evaluate_batch", "greedy_action", "greedy_hyperparams", "initial_q", "lane_count", "make_rollout",
+    "epsilon_at", "evaluate_batch", "greedy_action", "greedy_hyperparams", "initial_q", "lane_count", "make_rollout",
     "make_rollouts", "prepare_preference", "rollout", "train", "train_batch", "weights_of", "zero_q",
 ]
 
 
 def check_hyperparams(hp: SQLHyperparams) -> None:
-    """alpha, epsilon and gamma in [0, 1] (scalars, or arrays of a sweep); tracers pass."""
+    """alpha, epsilon, gamma and initial_epsilon in [0, 1], the schedule's steps >= 0 and the step
+    cap >= 1 (scalars, or arrays of a sweep); tracers pass."""
     if not isinstance(hp, SQLHyperparams):
         raise ValueError(f"hp must be an SQLHyperparams, got {type(hp).__name__}")
-    for name in ("alpha", "epsilon", "gamma"):
+    for name in ("alpha", "epsilon", "gamma", "initial_epsilon"):
         validation.check_unit_interval(name, getattr(hp, name))
+    validation.check_number("epsilon_decay_steps", hp.epsilon_decay_steps, low=0.0)
+    validation.check_number("step_offset", hp.step_offset, low=0)
+    validation.check_number("step_cap", hp.step_cap, low=1)
 
 
 def check_inputs(key, env: GridEnv, params, hp: Optional[SQLHyperparams] = None, *, batch: bool = False) -> None:
