@@ -158,9 +158,11 @@ def test_field_names_are_the_shared_fields_and_every_methods_own():
     # into the methods' modules had 44 names, TLO's tlo_test_rule (issue 28) is the 45th, the
     # peers (issue 30) add mpmoql_transfer and gpi_ls_corners (the rest of theirs are OLS's), and
     # IM-MORL's bank_start (GPI over the bank) is the 48th, the peers' own initial tables
-    # (mpmoql_q_init) the 49th
-    assert len(field_names()) == 49
-    assert {"tlo_test_rule", "mpmoql_transfer", "gpi_ls_corners", "bank_start", "mpmoql_q_init"} <= set(field_names())
+    # (mpmoql_q_init) the 49th; the step budget and the epsilon schedule (issue 40: step_budget,
+    # initial_epsilon, epsilon_decay_steps) make 52
+    assert len(field_names()) == 52
+    assert {"tlo_test_rule", "mpmoql_transfer", "gpi_ls_corners", "bank_start", "mpmoql_q_init",
+            "step_budget", "initial_epsilon", "epsilon_decay_steps"} <= set(field_names())
 
 
 def test_static_is_hashable_and_ignores_traced_numbers():

@@ -136,6 +136,8 @@ def _option_hint(message: str, command: str) -> str:
     if m and m.group(0) in field_names():
         if command == "run":
             return f"{message} (option --{m.group(0).replace('_', '-')})"
+        if m.group(0) == "step_budget":  # the studies' own option
+            return f"{message} (option --step-budget)"
         return f"{message} (from --set {m.group(0)}=...)"
     if message.startswith("config field=") and command != "run":
         return f"{message} (from --set)"
@@ -155,8 +157,11 @@ def _cache(enabled: bool) -> None:
 def _print_metrics(result: dict) -> None:
     from immorl_jax.report.tables import fmt, metric_names
 
+    cfg = result["config"]
+    budget = (f"{cfg['step_budget']:,} training steps" if cfg.get("step_budget") is not None
+              else f"{cfg['n_episodes']} training episodes")
     print(f"{result['env']} {result['method']} {result['condition']}: {result['seeds']} seeds, "
-          f"{result['config']['n_episodes']} training episodes each (key {result['key']})")
+          f"{budget} each (key {result['key']})")
     for m, name in metric_names().items():
         if m in result["mean"]:
             per_seed = ", ".join(f"{v:.3g}" for v in result["metrics"][m])
@@ -231,10 +236,10 @@ def _cmd_reproduce(o: opts.ReproduceOptions):
     from immorl_jax.experiments.reproduce import paper_jobs
 
     job_list = paper_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
-                          conditions=o.conditions, **opts.parse_sets(o.set))
+                          conditions=o.conditions, **opts.study_sets(o))
     out = o.out or os.path.join("results", "paper-quick" if o.quick else "paper")
     options = {"quick": o.quick, "envs": list(o.envs), "methods": list(o.methods), "conditions": list(o.conditions),
-               "set": list(o.set)}
+               "set": list(o.set), "step_budget": o.step_budget}
     return _run_study(o, "paper", job_list, out, options)
 
 
@@ -242,7 +247,7 @@ def _cmd_ablate(o: opts.AblateOptions):
     from immorl_jax.experiments.ablations import ABLATIONS, ablation_jobs
     from immorl_jax.experiments.config import preset
 
-    sets = opts.parse_sets(o.set)
+    sets = opts.study_sets(o)
     job_list = ablation_jobs(o.name, env=o.env, quick=o.quick, seeds=o.seeds, key=o.key, method=o.method,
                              condition=o.condition, **sets)
     ab = ABLATIONS[o.name]
@@ -251,7 +256,7 @@ def _cmd_ablate(o: opts.AblateOptions):
     baseline = next((j.label for j in job_list if getattr(j.config, ab.field) == getattr(base, ab.field)), job_list[0].label)
     out = o.out or os.path.join("results", f"ablation-{o.name}" + ("-quick" if o.quick else ""))
     options = {"env": o.env, "method": o.method, "condition": o.condition, "quick": o.quick,
-               "set": list(o.set), "baseline_label": baseline}
+               "set": list(o.set), "step_budget": o.step_budget, "baseline_label": baseline}
     return _run_study(o, f"ablation/{o.name}", job_list, out, options)
 
 
@@ -259,10 +264,10 @@ def _cmd_robustness(o: opts.RobustnessOptions):
     from immorl_jax.experiments import robustness
 
     job_list = robustness.study_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
-                                     bases=o.bases, decisions=o.decisions, **opts.parse_sets(o.set))
+                                     bases=o.bases, decisions=o.decisions, **opts.study_sets(o))
     out = o.out or os.path.join("results", "robustness-quick" if o.quick else "robustness")
     options = {"quick": o.quick, "envs": list(o.envs), "methods": list(o.methods), "bases": list(o.bases),
-               "decisions": list(o.decisions), "set": list(o.set)}
+               "decisions": list(o.decisions), "set": list(o.set), "step_budget": o.step_budget}
     return _run_study(o, robustness.STUDY, job_list, out, options)
 
 

@@ -60,7 +60,16 @@ class RunOptions(Common):
 
 
 @dataclasses.dataclass(frozen=True)
-class ReproduceOptions(Common):
+class Budgeted(Common):
+    """The options of a study's commands (``reproduce``, ``ablate``, ``robustness``) beyond the
+    common ones: the budget in environment steps (``run`` has it as a config field)."""
+
+    step_budget: Optional[int] = _opt(None, "training environment steps per run instead of the episode budget "
+                                            "(SPEC 7; stationary condition only), the same as --set step_budget=N")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproduceOptions(Budgeted):
     """``immorl-jax reproduce``: Experiments 1 and 2, every env, method and condition."""
 
     quick: bool = _opt(False, "a tenth of every budget (the 'quick' preset): a smoke run of the whole paper")
@@ -75,7 +84,7 @@ class ReproduceOptions(Common):
 
 
 @dataclasses.dataclass(frozen=True)
-class AblateOptions(Common):
+class AblateOptions(Budgeted):
     """``immorl-jax ablate NAME``: one named ablation as a sweep."""
 
     name: str = _opt(None, "the ablation: " + "; ".join(f"{k} ({v.doc})" for k, v in ABLATIONS.items()),
@@ -90,7 +99,7 @@ class AblateOptions(Common):
 
 
 @dataclasses.dataclass(frozen=True)
-class RobustnessOptions(Common):
+class RobustnessOptions(Budgeted):
     """``immorl-jax robustness``: each claim of the paper under every open decision, varied one
     at a time from the default and the paper-budget preset (``experiments.robustness``)."""
 
@@ -137,7 +146,7 @@ def add_options(parser: argparse.ArgumentParser, cls) -> None:
         kw["help"] += f" (default: {' '.join(map(str, default)) if isinstance(default, tuple) else default})"
         if typing.get_origin(hint) is tuple:
             kw["nargs"] = "+"
-        elif hint is int:
+        elif hint in (int, Optional[int]):
             kw["type"] = int
         parser.add_argument(_flag(f.name), dest=f.name, metavar=f.name.upper() if "choices" not in kw else None, **kw)
 
@@ -194,6 +203,14 @@ def add_config_options(parser: argparse.ArgumentParser, method: str = methods.DE
 def config_overrides(args: argparse.Namespace) -> dict:
     """The config fields given on the command line."""
     return {k[len("cfg_"):]: v for k, v in vars(args).items() if k.startswith("cfg_") and v is not None}
+
+
+def study_sets(o: Budgeted) -> dict:
+    """A study's config overrides: its ``--set FIELD=VALUE`` items and ``--step-budget``."""
+    sets = parse_sets(o.set)
+    if o.step_budget is not None:
+        sets["step_budget"] = o.step_budget
+    return sets
 
 
 def parse_sets(items) -> dict:

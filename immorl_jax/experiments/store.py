@@ -36,9 +36,24 @@ def config_hash(env: str, seeds: int, key: int, config) -> str:
     """A 12-hex-digit hash of what determines a configuration's numbers: the env, seeds, key
     and the config fields its method reads (``IMMORLConfig.used_fields``), so configs that
     differ only in another method's fields are one run, one file."""
-    spec = {"schema": SCHEMA, "env": env, "seeds": int(seeds), "key": int(key), "config": config.as_dict()}
+    spec = {"schema": SCHEMA, "env": env, "seeds": int(seeds), "key": int(key), "config": _hashed(config.as_dict())}
     text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+# Fields that change no number while off (the episode budget, a constant epsilon): left out of
+# the hash then, so the runs of an episode budget keep the names they had before these fields.
+_OFF_WHEN_UNSET = {"step_budget": ("step_budget",),
+                   "epsilon_decay_steps": ("epsilon_decay_steps", "initial_epsilon")}
+
+
+def _hashed(fields: dict) -> dict:
+    out = dict(fields)
+    for switch, names in _OFF_WHEN_UNSET.items():
+        if out.get(switch) is None:
+            for name in names:
+                out.pop(name, None)
+    return out
 
 
 def versions() -> Dict[str, str]:
