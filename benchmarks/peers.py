@@ -36,6 +36,17 @@ every env and 10x (25,000: 10 of 2,500) on DST:
   ours with ``mpmoql_q_init="optimistic"`` (the shared ``q_init``'s optimism, SPEC 3), on the
   same episode budget (their ``budget_steps`` are their own learning steps).
 
+``--equal-steps`` (issue 40) instead runs both at **one budget in environment steps** per env,
+``EQUAL_STEPS`` (IM-MORL's mean learning steps at the paper's budget: 73,600 on DST, 207,000 on
+RG, 115,800 on SAR), a tenth per weight: ours with ``step_budget`` (every call stops at exactly
+N / 10 steps, ``learners.budget``), theirs with ``total_timesteps = N`` and
+``timesteps_per_iteration = N / 10``; each with a constant epsilon 0.1 and with epsilon decayed
+1 -> 0.05 over the N steps (ours: ``initial_epsilon=1, epsilon=0.05, epsilon_decay_steps=N``, the
+same linear formula; theirs restarts each iteration's first step at ``initial_epsilon``, one step
+in N / 10). Rows have ``budget`` ``"steps"`` and ``step_budget`` N; theirs' ``--seeds`` default to
+5, and a line per pair says whether ours' mean value sum is above, within or below theirs'
+per-seed range. With ``--json`` the file's episode-budget rows are kept.
+
 Per seed, from the 10 test preferences (both implementations alike):
 
 - ``value_sum``: the sum of the zero-shot values (ours: ``result["per_preference_zero_shot"]``,
@@ -71,6 +82,7 @@ Needs the ``peers`` extra (morl-baselines, torch, pycddlib) in a venv of its own
     /tmp/peers-venv/bin/pip install -e ".[peers,gym,report]"
     /tmp/peers-venv/bin/python benchmarks/peers.py --json peers.json          # the full run
     /tmp/peers-venv/bin/python benchmarks/peers.py --quick                    # a small check
+    /tmp/peers-venv/bin/python benchmarks/peers.py --equal-steps --json peers.json  # equal steps
 """
 
 from __future__ import annotations
@@ -96,6 +108,12 @@ SOLVED = 0.01  # a preference is solved within this share of the oracle's range 
 LIKE_FOR_LIKE = "0.1"
 DECAYED = "1->0.05"
 QUICK_EPISODES = 500  # --quick: 10 weights of 50 episodes
+# --equal-steps: one budget in environment steps per env, IM-MORL's mean learning steps at the
+# paper's 2,500 episodes in the committed full run (docs/results/runs/*-im-morl-stationary-*.json:
+# 73,558, 207,026 and 115,821), rounded; both implementations get exactly these steps, a tenth per
+# weight (ours: step_budget, learners.budget; theirs: total_timesteps, timesteps_per_iteration)
+EQUAL_STEPS = {"dst": 73_600, "rg": 207_000, "sar": 115_800}
+QUICK_STEPS = {"dst": 7_360, "rg": 20_700, "sar": 11_580}
 
 
 def _stats(per_seed) -> dict:
@@ -113,22 +131,34 @@ def solved_count(value, best, rand):
     return (value >= best - SOLVED * (best - rand)).sum(axis=-1)
 
 
-def _config(method: str, n_episodes: int, q_init: str | None = None):
+def _explore(epsilon: str, steps: int | None) -> dict:
+    """Ours' exploration fields for theirs' schedule: a constant 0.1, or 1 -> 0.05 over the
+    ``steps`` of a step budget (the schedule needs one: SPEC 7)."""
+    if epsilon == LIKE_FOR_LIKE:
+        return {"epsilon": 0.1}
+    return {"epsilon": 0.05, "initial_epsilon": 1.0, "epsilon_decay_steps": steps}
+
+
+def _config(method: str, n_episodes: int, q_init: str | None = None, steps: int | None = None,
+            epsilon: str = LIKE_FOR_LIKE):
     from immorl_jax.experiments import preset
 
     extra = {} if q_init is None else {"mpmoql_q_init": q_init}
     return preset("default", method=method, condition="stationary", layout="canonical",
-                  n_episodes=n_episodes, episodes_per_weight=n_episodes // WEIGHTS, **extra)
+                  n_episodes=n_episodes, episodes_per_weight=n_episodes // WEIGHTS, step_budget=steps,
+                  **_explore(epsilon, steps), **extra)
 
 
-def run_ours(env_name: str, method: str, n_episodes: int, seeds: int, key: int, q_init: str | None = None) -> dict:
+def run_ours(env_name: str, method: str, n_episodes: int, seeds: int, key: int, q_init: str | None = None,
+             steps: int | None = None, epsilon: str = LIKE_FOR_LIKE) -> dict:
     """Ours: ``seeds`` seeds in one compiled program; the first call compiles, the second is timed.
-    ``q_init``: the config's ``mpmoql_q_init`` (None: the preset's) initial tables."""
+    ``q_init``: the config's ``mpmoql_q_init`` (None: the preset's) initial tables; ``steps``: a
+    step budget (None: the episode budget); ``epsilon``: ``LIKE_FOR_LIKE`` or ``DECAYED``."""
     import numpy as np
 
     from immorl_jax.experiments import jobs
 
-    cfg = _config(method, n_episodes, q_init)
+    cfg = _config(method, n_episodes, q_init, steps, epsilon)
     job = jobs.Job(env_name, cfg, seeds=seeds, key=key)
     start = time.perf_counter()
     jobs.run([job])
@@ -144,7 +174,7 @@ def run_ours(env_name: str, method: str, n_episodes: int, seeds: int, key: int, 
     held = np.asarray(result["records"]["held"]["mask"], bool)
     steps = {k: [int(v) for v in vs] for k, vs in result["env_steps"].items()}  # Method.env_steps
     return {
-        "method": method, "impl": "ours", "env": env_name, "seeds": seeds, "epsilon": LIKE_FOR_LIKE,
+        "method": method, "impl": "ours", "env": env_name, "seeds": seeds, "epsilon": epsilon, "step_budget": steps,
         "q_init": cfg.mpmoql_q_init, "n_episodes": n_episodes, "episodes": result["episodes"], "env_steps": steps,
         "budget_steps": float(np.mean(steps["learning"])),
         "value_sum": _stats(zero_shot.sum(axis=1)),
@@ -208,7 +238,7 @@ def run_theirs(env_name: str, method: str, ours: dict, seeds: int, key: int, eps
 
     from immorl_jax.evaluate import score_policy
 
-    per_iter = int(round(ours["budget_steps"])) // WEIGHTS
+    per_iter = (ours["step_budget"] or int(round(ours["budget_steps"]))) // WEIGHTS
     total = per_iter * WEIGHTS
     ols_epsilon = _config(method, ours["n_episodes"]).ols_epsilon
     step_us = env_step_us(env_name)
@@ -235,6 +265,7 @@ def run_theirs(env_name: str, method: str, ours: dict, seeds: int, key: int, eps
     seconds = sum(train_s) + score_s
     return {
         "method": method, "impl": "morl-baselines", "env": env_name, "seeds": seeds, "epsilon": epsilon,
+        "step_budget": ours["step_budget"],
         "q_init": "zeros", "weight_selection_algo": METHODS[method], "epsilon_ols": ols_epsilon,
         "budget_steps": total, "timesteps_per_iteration": per_iter, "env_steps": {"learning": steps},
         "value_sum": _stats(value.sum(axis=1)),
@@ -245,6 +276,24 @@ def run_theirs(env_name: str, method: str, ours: dict, seeds: int, key: int, eps
         "score_s": score_s, "random_weights": random_weights, "env_step_us": step_us,
         "other_processes_cores": load.cores(),
     }
+
+
+def spread_verdict(ours: dict, theirs: dict) -> str:
+    """Ours' mean value sum against theirs' per-seed range: "above", "within" or "below"."""
+    low, high = min(theirs["value_sum"]["per_seed"]), max(theirs["value_sum"]["per_seed"])
+    mean = ours["value_sum"]["mean"]
+    return "above" if mean > high else "within" if mean >= low else "below"
+
+
+def _kept_rows(path: str) -> list:
+    """The rows of an earlier ``--json`` file that an ``--equal-steps`` run does not write (its
+    episode-budget rows; the machine entry is written again)."""
+    try:
+        with open(path) as f:
+            old = json.load(f)
+    except FileNotFoundError:
+        return []
+    return [r for r in old if "machine" not in r and r.get("budget") != "steps"]
 
 
 def _cell(stat: dict, digits: int) -> str:
@@ -276,6 +325,10 @@ def main(argv=None) -> int:
     p.add_argument("--optimistic", action="store_true",
                    help="also ours with mpmoql_q_init='optimistic' (the shared q_init's optimism) beside the "
                         "default zero tables (theirs')")
+    p.add_argument("--equal-steps", action="store_true",
+                   help="instead: both implementations at one step budget per env (EQUAL_STEPS: IM-MORL's "
+                        "learning steps at the paper's budget), with a constant and a decayed epsilon each; "
+                        "with --json the file's other rows are kept")
     p.add_argument("--json", default=None, metavar="PATH", help="write the rows to this file")
     args = p.parse_args(argv)
     envs_ = args.envs.split(",")
@@ -290,6 +343,8 @@ def main(argv=None) -> int:
         p.error("--seeds and --ours-seeds must be positive")
     if args.quick and args.seeds == 3:
         args.seeds = 2
+    elif args.equal_steps and args.seeds == 3:
+        args.seeds = 5  # their value sums vary widely between seeds (DST: 60 to 119): a spread needs 5
 
     import immorl_jax
 
@@ -308,6 +363,7 @@ def main(argv=None) -> int:
     print(f"{'env':<4} {'bud':>4} {'method':<11} {'impl':<27} {'steps':>11} {'value sum':>18} {'solved':>12} "
           f"{'policies':>12} {'seconds':>9} {'s/seed':>8}")
     rows = []
+    kept = _kept_rows(args.json) if args.equal_steps and args.json else []
     start_all = time.perf_counter()
 
     def add(row: dict) -> None:
@@ -315,8 +371,25 @@ def main(argv=None) -> int:
         rows.append({k: v for k, v in row.items() if not k.startswith("_")})
         if args.json:
             with open(args.json, "w") as f:
-                json.dump(rows + [{"machine": info}], f, indent=1)
+                json.dump(kept + rows + [{"machine": info}], f, indent=1)
                 f.write("\n")
+
+    if args.equal_steps:
+        for name in envs_:
+            steps = (QUICK_STEPS if args.quick else EQUAL_STEPS)[name]
+            for m in methods:
+                for eps in (LIKE_FOR_LIKE, DECAYED):
+                    ours = run_ours(name, m, EPISODES_1X, args.ours_seeds, args.key, steps=steps, epsilon=eps)
+                    ours["budget"] = "steps"
+                    print_row(ours, "steps")
+                    add(ours)
+                    theirs = run_theirs(name, m, ours, args.seeds, args.key, eps)
+                    theirs["budget"] = "steps"
+                    print_row(theirs, "steps")
+                    add(theirs)
+                    print(f"#   {name} {m} eps {eps}: ours {spread_verdict(ours, theirs)} theirs' spread")
+        print(f"# total wall time {time.perf_counter() - start_all:.0f} s")
+        return 0
 
     for name in envs_:
         budgets = (1,) if args.quick else BUDGETS[name]

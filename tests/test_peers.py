@@ -40,3 +40,19 @@ def test_theirs_trains_on_our_env_and_acts_by_gpi():
     obs = np.zeros(2, np.int32)
     for w in (np.array([1.0, 0.0]), np.array([0.2, 0.8])):
         assert agent.eval(obs, w) in range(4)
+
+
+def test_equal_steps_gives_every_env_a_budget_and_ours_the_same_schedule():
+    assert set(peers.EQUAL_STEPS) == set(peers.GYM_IDS) == set(peers.QUICK_STEPS)
+    # a tenth per weight, as theirs' timesteps_per_iteration
+    assert all(n % peers.WEIGHTS == 0 for n in peers.EQUAL_STEPS.values())
+    cfg = peers._config("gpi-ls", peers.EPISODES_1X, steps=73_600, epsilon=peers.DECAYED)
+    assert (cfg.step_budget, cfg.initial_epsilon, cfg.epsilon, cfg.epsilon_decay_steps) == (73_600, 1.0, 0.05, 73_600)
+    flat = peers._config("gpi-ls", peers.EPISODES_1X, steps=73_600)
+    assert (flat.epsilon, flat.epsilon_decay_steps) == (0.1, None)
+
+
+def test_the_spread_verdict_reads_theirs_per_seed_range():
+    theirs = {"value_sum": {"per_seed": [60.2, 61.4, 119.0]}}
+    verdict = lambda mean: peers.spread_verdict({"value_sum": {"mean": mean}}, theirs)  # noqa: E731
+    assert [verdict(x) for x in (59.0, 60.2, 100.0, 119.0, 120.0)] == ["below", "within", "within", "within", "above"]
