@@ -36,7 +36,7 @@ every env and 10x (25,000: 10 of 2,500) on DST:
   ours with ``mpmoql_q_init="optimistic"`` (the shared ``q_init``'s optimism, SPEC 3), on the
   same episode budget (their ``budget_steps`` are their own learning steps).
 
-``--equal-steps`` (issue 40) instead runs both at **one budget in environment steps** per env,
+``--equal-steps`` instead runs both at **one budget in environment steps** per env,
 ``EQUAL_STEPS`` (IM-MORL's mean learning steps at the paper's budget: 73,600 on DST, 207,000 on
 RG, 115,800 on SAR), a tenth per weight: ours with ``step_budget`` (every call stops at exactly
 N / 10 steps, ``learners.budget``), theirs with ``total_timesteps = N`` and
@@ -172,11 +172,11 @@ def run_ours(env_name: str, method: str, n_episodes: int, seeds: int, key: int, 
     best = np.asarray(result["oracle"]["zero_shot"], np.float64)
     rand = np.asarray(result["random"]["zero_shot"], np.float64)
     held = np.asarray(result["records"]["held"]["mask"], bool)
-    steps = {k: [int(v) for v in vs] for k, vs in result["env_steps"].items()}  # Method.env_steps
+    used = {k: [int(v) for v in vs] for k, vs in result["env_steps"].items()}  # Method.env_steps
     return {
         "method": method, "impl": "ours", "env": env_name, "seeds": seeds, "epsilon": epsilon, "step_budget": steps,
-        "q_init": cfg.mpmoql_q_init, "n_episodes": n_episodes, "episodes": result["episodes"], "env_steps": steps,
-        "budget_steps": float(np.mean(steps["learning"])),
+        "q_init": cfg.mpmoql_q_init, "n_episodes": n_episodes, "episodes": result["episodes"], "env_steps": used,
+        "budget_steps": float(np.mean(used["learning"])),
         "value_sum": _stats(zero_shot.sum(axis=1)),
         "solved": _stats(solved_count(zero_shot, best, rand)),
         "policies": _stats(held.reshape(seeds, -1).sum(axis=1)),

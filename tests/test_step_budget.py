@@ -171,3 +171,27 @@ def test_another_budget_in_the_same_bucket_needs_no_new_trace():
     program.clear_cache()
     assert traces == [4096, 8192]
     assert [r["im-morl"]["result"]["env_steps"]["learning"] for r in runs] == [[3000] * 2, [4000] * 2, [5000] * 2]
+
+
+def test_a_method_that_does_not_take_a_step_budget_is_refused_one():
+    from immorl_jax import methods
+
+    # every built-in method says it does; one from outside that does not say so is refused
+    assert all(m.takes_step_budget for m in methods.all_methods() if m.__module__.startswith("immorl_jax."))
+
+    class Outside(methods.Method):
+        name, label = "outside-episodes-only", "Outside"
+
+        def train(self, key, env, clk, params, run, numbers):
+            raise NotImplementedError
+
+        def start(self, env, run, params, held, w):
+            raise NotImplementedError
+
+    methods.register(Outside())
+    try:
+        IMMORLConfig(method="outside-episodes-only")  # the episode budget is fine
+        with pytest.raises(ValueError, match="step_budget .* is not taken by method='outside-episodes-only'"):
+            IMMORLConfig(method="outside-episodes-only", step_budget=5000)
+    finally:
+        methods.unregister("outside-episodes-only")

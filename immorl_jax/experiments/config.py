@@ -325,6 +325,11 @@ def _check_step_budget(config: "IMMORLConfig") -> None:
             "run's step clock, which only a budget in steps fixes in advance (set step_budget, or leave "
             "epsilon_decay_steps=None for a constant epsilon)"
         )
+    if config.step_budget is not None and not config.method_object.takes_step_budget:
+        raise ValueError(
+            f"step_budget ({config.step_budget}) is not taken by method={config.method!r}: its training does not "
+            "split a budget in steps (Method.takes_step_budget, Method.plan); use its episode budget"
+        )
     if config.step_budget is not None and config.condition != "stationary":
         raise ValueError(
             f"step_budget ({config.step_budget}) needs condition='stationary': the non-stationary condition "

@@ -38,6 +38,7 @@ import jax
 from flax import struct
 
 from immorl_jax.envs.layouts import RUN_STREAMS
+from immorl_jax.learners import budget
 
 # A method's part in the paper's claims (the report's verdicts are phrased over roles, so a
 # new method takes part by declaring one):
@@ -109,6 +110,9 @@ class Method(abc.ABC):
     role: ClassVar[str] = OTHER  # one of ROLES
     predicts_rewards: ClassVar[bool] = False  # records a reward predictor's error (Table 4)
     metric_labels: ClassVar[Mapping[str, str]] = {}  # printed names of its own per-seed metrics
+    # its training splits a step budget over its S-QL segments (``Method.plan``): a config with
+    # step_budget is refused for a method that does not say so, rather than run on episodes
+    takes_step_budget: ClassVar[bool] = False
     # its own config fields: a frozen dataclass of immorl_jax.settings.setting fields (defaults,
     # help, checks); Static and Numbers name some of them (every one a program reads)
     Settings: ClassVar[type] = NoSettings
@@ -148,6 +152,13 @@ class Method(abc.ABC):
         """Checks that need the env too (e.g. its objective count), made before compiling."""
 
     # ---------------------------------------------------------------- traced, one seed
+    def plan(self, run, numbers, n_segments: int, episodes_per_segment: int):
+        """The run's budget over ``n_segments`` stretches of S-QL (``learners.budget.Plan``; SPEC
+        7's step budget): hand ``learners.nonstationary.segment`` segment k's
+        ``plan.hp_of(k)``, ``plan.rows`` episodes and ``plan.capped``, and a step budget is
+        honoured (set ``takes_step_budget``)."""
+        return budget.plan(run, numbers, n_segments, episodes_per_segment)
+
     @abc.abstractmethod
     def train(self, key: chex.PRNGKey, env, clk, params, run, numbers) -> Trained:
         """Trains for ``run.n_episodes`` episodes of the run's clock (episodes 0 .. n - 1): the

@@ -386,6 +386,7 @@ class IMMORL(Method):
     RFPB bootstraps S-QL and keeps the robust policies (Algorithm 2)."""
 
     name = "im-morl"
+    takes_step_budget = True  # its S-QL segments split a step budget (Method.plan)
     label = "IM-MORL"
     doc = "IM-MORL: intrinsically motivated preference proposals (DDPG), the region bank"
     order = 2

@@ -30,7 +30,7 @@ import numpy as np
 
 from immorl_jax.baselines import coverage_set, gpi
 from immorl_jax.baselines import ols as ols_algorithm
-from immorl_jax.learners import budget, sql
+from immorl_jax.learners import sql
 from immorl_jax.methods.base import PEER, Trained, run_streams
 from immorl_jax.methods import ols as ols_method
 from immorl_jax.methods.ols import CoverageSetMethod, check_budget_split, check_one_hot_weights
@@ -68,6 +68,7 @@ class MPMOQL(CoverageSetMethod):
     (Van Moffaert et al. 2013; Roijers et al. 2014; Alegre et al. 2022)."""
 
     name = "mpmoql-ols"
+    takes_step_budget = True  # its S-QL segments split a step budget (Method.plan)
     label = "MPMOQL-OLS"
     doc = "multi-policy MO Q-learning at OLS's corner weights, acting by GPI over its set (morl-baselines' MPMOQL)"
     order = 5
@@ -100,7 +101,7 @@ class MPMOQL(CoverageSetMethod):
         cs, after, records = ols_algorithm.train(
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
-            plan=budget.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
+            plan=self.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=self.table_kind(run),
             q_init=own.mpmoql_q_init, warm_start=own.mpmoql_transfer, remainder=ols_algorithm.RANDOM,
             choose=self.choose(env, run),

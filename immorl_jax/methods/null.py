@@ -36,6 +36,7 @@ class Null(Method):
     """No training: a fresh table at every test preference, the reference row (SPEC 7)."""
 
     name = "null"
+    takes_step_budget = True  # it trains nothing, so a step budget leaves it as it is
     label = "null"
     doc = "no training: every test preference starts from a fresh table (the reference row)"
     order = 4

@@ -121,6 +121,7 @@ class OLS(CoverageSetMethod):
     """Optimistic Linear Support with S-QL as its single-objective solver (Roijers et al. 2014; SPEC 6)."""
 
     name = "ols"
+    takes_step_budget = True  # its S-QL segments split a step budget (Method.plan)
     label = "OLS"
     doc = "OLS (Roijers et al. 2014): a coverage set from S-QL at the corner weights"
     order = 0
@@ -152,7 +153,7 @@ class OLS(CoverageSetMethod):
         cs, after, records = ols_algorithm.train(
             k_method, env, clk, layout, numbers.sql, numbers.own.ols_epsilon,
             n_calls=run.n_episodes // own.episodes_per_weight, episodes_per_weight=own.episodes_per_weight,
-            plan=budget.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
+            plan=self.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=run.q_kind,
             q_init=run.q_init, warm_start=own.ols_warm_start, remainder=own.ols_remainder,
         )

@@ -41,6 +41,7 @@ class TLO(CoverageSetMethod):
     SPEC 6)."""
 
     name = "tlo"
+    takes_step_budget = True  # its S-QL segments split a step budget (Method.plan)
     label = "TLO"
     doc = "TLO (Gabor et al. 1998): vector Q-learning with thresholded lexicographic order"
     order = 1
@@ -72,7 +73,7 @@ class TLO(CoverageSetMethod):
             k_method, env, clk, layout, numbers.sql, n_preferences=run.own.tlo_preferences,
             episodes=run.n_episodes // run.own.tlo_preferences, eval_episodes=run.eval_episodes,
             q_init=run.q_init,
-            plan=budget.plan(run, numbers, run.own.tlo_preferences, run.n_episodes // run.own.tlo_preferences),
+            plan=self.plan(run, numbers, run.own.tlo_preferences, run.n_episodes // run.own.tlo_preferences),
         )
         return Trained(records=records, held=cs, params=after)
 
