@@ -36,10 +36,12 @@ every env and 10x (25,000: 10 of 2,500) on DST:
   ours with ``mpmoql_q_init="optimistic"`` (the shared ``q_init``'s optimism, SPEC 3), on the
   same episode budget (their ``budget_steps`` are their own learning steps).
 
-``--equal-steps`` instead runs both at **one budget in environment steps** per env,
-``EQUAL_STEPS`` (IM-MORL's mean learning steps at the paper's budget: 73,600 on DST, 207,000 on
-RG, 115,800 on SAR), a tenth per weight: ours with ``step_budget`` (every call stops at exactly
-N / 10 steps, ``learners.budget``), theirs with ``total_timesteps = N`` and
+``--equal-steps`` instead runs both at **one budget in environment steps** per env, the one the
+report's comparison at equal experience uses, the env's ``equal_steps``
+(``experiments.reproduce.equal_steps_budget``: IM-MORL's mean learning steps at the paper's
+budget, 73,600 on DST, 207,000 on RG, 115,800 on SAR; a tenth with ``--quick``), a tenth per
+weight: ours with ``step_budget`` (every call stops at exactly N / 10 steps,
+``learners.budget``), theirs with ``total_timesteps = N`` and
 ``timesteps_per_iteration = N / 10``; each with a constant epsilon 0.1 and with epsilon decayed
 1 -> 0.05 over the N steps (ours: ``initial_epsilon=1, epsilon=0.05, epsilon_decay_steps=N``, the
 same linear formula; theirs restarts each iteration's first step at ``initial_epsilon``, one step
@@ -108,12 +110,6 @@ SOLVED = 0.01  # a preference is solved within this share of the oracle's range 
 LIKE_FOR_LIKE = "0.1"
 DECAYED = "1->0.05"
 QUICK_EPISODES = 500  # --quick: 10 weights of 50 episodes
-# --equal-steps: one budget in environment steps per env, IM-MORL's mean learning steps at the
-# paper's 2,500 episodes in the committed full run (docs/results/runs/*-im-morl-stationary-*.json:
-# 73,558, 207,026 and 115,821), rounded; both implementations get exactly these steps, a tenth per
-# weight (ours: step_budget, learners.budget; theirs: total_timesteps, timesteps_per_iteration)
-EQUAL_STEPS = {"dst": 73_600, "rg": 207_000, "sar": 115_800}
-QUICK_STEPS = {"dst": 7_360, "rg": 20_700, "sar": 11_580}
 
 
 def _stats(per_seed) -> dict:
@@ -326,7 +322,7 @@ def main(argv=None) -> int:
                    help="also ours with mpmoql_q_init='optimistic' (the shared q_init's optimism) beside the "
                         "default zero tables (theirs')")
     p.add_argument("--equal-steps", action="store_true",
-                   help="instead: both implementations at one step budget per env (EQUAL_STEPS: IM-MORL's "
+                   help="instead: both implementations at one step budget per env (its equal_steps: IM-MORL's "
                         "learning steps at the paper's budget), with a constant and a decayed epsilon each; "
                         "with --json the file's other rows are kept")
     p.add_argument("--json", default=None, metavar="PATH", help="write the rows to this file")
@@ -376,7 +372,9 @@ def main(argv=None) -> int:
 
     if args.equal_steps:
         for name in envs_:
-            steps = (QUICK_STEPS if args.quick else EQUAL_STEPS)[name]
+            from immorl_jax.experiments.reproduce import equal_steps_budget
+
+            steps = equal_steps_budget(name, quick=args.quick)  # the env's equal_steps, a tenth with --quick
             for m in methods:
                 for eps in (LIKE_FOR_LIKE, DECAYED):
                     ours = run_ours(name, m, EPISODES_1X, args.ours_seeds, args.key, steps=steps, epsilon=eps)

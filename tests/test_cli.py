@@ -112,7 +112,7 @@ def test_reproduce_survives_sigkill_resumes_and_reports(tmp_path):
     assert p.stderr.count(": reused") == len(kept)
     assert f"report: {out / 'report.md'}" in p.stdout
     final = sorted(f for f in os.listdir(runs) if f.endswith(".json"))
-    assert len(final) == 4  # 2 envs x 2 conditions
+    assert len(final) == 6  # 2 envs x 2 conditions, and each env's run at equal steps
     for f, data in kept.items():  # reused unchanged
         assert (runs / f).read_bytes() == data and os.stat(runs / f).st_mtime_ns == stamps[f]
     assert not [f for f in os.listdir(runs) if ".tmp" in f]
@@ -120,6 +120,7 @@ def test_reproduce_survives_sigkill_resumes_and_reports(tmp_path):
     text = (out / "report.md").read_text()
     for n in (5, 6, 7, 8):
         assert f"### Table {n}:" in text
+    assert "## At equal experience" in text and "| TLO | epsilon 0.1 |" in text
     assert os.listdir(out / "figures") and all(f.endswith(".png") for f in os.listdir(out / "figures"))
     os.remove(out / "report.md")
     shutil.rmtree(out / "figures")

@@ -33,6 +33,18 @@ RUNS = _results()
 pytestmark = pytest.mark.skipif(not RUNS, reason="no committed results in docs/results/runs")
 
 
+def test_the_equal_experience_budgets_are_im_morls_steps_at_the_paper_budget():
+    # each env's equal_steps (experiments.reproduce.equal_steps_budget): IM-MORL's mean learning
+    # steps over the 15 stationary runs at 2,500 episodes, rounded to the nearest 100
+    from immorl_jax.experiments import reproduce
+
+    for env in ("dst", "rg", "sar"):
+        n = reproduce.equal_steps_budget(env)
+        [r] = [r for r in RUNS if (r["env"], r["method"], r["condition"]) == (env, "im-morl", "stationary")
+               and r["config"].get("step_budget") is None]
+        assert n == 100 * round(np.mean(r["env_steps"]["learning"]) / 100), env
+
+
 def test_the_committed_grid_is_complete_and_current():
     from immorl_jax.experiments import store
 

@@ -43,9 +43,10 @@ def test_theirs_trains_on_our_env_and_acts_by_gpi():
 
 
 def test_equal_steps_gives_every_env_a_budget_and_ours_the_same_schedule():
-    assert set(peers.EQUAL_STEPS) == set(peers.GYM_IDS) == set(peers.QUICK_STEPS)
-    # a tenth per weight, as theirs' timesteps_per_iteration
-    assert all(n % peers.WEIGHTS == 0 for n in peers.EQUAL_STEPS.values())
+    from immorl_jax.experiments.reproduce import equal_steps_budget
+
+    # a tenth per weight, as theirs' timesteps_per_iteration, at the full budget and --quick's
+    assert all(equal_steps_budget(e, q) % peers.WEIGHTS == 0 for e in peers.GYM_IDS for q in (False, True))
     cfg = peers._config("gpi-ls", peers.EPISODES_1X, steps=73_600, epsilon=peers.DECAYED)
     assert (cfg.step_budget, cfg.initial_epsilon, cfg.epsilon, cfg.epsilon_decay_steps) == (73_600, 1.0, 0.05, 73_600)
     flat = peers._config("gpi-ls", peers.EPISODES_1X, steps=73_600)

@@ -195,3 +195,52 @@ def test_a_method_that_does_not_take_a_step_budget_is_refused_one():
             IMMORLConfig(method="outside-episodes-only", step_budget=5000)
     finally:
         methods.unregister("outside-episodes-only")
+
+
+def test_the_equal_experience_jobs_give_every_method_one_budget_per_env():
+    from immorl_jax import methods
+    from immorl_jax.experiments import reproduce
+
+    js = reproduce.equal_experience_jobs(quick=True, seeds=3, key=5)
+    learners = reproduce.equal_steps_methods()
+    assert set(learners) == {"im-morl", "rm-morl", "ols", "tlo", "mpmoql-ols", "gpi-ls"}  # not null
+    peers = [m for m in learners if methods.get(m).role == methods.PEER]
+    budgets = {"dst": 7_360, "rg": 20_700, "sar": 11_580}  # a tenth of each env's equal_steps
+    assert len(js) == len(budgets) * (len(learners) + len(peers))
+    for j in js:
+        c = j.config
+        assert c.condition == "stationary" and j.seeds == 3 and j.key == 5
+        assert c.step_budget == budgets[j.env]
+        assert c.ols_remainder == "refine" or c.method != "ols"  # OLS spends the whole budget
+        decayed = j.label == reproduce.DECAYED_LABEL
+        assert decayed == (c.epsilon_decay_steps is not None)
+        if decayed:
+            assert c.method in peers and (c.initial_epsilon, c.epsilon, c.epsilon_decay_steps) == (1.0, 0.1, c.step_budget)
+    # only the methods and envs asked for; an override applies, a budget of its own is refused
+    few = reproduce.equal_experience_jobs(envs=["dst", "rg"], methods=["im-morl", "null", "gpi-ls"], alpha=0.2)
+    assert [(j.env, j.config.method, j.label) for j in few] == [
+        (e, m, lab) for e in ("dst", "rg") for m, lab in (("im-morl", reproduce.EQUAL_STEPS_LABEL),
+                                                         ("gpi-ls", reproduce.EQUAL_STEPS_LABEL),
+                                                         ("gpi-ls", reproduce.DECAYED_LABEL))]
+    assert all(j.config.alpha == 0.2 and j.config.step_budget == 10 * budgets[j.env] for j in few)
+    with pytest.raises(ValueError, match="step_budget"):
+        reproduce.equal_experience_jobs(step_budget=1000)
+
+
+def test_the_equal_experience_table_pairs_every_row_with_im_morl():
+    from immorl_jax.experiments import jobs, reproduce
+    from immorl_jax.report import equal_steps
+
+    small = {k: v for k, v in SMALL.items()}
+    js = reproduce.equal_experience_jobs(quick=True, seeds=3, envs=["dst"], methods=["im-morl", "gpi-ls"], **small)
+    results = jobs.run(js, progress=False)
+    for r, j in zip(results, js):
+        r["label"] = j.label  # as the report's loader sets it
+    table = equal_steps.equal_steps_table(results).splitlines()
+    assert len(table) == 2 + 3  # head, rule, IM-MORL, GPI-LS at 0.1, GPI-LS decayed
+    im, flat, decayed = (row.split(" | ") for row in table[2:])
+    n = f"{reproduce.equal_steps_budget('dst', quick=True):,}"
+    assert im[1:6] == ["IM-MORL", "epsilon 0.1", n, n, im[5]] and im[7] == "–"  # no verdict against itself
+    assert flat[1:5] == ["GPI-LS", "epsilon 0.1", n, n] and decayed[1:5] == ["GPI-LS", "epsilon 1 -> 0.1", n, n]
+    assert flat[7].split(" (")[0] in ("better", "worse", "equivalent", "inconclusive")
+    assert equal_steps.equal_steps_table([dict(r, label="") for r in results]) is None  # the grid's runs: none

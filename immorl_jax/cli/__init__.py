@@ -233,13 +233,17 @@ def _execute_study(o, study: str, job_list, out: str, options: dict, devices) ->
 
 
 def _cmd_reproduce(o: opts.ReproduceOptions):
-    from immorl_jax.experiments.reproduce import paper_jobs
+    from immorl_jax.experiments.reproduce import equal_experience_jobs, paper_jobs
 
     job_list = paper_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
                           conditions=o.conditions, **opts.study_sets(o))
+    equal = o.equal_steps and o.step_budget is None and "stationary" in o.conditions
+    if equal:
+        job_list += equal_experience_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
+                                          **opts.parse_sets(o.set))
     out = o.out or os.path.join("results", "paper-quick" if o.quick else "paper")
     options = {"quick": o.quick, "envs": list(o.envs), "methods": list(o.methods), "conditions": list(o.conditions),
-               "set": list(o.set), "step_budget": o.step_budget}
+               "set": list(o.set), "step_budget": o.step_budget, "equal_steps": equal}
     return _run_study(o, "paper", job_list, out, options)
 
 

@@ -80,6 +80,8 @@ class ReproduceOptions(Budgeted):
                                     choices=methods.names)
     conditions: Tuple[str, ...] = _opt(CONDITIONS, "conditions", choices=CONDITIONS)
     set: Tuple[str, ...] = _opt((), "IMMORLConfig overrides as FIELD=VALUE, e.g. --set alpha=0.2 layout=random")
+    equal_steps: bool = _opt(True, "also compare IM-MORL, RM-MORL, OLS, TLO and today's peers at one step budget "
+                                   "per env (stationary; not with --step-budget)")
     figures: bool = _opt(True, "draw the report's PNG figures (needs matplotlib: the 'report' extra)")
 
 

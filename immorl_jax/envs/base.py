@@ -86,7 +86,8 @@ class GridEnv(abc.ABC):
       other hook), ``blocking_slots`` (objects that block moves), ``stop_slots`` (objects that
       end the episode, so no path may pass through them), ``oracle_exact`` and
       ``oracle_bound_reason`` (below), ``min_coverage_set`` (the fewest coverage-set points a
-      random layout may have; it needs a ``dp_model``);
+      random layout may have; it needs a ``dp_model``), ``equal_steps`` (the step budget of the
+      report's comparison at equal experience, or None);
     - the params, a ``flax.struct`` dataclass of arrays with at least ``obj_pos`` ((n, 2)
       int32 object cells, one row per object slot), ``terrain`` ((rows, cols) bool cells that
       never move and block) and ``start`` ((2,) int32 start cell): the move tables, layouts,
@@ -153,6 +154,10 @@ class GridEnv(abc.ABC):
     # one optimal policy for every preference cannot tell coverage sets apart): a draw with
     # fewer is redrawn from the run's key (``experiments.layouts.run_layouts``). 1 screens nothing.
     min_coverage_set: ClassVar[int] = 1
+    # The step budget of the report's comparison at equal experience
+    # (``experiments.reproduce.equal_experience_jobs``): IM-MORL's mean learning steps at the
+    # paper's 2,500 episodes on this env, measured on the committed full run. None: no such run.
+    equal_steps: ClassVar[Optional[int]] = None
 
     LAYOUTS: ClassVar[Tuple[str, ...]] = ("canonical", "random")
 

@@ -66,6 +66,8 @@ class DeepSeaTreasure(GridEnv):
     time_objective: ClassVar[int] = 0  # -1 a step (SPEC 2)
     goal_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))
     min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off
+    # IM-MORL's mean learning steps at 2,500 episodes in docs/results (73,558), rounded
+    equal_steps: ClassVar[int] = 73_600
     stop_slots: ClassVar[Tuple[int, ...]] = tuple(range(10))
 
     @property

@@ -78,6 +78,8 @@ class ResourceGathering(GridEnv):
     n_step_uniforms: ClassVar[int] = 1
     goal_slots: ClassVar[Tuple[int, ...]] = (GOLD, GEM)
     min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off
+    # IM-MORL's mean learning steps at 2,500 episodes in docs/results (207,026), rounded
+    equal_steps: ClassVar[int] = 207_000
 
     @property
     def n_states(self) -> int:

@@ -105,6 +105,8 @@ class SearchAndRescue(GridEnv):
     n_reset_uniforms: ClassVar[int] = N_VICTIMS
     goal_slots: ClassVar[Tuple[int, ...]] = VICTIM_SLOTS
     min_coverage_set: ClassVar[int] = 2  # SPEC 2: a random layout keeps a trade-off
+    # IM-MORL's mean learning steps at 2,500 episodes in docs/results (115,821), rounded
+    equal_steps: ClassVar[int] = 115_800
     blocking_slots: ClassVar[Tuple[int, ...]] = OBSTACLE_SLOTS
     # The oracle (``dp_model``) sees the step count and the victims found dead; a tabular
     # learner sees its cell and rescued mask only, so for it the oracle is an upper bound.

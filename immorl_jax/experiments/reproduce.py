@@ -58,6 +58,69 @@ def paper_jobs(
                      envs=envs, methods=methods, conditions=conditions, seeds=seeds, key=key)
 
 
+# The methods of the comparison at equal experience: every learning role (not the reference
+# row null, nor an outside method of no role in the paper's claims) whose method takes a step budget.
+EQUAL_STEPS_ROLES = (registry.PROPOSED, registry.CONTROL, registry.BASELINE, registry.PEER)
+EQUAL_STEPS_LABEL = "equal steps"
+# today's peers again with morl-baselines' kind of exploration: epsilon decayed linearly from 1
+# over the budget, to the shared epsilon (0.1), so that the test phase, which acts at epsilon,
+# is every method's
+DECAYED_LABEL = "equal steps, epsilon 1->0.1"
+
+
+def equal_steps_budget(env: str, quick: bool = False) -> Optional[int]:
+    """The step budget of the comparison at equal experience on ``env``: its ``equal_steps``
+    (IM-MORL's mean learning steps at the paper's budget), a tenth with ``quick`` (as the quick
+    preset's every budget); None for an env without one."""
+    n = envs_mod.spec(env).env_type.equal_steps
+    return None if n is None else (n // 10 if quick else n)
+
+
+def equal_steps_methods(methods: Optional[Sequence[str]] = None) -> tuple:
+    """The methods of ``methods`` (default: every registered one) the comparison at equal
+    experience runs: those of a learning role (``EQUAL_STEPS_ROLES``) that take a step budget."""
+    names = registry.names() if methods is None else methods
+    return tuple(m for m in names if registry.get(m).role in EQUAL_STEPS_ROLES and registry.get(m).takes_step_budget)
+
+
+def equal_experience_jobs(
+    *,
+    quick: bool = False,
+    seeds: int = 15,
+    key: int = 0,
+    envs: Optional[Sequence[str]] = None,
+    methods: Optional[Sequence[str]] = None,
+    **overrides,
+) -> List[Job]:
+    """The comparison at equal experience (SPEC 7's step budget): on every env asked for that has
+    a budget (``equal_steps_budget``), in the stationary condition, every method of
+    ``equal_steps_methods(methods)`` (IM-MORL, RM-MORL, OLS, TLO and today's peers) with that
+    ``step_budget`` (label ``EQUAL_STEPS_LABEL``), each spending the whole of it (its
+    ``whole_budget`` fields: OLS's ``ols_remainder="refine"``, which ``overrides`` may change),
+    and the peers again with epsilon decayed from 1 to the shared ``epsilon`` over it
+    (``DECAYED_LABEL``; the test phase acts at ``epsilon`` for every method). The same run keys
+    as the paper's grid: every method of run i meets the same layout and test preferences, so
+    the comparison is paired.
+    """
+    if "method" in overrides or "step_budget" in overrides:
+        raise ValueError("method and step_budget are not overrides of the equal-experience comparison: "
+                         "it sets its own (the env's equal_steps)")
+    name = "quick" if quick else "default"
+    jobs = []
+    for env in default_envs() if envs is None else envs:
+        n = equal_steps_budget(env, quick)
+        if n is None:
+            continue
+        for m in equal_steps_methods(methods):
+            method = registry.get(m)
+            cfg = preset(name, method=m, condition="stationary", step_budget=n, **{**method.whole_budget, **overrides})
+            jobs.append(Job(env, cfg, seeds=seeds, key=key, label=EQUAL_STEPS_LABEL))
+            if method.role == registry.PEER:
+                decayed = cfg.replace(initial_epsilon=1.0, epsilon_decay_steps=n)
+                jobs.append(Job(env, decayed, seeds=seeds, key=key, label=DECAYED_LABEL))
+    return jobs
+
+
 def grid_jobs(config: Callable[[str, str], IMMORLConfig], *, envs: Optional[Sequence[str]] = None,
               methods: Optional[Sequence[str]] = None, conditions: Sequence[str] = CONDITIONS,
               seeds: int = 15, key: int = 0, label: str = "") -> List[Job]:

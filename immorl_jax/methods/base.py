@@ -113,6 +113,9 @@ class Method(abc.ABC):
     # its training splits a step budget over its S-QL segments (``Method.plan``): a config with
     # step_budget is refused for a method that does not say so, rather than run on episodes
     takes_step_budget: ClassVar[bool] = False
+    # config fields with which it spends the whole of a training budget (OLS, whose queue may
+    # empty first: ols_remainder="refine"): the comparison at equal experience sets them
+    whole_budget: ClassVar[Mapping[str, Any]] = {}
     # its own config fields: a frozen dataclass of immorl_jax.settings.setting fields (defaults,
     # help, checks); Static and Numbers name some of them (every one a program reads)
     Settings: ClassVar[type] = NoSettings

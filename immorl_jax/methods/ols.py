@@ -122,6 +122,7 @@ class OLS(CoverageSetMethod):
 
     name = "ols"
     takes_step_budget = True  # its S-QL segments split a step budget (Method.plan)
+    whole_budget = {"ols_remainder": "refine"}  # the calls its queue leaves re-solve its corners
     label = "OLS"
     doc = "OLS (Roijers et al. 2014): a coverage set from S-QL at the corner weights"
     order = 0

@@ -11,7 +11,7 @@ import datetime
 import os
 
 from immorl_jax.experiments import store
-from immorl_jax.report import figures, score_tables, tables
+from immorl_jax.report import equal_steps, figures, score_tables, tables
 
 REPORT = "report.md"
 DIFFERENCES = (
@@ -90,8 +90,11 @@ def _paper_section(out_dir: str, study: dict, draw: bool) -> list[str]:
     results, missing = _load(out_dir, study)
     lines = ["## The paper's experiments", ""]
     _missing(lines, missing)
+    # the grid's runs; those at equal steps (labelled) have their own section
+    at_equal_steps = [r for r in results if r["label"] in equal_steps.LABELS]
+    results = [r for r in results if r["label"] not in equal_steps.LABELS]
     if not results:
-        return lines
+        return lines + _equal_steps_section(at_equal_steps)
     runs: dict[tuple, dict] = {(r["env"], r["method"], r["condition"]): r for r in results}
     lines += [_settings(results, study["options"]), "", DIFFERENCES, "",
               ("Table 4 comes from the training phase of Experiment 2's stationary IM-MORL and "
@@ -127,7 +130,15 @@ def _paper_section(out_dir: str, study: dict, draw: bool) -> list[str]:
             for measure in figures.profile_measures(summaries):
                 _figure(lines, figures.performance_profiles, f"figures/performance_profiles_{measure}.png", out_dir,
                         summaries, measure)
-    return lines
+    return lines + _equal_steps_section(at_equal_steps)
+
+
+def _equal_steps_section(results: list[dict]) -> list[str]:
+    table = equal_steps.equal_steps_table(results)
+    if table is None:
+        return []
+    return ["## At equal experience: every method at one budget in environment steps", "", equal_steps.TEXT, "",
+            table, ""]
 
 
 def _ablation_section(out_dir: str, name: str, study: dict, draw: bool) -> list[str]:
