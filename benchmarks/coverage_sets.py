@@ -17,6 +17,17 @@ cannot tell coverage sets apart.
 ``screened_share_at_least_2`` (of the runs' layouts), ``redrawn`` (runs whose first draw was
 replaced), ``seconds`` (the coverage sets' wall time, the first, compiling call included) and
 ``screen_seconds`` (``run_layouts``' wall time).
+
+``--moved`` measures the non-stationary condition's layouts instead (SPEC 2: a quarter of the
+objects move every 100 episodes, unscreened): for ``--layouts`` runs of the default study (run
+keys ``split(key(KEY), layouts)``, the default 2,500 training episodes, 10 test preferences of
+250 episodes), the layout in force when each test preference's first episode starts, replayed
+with the run's own moves (``learners.nonstationary.advance`` and ``layout_at``, the draws the
+runs make), and its coverage-set size. Keys ``moved_sizes`` ({size: count} over runs x
+preferences), ``moved_one_policy`` (layouts with one point: one policy optimal at every
+preference), ``moved_layouts`` and ``first_sizes`` (the runs' initial, screened layouts).
+
+    python benchmarks/coverage_sets.py --moved --layouts 15 --json moved.json
 """
 
 from __future__ import annotations
@@ -32,6 +43,8 @@ def main() -> None:
     p.add_argument("--layouts", type=int, default=1000, help="random layouts per env (default: 1000)")
     p.add_argument("--key", type=int, default=0, help="the master key the layouts are drawn from")
     p.add_argument("--json", default=None, help="write the histograms to this file")
+    p.add_argument("--moved", action="store_true",
+                   help="the layouts in force at the non-stationary runs' test preferences instead")
     args = p.parse_args()
     if args.layouts < 1:
         p.error(f"--layouts must be a positive integer, got {args.layouts}")
@@ -47,6 +60,9 @@ def main() -> None:
 
     names = args.envs or list(envs.names())
     out = []
+    if args.moved:
+        out = [moved_layouts(name, args.layouts, args.key) for name in names]
+        names = []
     for name in names:
         env, canonical = envs.make(name, layout="canonical")
         random_env, params = envs.make(name, layout="random")
@@ -83,6 +99,55 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)
+
+
+def _counts(v) -> dict:
+    import numpy as np
+
+    return {int(k): int(n) for k, n in zip(*np.unique(v, return_counts=True))}
+
+
+def moved_layouts(name: str, runs: int, key: int) -> dict:
+    """The coverage-set sizes of the layouts in force at the test preferences of ``runs``
+    non-stationary runs of the default study on env ``name`` (``--moved``)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import immorl_jax
+    from immorl_jax import envs, oracle
+    from immorl_jax.experiments import layouts as screen
+    from immorl_jax.experiments import preset
+    from immorl_jax.learners import nonstationary
+
+    cfg = preset("default", condition="non-stationary")
+    env, params = envs.make(name, layout="random")
+    run_keys = jax.random.split(jax.random.key(key), runs)
+    first = screen.run_layouts(env, run_keys, params)
+    starts = [cfg.n_episodes + t * cfg.test_episodes_per_preference for t in range(cfg.test_preferences)]
+
+    def one_run(run_key, layout):
+        clk = nonstationary.clock(run_key, jnp.float32(1.0), cfg.static)
+        cells = []
+        for e in starts:  # a Python loop over 10 fixed episode numbers, outside any step loop
+            before, _ = nonstationary.advance(env, clk, layout, 0, e)
+            cells.append(nonstationary.layout_at(env, clk, before, e).obj_pos)
+        return jnp.stack(cells)
+
+    start = time.perf_counter()
+    with immorl_jax.host.rng_mode():  # the PRNG mode every run's program draws in
+        cells = np.asarray(jax.jit(jax.vmap(one_run))(run_keys, first))  # (runs, T, n_objects, 2)
+    stack = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x)[:1], cells.shape[0] * cells.shape[1], axis=0),
+                                   first).replace(obj_pos=cells.reshape((-1,) + cells.shape[2:]))
+    sizes = [len(c) for c in oracle.coverage_sets(env, stack)]
+    first_sizes = [len(c) for c in oracle.coverage_sets(env, first)]
+    row = {"env": name, "moved_layouts": len(sizes), "runs": runs, "key": key, "moved_sizes": _counts(sizes),
+           "moved_one_policy": int(np.sum(np.asarray(sizes) == 1)), "first_sizes": _counts(first_sizes),
+           "seconds": time.perf_counter() - start}
+    print(f"{name}: layouts in force at {runs} non-stationary runs' {len(starts)} test preferences: coverage-set sizes "
+          f"{row['moved_sizes']}; one policy optimal everywhere: {row['moved_one_policy']} of {len(sizes)} "
+          f"(initial layouts: {row['first_sizes']}; {row['seconds']:.1f} s)")
+    return row
 
 
 if __name__ == "__main__":

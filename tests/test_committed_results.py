@@ -29,7 +29,10 @@ def _results():
     return out
 
 
-RUNS = _results()
+ALL_RUNS = _results()
+# the grid at the paper's episode budget, and the comparison at equal experience (a step budget)
+RUNS = [r for r in ALL_RUNS if r["config"].get("step_budget") is None]
+EQUAL_RUNS = [r for r in ALL_RUNS if r["config"].get("step_budget") is not None]
 pytestmark = pytest.mark.skipif(not RUNS, reason="no committed results in docs/results/runs")
 
 
@@ -58,10 +61,26 @@ def test_the_committed_grid_is_complete_and_current():
     assert all(r["seeds"] == 15 and r["config"]["n_episodes"] == 2500 for r in RUNS)
 
 
+def test_the_comparison_at_equal_experience_used_exactly_its_steps():
+    # every learning method, stationary, at its env's equal_steps; the peers also with epsilon
+    # decayed from 1 (experiments.reproduce.equal_experience_jobs)
+    from immorl_jax.experiments import reproduce
+
+    got = sorted((r["env"], r["method"], r["label"]) for r in EQUAL_RUNS)
+    want = sorted((j.env, j.config.method, j.label) for j in reproduce.equal_experience_jobs())
+    assert got == want and len(EQUAL_RUNS) == len(want) == 24
+    for r in EQUAL_RUNS:
+        n = reproduce.equal_steps_budget(r["env"])
+        assert r["condition"] == "stationary" and r["config"]["step_budget"] == n
+        assert r["env_steps"]["learning"] == [n] * 15, (r["env"], r["method"], r["label"])
+        # the steps finished fewer episodes than steps (each episode one step or more)
+        assert all(0 < e <= n for e in r["episodes"]["learning"])
+
+
 @pytest.mark.parametrize("env", ["dst", "rg", "sar"])
 def test_no_start_policy_beats_the_oracle(env):
     excess = []
-    for r in (r for r in RUNS if r["env"] == env):
+    for r in (r for r in ALL_RUNS if r["env"] == env):
         zero = np.asarray(r["per_preference_zero_shot"], float)
         best = np.asarray(r["oracle"]["zero_shot"], float)
         w = np.asarray(r["test_preferences"], float)
