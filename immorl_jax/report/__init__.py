@@ -82,7 +82,8 @@ EXPERIENCE_TEXT = (
     "the budget by default, or before it (`warmup_budget=\"outside\"`, the paper's reading: "
     "the `paper-budget` preset); OLS stops when its queue empties and leaves the rest of its "
     "budget unused, unless `ols_remainder=\"refine\"` spends it on its corners; OLS and TLO also "
-    "measure each policy with greedy rollouts."
+    "measure each policy with greedy rollouts. Episodes differ in length, so their steps differ "
+    "more: the section at equal experience below compares every method at one budget in steps."
 )
 
 
