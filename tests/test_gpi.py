@@ -71,7 +71,8 @@ def exact_rollouts(values):
         vi = lambda ws: np.stack([dst_value_iteration(x, values) for x in ws])  # noqa: E731
         v = jax.pure_callback(vi, jax.ShapeDtypeStruct(w.shape, jnp.float32), w)
         return q, sql.EpisodeStats(vector_return=v[:, None, :], scalar_return=jnp.sum(v * w, -1)[:, None],
-                                   length=jnp.ones((w.shape[0], 1), jnp.int32))
+                                   length=jnp.ones((w.shape[0], 1), jnp.int32),
+                                   finished=jnp.ones((w.shape[0], 1), bool))
     return rollouts
 
 

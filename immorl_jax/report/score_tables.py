@@ -131,7 +131,9 @@ def trade_off_line(runs) -> str:
     if not parts:
         return ""
     return ("Layouts with a trade-off (an exact coverage set of at least 2 points, so no one policy is optimal "
-            "at every preference; stationary runs): " + "; ".join(parts) + ".")
+            "at every preference; stationary runs): " + "; ".join(parts) + ". The non-stationary condition's "
+            "moves are random, as the paper's, and not screened, so its layouts in force may lose the trade-off "
+            "(docs/decisions.md counts them for the default runs).")
 
 
 def _pair_label(pair: str) -> str:
