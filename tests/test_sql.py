@@ -148,7 +148,7 @@ def test_batched_program_compiles_once_per_configuration():
     # Greedy evaluation is the same program with alpha = epsilon = 0: no second compilation.
     q = jnp.zeros((6, env.n_states, 4))
     sql.evaluate_batch(keys, env, params, q, jnp.array([0.5, 0.5]), 30)
-    fn = sql._batched(env, 30, len(jax.local_devices()), None)
+    fn = sql._batched(env, 30, len(jax.local_devices()), None, False)  # False: no step cap, no schedule
     assert fn.compilations == 1
     # A single agent: train and evaluate share one compiled program too.
     sql._rollout_compiled.clear_cache()

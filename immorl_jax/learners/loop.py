@@ -19,7 +19,9 @@ How the loop is built, and why (the timings behind each choice are in ``benchmar
 - a finished agent with no successor keeps stepping until the batch is done, but its updates
   are multiplied by zero and its records dropped, so no full-table ``select`` is paid.
 
-``rollout_batch`` is the loop; ``rollout_one`` is one agent as a batch of one.
+``rollout_batch`` is the loop; ``rollout_one`` is one agent as a batch of one. A budgeted loop
+(static ``budgeted``) also stops each agent at its step cap, mid-episode, and decays epsilon on
+the run's step clock (SPEC 7's step budget; ``learners.budget``).
 ``immorl_jax.learners.sql`` runs it checked and jitted, ``immorl_jax.learners.rollouts`` inside
 larger traced programs.
 """
@@ -115,7 +117,7 @@ class _Loop:
     q: chex.Array  # (n, S, 4) or (n, S, 4, M)
     out_ret: chex.Array  # (n, n_episodes, M)
     out_len: chex.Array  # (n, n_episodes)
-    out_fin: chex.Array  # (n, n_episodes) bool: a finished episode
+    out_fin: chex.Array  # (n, n_episodes) bool: a finished episode (budgeted loops; else None)
     waiting: chex.Array  # () int32: the first agent no lane has taken yet
     blocks: chex.Array  # () int32: blocks run
 
@@ -162,17 +164,16 @@ def _lane_inputs(agents: _Agents, index, shared: bool):
     return (p, t, _rows(agents.w, index), _rows(agents.hp, index)), (None if shared else 0, None if shared else 0, 0, 0)
 
 
-def _finished(lanes: _Lanes, cap, n_episodes: int) -> chex.Array:
-    """(L,) bool: the lane's agent has run its episodes, or reached its step cap."""
-    return (lanes.episode >= n_episodes) | (lanes.steps >= cap)
+def _finished(lanes: _Lanes, agents: _Agents, n_episodes: int, refill: bool, budgeted: bool) -> chex.Array:
+    """(L,) bool: the lane's agent has run its episodes, or (``budgeted``) reached its step cap."""
+    done = lanes.episode >= n_episodes
+    if not budgeted:
+        return done
+    return done | (lanes.steps >= _rows(agents.hp.step_cap, lanes.agent if refill else None))
 
 
-def _lane_caps(agents: _Agents, lanes: _Lanes, refill: bool) -> chex.Array:
-    """(L,) int32: the step cap of each lane's agent."""
-    return _rows(agents.hp.step_cap, lanes.agent if refill else None)
-
-
-def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool, refill: bool) -> _Loop:
+def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool, refill: bool,
+           budgeted: bool) -> _Loop:
     """``BLOCK`` steps of every lane, with one draw of random bits per lane for all of them.
 
     Written at the batch level: every lane's Q row is gathered from, and its update scattered
@@ -193,7 +194,8 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
 
     def act(q_s, w_, hp_, steps, word, u_env, state, p_, t_):
         u_explore, a_random, u_tie = _agent_draws(word, env.n_actions)
-        a = jnp.where(u_explore < epsilon_at(hp_, steps), a_random, choose(q_s, w_, u_tie))
+        epsilon = epsilon_at(hp_, steps) if budgeted else hp_.epsilon
+        a = jnp.where(u_explore < epsilon, a_random, choose(q_s, w_, u_tie))
         return (a, u_tie) + tuple(env.step_from_uniforms(u_env, state, a, p_, t_))
 
     def td_of(q_s, q_n, a, u_tie, w_, hp_, r, terminated):
@@ -205,7 +207,9 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
 
     def one_step(carry, words):
         lanes, q = carry
-        active = (lanes.episode < n_episodes) & (lanes.steps < hp.step_cap)
+        active = lanes.episode < n_episodes
+        if budgeted:
+            active = active & (lanes.steps < hp.step_cap)
         u_env = _to_unit(words[:, 1 : 1 + n_step_u], 24)
         u_reset = _to_unit(words[:, 1 + n_step_u :], 24)
         q_s = row(q, lanes.s)  # one gather serves the action choice and the update
@@ -224,11 +228,14 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         ret = lanes.ret + r
         length = lanes.length + 1
         done = terminated | truncated
-        steps = lanes.steps + active.astype(jnp.int32)
-        # The step cap cuts the running episode short: its row is written, not finished.
-        cut = active & ~done & (steps >= hp.step_cap)
+        written = done & active
+        steps = lanes.steps
+        if budgeted:
+            steps = steps + active.astype(jnp.int32)
+            # The step cap cuts the running episode short: its row is written, not finished.
+            written = written | (active & ~done & (steps >= hp.step_cap))
         # Where this step's finished (or cut) episode goes (out of range, i.e. dropped, if none).
-        slot = jnp.where((done & active) | cut, lanes.episode, n_episodes)
+        slot = jnp.where(written, lanes.episode, n_episodes)
         # Auto-reset: the next episode starts from a fresh state.
         obs_r, state_r = jax.vmap(env.reset_from_uniforms, in_axes=(0, axes[0]))(u_reset, p)
         lanes = lanes.replace(
@@ -239,7 +246,7 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
             length=jnp.where(done, 0, length),
             steps=steps,
         )
-        return (lanes, q), (slot, ret, length, done)
+        return (lanes, q), (slot, ret, length, done if budgeted else None)
 
     key, sub = jax.vmap(jax.random.split, out_axes=1)(lanes.key)
     words = jax.vmap(lambda k: jax.random.bits(k, (BLOCK, _words_per_step(env)), dtype=jnp.uint32))(sub)
@@ -253,13 +260,13 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         q=q,
         out_ret=loop.out_ret.at[who, slot].set(ret, mode="drop"),
         out_len=loop.out_len.at[who, slot].set(length, mode="drop"),
-        out_fin=loop.out_fin.at[who, slot].set(done, mode="drop"),
+        out_fin=loop.out_fin.at[who, slot].set(done, mode="drop") if budgeted else None,
         blocks=loop.blocks + 1,
     )
-    return _refill(loop, env, agents, n_episodes, shared) if refill else loop
+    return _refill(loop, env, agents, n_episodes, shared, budgeted) if refill else loop
 
 
-def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool) -> _Loop:
+def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: bool, budgeted: bool) -> _Loop:
     """Lanes whose agent has finished take the next waiting agents, in order, at a block's end.
 
     An agent starts at a block boundary and draws its own stream block by block, so its steps
@@ -267,7 +274,7 @@ def _refill(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared:
     """
     n = agents.keys.shape[0]
     lanes = loop.lanes
-    free = _finished(lanes, _lane_caps(agents, lanes, True), n_episodes) & (lanes.agent < n)
+    free = _finished(lanes, agents, n_episodes, True, budgeted) & (lanes.agent < n)
     rank = jnp.cumsum(free.astype(jnp.int32)) - 1
     agent = jnp.where(free, jnp.minimum(loop.waiting + rank, n), lanes.agent)
     started = free & (agent < n)
@@ -294,7 +301,7 @@ def lane_count(n_agents: int, lanes: Optional[int] = None) -> int:
 
 
 def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared: bool = False,
-                   lanes: int | None = None):
+                   lanes: int | None = None, budgeted: bool = False):
     """S-QL for a batch of agents (``keys``, ``w``, ``q``, ``hp`` with a leading agent axis;
     ``params`` too unless ``shared``). Returns ``(q, stats, blocks)``.
 
@@ -307,6 +314,10 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
     and a lane whose agent has finished its episodes takes the next waiting agent, so the
     batch's time follows its agents' mean length, not its slowest. Each agent draws its own
     stream block by block, so its numbers are the same with or without lanes (tested).
+
+    ``budgeted`` (static): the loop reads ``hp.step_cap`` and the epsilon schedule
+    (``qtable.epsilon_at``); without it they are not traced at all, so a loop on the episode
+    budget pays nothing for them (``qtable.is_budgeted`` says which a concrete ``hp`` needs).
     """
     n = keys.shape[0]
     n_lanes = lane_count(n, lanes)
@@ -330,28 +341,29 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
         q=q,
         out_ret=jnp.zeros((n, n_episodes, m), jnp.float32),
         out_len=jnp.zeros((n, n_episodes), jnp.int32),
-        out_fin=jnp.zeros((n, n_episodes), bool),
+        out_fin=jnp.zeros((n, n_episodes), bool) if budgeted else None,
         waiting=jnp.int32(n_lanes),
         blocks=jnp.int32(0),
     )
     loop = jax.lax.while_loop(
-        lambda c: jnp.any(~_finished(c.lanes, _lane_caps(agents, c.lanes, refill), n_episodes) & (c.lanes.agent < n)),
-        lambda c: _block(c, env, agents, n_episodes, shared, refill),
+        lambda c: jnp.any(~_finished(c.lanes, agents, n_episodes, refill, budgeted) & (c.lanes.agent < n)),
+        lambda c: _block(c, env, agents, n_episodes, shared, refill, budgeted),
         loop,
     )
     w_vec = weights_of(w)
     stats = EpisodeStats(
         vector_return=loop.out_ret, scalar_return=jnp.einsum("nem,nm->ne", loop.out_ret, w_vec), length=loop.out_len,
-        finished=loop.out_fin,
+        # without a budget every row is an episode that ended (the loop ran them all)
+        finished=loop.out_fin if budgeted else jnp.ones((n, n_episodes), bool),
     )
     return loop.q, stats, loop.blocks
 
 
-def rollout_one(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int):
+def rollout_one(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int, budgeted: bool = False):
     """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0 (a batch of one)."""
     one = lambda x: x[None]  # noqa: E731
     q, stats, _ = rollout_batch(
         one(key), env, params, jax.tree_util.tree_map(one, w), one(q), jax.tree_util.tree_map(one, as_float32(hp)),
-        n_episodes, shared=True,
+        n_episodes, shared=True, budgeted=budgeted,
     )
     return q[0], jax.tree_util.tree_map(lambda x: x[0], stats)

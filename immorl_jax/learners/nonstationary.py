@@ -117,7 +117,7 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
         per-episode ``sql.EpisodeStats`` (``n_episodes`` rows) and the number of objects moved.
     """
     if capped:
-        q, stats = sql.make_rollout(env, n_episodes)(key, params, w, q, hp)
+        q, stats = sql.make_rollout(env, n_episodes, budgeted=True)(key, params, w, q, hp)
         return params, q, stats, jnp.int32(0)
     size = chunk_size(clk, n_episodes)
     n_chunks = n_episodes // size

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import chex
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from immorl_jax import choices
@@ -65,6 +66,16 @@ def epsilon_at(hp: SQLHyperparams, steps) -> chex.Array:
     lo, hi = jnp.minimum(hp.initial_epsilon, hp.epsilon), jnp.maximum(hp.initial_epsilon, hp.epsilon)
     decayed = jnp.clip(hp.epsilon + (hp.initial_epsilon - hp.epsilon) * (d - t) / jnp.maximum(d, 1.0), lo, hi)
     return jnp.where(d > 0, decayed, hp.epsilon)
+
+
+def is_budgeted(hp: SQLHyperparams) -> bool:
+    """Whether S-QL under ``hp`` needs the budgeted loop (``learners.loop.rollout_batch``'s
+    ``budgeted``): a step cap or an epsilon schedule in some row; True for traced values."""
+    try:
+        cap, decay = np.asarray(hp.step_cap), np.asarray(hp.epsilon_decay_steps)
+    except Exception:  # a tracer: it may hold either
+        return True
+    return bool(np.any(cap < NO_STEP_CAP) or np.any(decay > 0))
 
 
 def greedy_hyperparams(hp: SQLHyperparams = SQLHyperparams()) -> SQLHyperparams:

@@ -15,7 +15,7 @@ from immorl_jax.learners import loop
 
 
 @functools.lru_cache(maxsize=None)
-def make_rollout(env: GridEnv, n_episodes: int):
+def make_rollout(env: GridEnv, n_episodes: int, budgeted: bool = False):
     """``rollout(key, params, w, q, hp) -> (q, stats)``, S-QL (Algorithm 1) for use inside a
     traced program.
 
@@ -25,11 +25,12 @@ def make_rollout(env: GridEnv, n_episodes: int):
     become a ``vmap``-ed ``while_loop`` (which re-selects the whole carry, Q-tables included,
     between old and new values at every iteration) but the batch-level loop of ``train_batch``,
     through ``jax.custom_batching.custom_vmap``. Results are the same either way (tested).
+    ``budgeted``: the loop honours ``hp.step_cap`` and the epsilon schedule (``loop.rollout_batch``).
     """
 
     @jax.custom_batching.custom_vmap
     def rollout(key, params, w, q, hp):
-        return loop.rollout_one(key, env, params, w, q, hp, n_episodes)
+        return loop.rollout_one(key, env, params, w, q, hp, n_episodes, budgeted)
 
     @rollout.def_vmap
     def _rule(axis_size, in_batched, key, params, w, q, hp):
@@ -44,7 +45,7 @@ def make_rollout(env: GridEnv, n_episodes: int):
         )
         if not shared:
             params = jax.tree_util.tree_map(lead, params, in_batched[1])
-        out = loop.rollout_batch(key, env, params, w, q, hp, n_episodes, shared=shared)[:2]
+        out = loop.rollout_batch(key, env, params, w, q, hp, n_episodes, shared=shared, budgeted=budgeted)[:2]
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return rollout

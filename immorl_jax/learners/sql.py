@@ -45,6 +45,7 @@ from immorl_jax.learners.qtable import (
     greedy_action,
     greedy_hyperparams,
     initial_q,
+    is_budgeted,
     weights_of,
     zero_q,
 )
@@ -53,7 +54,7 @@ from immorl_jax.learners.rollouts import make_rollout, make_rollouts
 __all__ = [
     "BLOCK", "LANES", "Q_INITS", "Q_KINDS", "EpisodeStats", "LaneReport", "SQLHyperparams", "action_values",
     "as_float32", "check_actions", "check_hyperparams", "check_inputs", "check_run", "choose", "evaluate",
-    "epsilon_at", "evaluate_batch", "greedy_action", "greedy_hyperparams", "initial_q", "lane_count", "make_rollout",
+    "epsilon_at", "evaluate_batch", "greedy_action", "greedy_hyperparams", "initial_q", "is_budgeted", "lane_count", "make_rollout",
     "make_rollouts", "prepare_preference", "rollout", "train", "train_batch", "weights_of", "zero_q",
 ]
 
@@ -96,16 +97,17 @@ def check_run(env: GridEnv, w, n_episodes, hp: Optional[SQLHyperparams] = None, 
         validation.check_finite("q_init", q)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "n_episodes"))
-def _rollout_compiled(key, env, params, w, q, hp, n_episodes):
-    return loop.rollout_one(key, env, params, w, q, hp, n_episodes)
+@functools.partial(jax.jit, static_argnames=("env", "n_episodes", "budgeted"))
+def _rollout_compiled(key, env, params, w, q, hp, n_episodes, budgeted):
+    return loop.rollout_one(key, env, params, w, q, hp, n_episodes, budgeted)
 
 
 def rollout(key, env, params, w, q, hp, n_episodes):
     """One agent's S-QL loop (Algorithm 1), jitted, unchecked: ``train``'s and ``evaluate``'s
-    body. Returns ``(q, stats)``."""
+    body (the budgeted loop where ``hp`` has a step cap or an epsilon schedule). Returns
+    ``(q, stats)``."""
     with host.rng_mode():  # the same random streams as the batched programs
-        return _rollout_compiled(key, env, params, w, q, hp, n_episodes)
+        return _rollout_compiled(key, env, params, w, q, hp, n_episodes, is_budgeted(hp))
 
 
 def train(
@@ -161,10 +163,10 @@ def evaluate(key: chex.PRNGKey, env: GridEnv, params, q: chex.Array, w: chex.Arr
 
 # ------------------------------------------------------------------------ batches of agents
 @functools.lru_cache(maxsize=None)
-def _batched(env: GridEnv, n_episodes: int, devices, lanes):
+def _batched(env: GridEnv, n_episodes: int, devices, lanes, budgeted: bool):
     def batch(keys, params, w, q, hp):
         n = keys.shape[0]  # this device's rows
-        q, stats, blocks = loop.rollout_batch(keys, env, params, w, q, hp, n_episodes, lanes=lanes)
+        q, stats, blocks = loop.rollout_batch(keys, env, params, w, q, hp, n_episodes, lanes=lanes, budgeted=budgeted)
         # Per row, its slice's (blocks run, lanes, rows): what ``LaneReport`` counts.
         schedule = jnp.stack([blocks, jnp.int32(loop.lane_count(n, lanes)), jnp.int32(n)])
         return q, stats, jnp.broadcast_to(schedule, (n, 3))
@@ -277,7 +279,7 @@ def train_batch(
     validation.check_bool("report", report)
     args = _batch_inputs(keys, env, params, w, q, hp)
     check_run(env, args[2], n_episodes, None, args[3][0])
-    q, stats, schedule = _batched(env, n_episodes, _device_key(devices), lanes)(*args)
+    q, stats, schedule = _batched(env, n_episodes, _device_key(devices), lanes, is_budgeted(args[4]))(*args)
     return (q, stats, _report(stats, schedule)) if report else (q, stats)
 
 
@@ -293,7 +295,7 @@ def evaluate_batch(keys, env: GridEnv, params, q, w, n_episodes: int, devices="a
     validation.check_bool("report", report)
     args = _batch_inputs(keys, env, params, w, jnp.asarray(q, jnp.float32), greedy_hyperparams())
     check_run(env, args[2], n_episodes, None, args[3][0])
-    _, stats, schedule = _batched(env, n_episodes, _device_key(devices), lanes)(*args)
+    _, stats, schedule = _batched(env, n_episodes, _device_key(devices), lanes, False)(*args)
     return (stats, _report(stats, schedule)) if report else stats
 
 
