@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 
 from immorl_jax import settings
+from immorl_jax.learners.budget import MAX_STEP_BUDGET
 from immorl_jax.learners.sql import Q_INITS, Q_KINDS
 from immorl_jax.settings import setting
 
@@ -21,9 +22,8 @@ CONDITIONS = ("stationary", "non-stationary")
 TEST_PREFERENCE_DRAWS = ("fixed", "per-run")
 
 
-# The largest step budget and decay: float32 traced numbers hold every integer up to 2**24
-# exactly (``learners.budget.MAX_STEP_BUDGET``).
-_MAX_STEPS = 2**24
+# The largest step budget and decay (float32 traced numbers hold every integer up to it exactly).
+_MAX_STEPS = MAX_STEP_BUDGET
 
 
 def _optional_steps(field):

@@ -268,10 +268,10 @@ def _cmd_robustness(o: opts.RobustnessOptions):
     from immorl_jax.experiments import robustness
 
     job_list = robustness.study_jobs(quick=o.quick, seeds=o.seeds, key=o.key, envs=o.envs, methods=o.methods,
-                                     bases=o.bases, decisions=o.decisions, **opts.study_sets(o))
+                                     bases=o.bases, decisions=o.decisions, **opts.parse_sets(o.set))
     out = o.out or os.path.join("results", "robustness-quick" if o.quick else "robustness")
     options = {"quick": o.quick, "envs": list(o.envs), "methods": list(o.methods), "bases": list(o.bases),
-               "decisions": list(o.decisions), "set": list(o.set), "step_budget": o.step_budget}
+               "decisions": list(o.decisions), "set": list(o.set)}
     return _run_study(o, robustness.STUDY, job_list, out, options)
 
 

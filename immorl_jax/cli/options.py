@@ -61,8 +61,10 @@ class RunOptions(Common):
 
 @dataclasses.dataclass(frozen=True)
 class Budgeted(Common):
-    """The options of a study's commands (``reproduce``, ``ablate``, ``robustness``) beyond the
-    common ones: the budget in environment steps (``run`` has it as a config field)."""
+    """The options of ``reproduce`` and ``ablate`` beyond the common ones: the budget in
+    environment steps (``run`` has it as a config field). Not ``robustness``: its claims include
+    the non-stationary condition and its ``paper-budget`` base warms up outside the budget,
+    neither of which a step budget takes."""
 
     step_budget: Optional[int] = _opt(None, "training environment steps per run instead of the episode budget "
                                             "(SPEC 7; stationary condition only), the same as --set step_budget=N")
@@ -101,7 +103,7 @@ class AblateOptions(Budgeted):
 
 
 @dataclasses.dataclass(frozen=True)
-class RobustnessOptions(Budgeted):
+class RobustnessOptions(Common):
     """``immorl-jax robustness``: each claim of the paper under every open decision, varied one
     at a time from the default and the paper-budget preset (``experiments.robustness``)."""
 
