@@ -22,16 +22,13 @@ CONDITIONS = ("stationary", "non-stationary")
 TEST_PREFERENCE_DRAWS = ("fixed", "per-run")
 
 
-# The largest step budget and decay (float32 traced numbers hold every integer up to it exactly).
-_MAX_STEPS = MAX_STEP_BUDGET
-
-
 def _optional_steps(field):
     def check(value):
         if value is None:
             return None
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= _MAX_STEPS:
-            raise ValueError(f"{field} must be None (off) or an integer in [1, {_MAX_STEPS}], got {value!r}")
+        # float32 traced numbers hold every integer up to MAX_STEP_BUDGET exactly
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_STEP_BUDGET:
+            raise ValueError(f"{field} must be None (off) or an integer in [1, {MAX_STEP_BUDGET}], got {value!r}")
         return int(value)
 
     return check

@@ -240,7 +240,8 @@ def test_the_equal_experience_table_pairs_every_row_with_im_morl():
     assert len(table) == 2 + 3  # head, rule, IM-MORL, GPI-LS at 0.1, GPI-LS decayed
     im, flat, decayed = (row.split(" | ") for row in table[2:])
     n = f"{reproduce.equal_steps_budget('dst', quick=True):,}"
-    assert im[1:6] == ["IM-MORL", "epsilon 0.1", n, n, im[5]] and im[7] == "–"  # no verdict against itself
+    assert im[1:5] == ["IM-MORL", "epsilon 0.1", n, n] and im[7] == "–"  # no verdict against itself
+    assert 0 < int(im[5].replace(",", "")) < int(n.replace(",", ""))  # episodes: fewer than the steps
     assert flat[1:5] == ["GPI-LS", "epsilon 0.1", n, n] and decayed[1:5] == ["GPI-LS", "epsilon 1 -> 0.1", n, n]
     assert flat[7].split(" (")[0] in ("better", "worse", "equivalent", "inconclusive")
     assert equal_steps.equal_steps_table([dict(r, label="") for r in results]) is None  # the grid's runs: none

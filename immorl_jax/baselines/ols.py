@@ -362,7 +362,7 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     ``capacity`` slots. ``choose``: another weight selection than OLS's (``ols``'s argument;
     GPI-LS's, ``baselines.gpi``), its ``carry`` the layout in force. ``plan``: the run's budget
     over the ``n_calls`` calls (``learners.budget``; a step budget caps each call's steps), or
-    None for ``episodes_per_weight`` episodes each at ``hp``.
+    None for ``episodes_per_weight`` episodes each at ``hp`` (``budget.episode_plan``).
 
     Returns:
         ``(cs, params, records)``: the coverage set, the layout after training, ``OLSRecords``
@@ -374,6 +374,7 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     per = episodes_per_weight
     q_shape = sql.zero_q(env, q_kind).shape
     evaluator = sql.make_rollout(env, eval_episodes)
+    plan = budget.episode_plan(hp, n_calls, per) if plan is None else plan
 
     def solve(k, it, w, cs, params, refine):
         k_sql, k_eval = jax.random.split(k)
@@ -385,11 +386,8 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
             q0 = jnp.where(refine & (slot >= 0), q0, fresh)
         else:
             q0 = fresh
-        if plan is None:
-            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, hp, it * per, per)
-        else:
-            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, plan.hp_of(it),
-                                                            it * per, plan.rows, plan.capped)
+        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, plan.hp_of(it),
+                                                        it * per, plan.rows, plan.capped)
         value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, w)
         return q, value, params, (moved, jnp.sum(stats.length), eval_steps, budget.episodes_run(stats))
 

@@ -47,11 +47,12 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     episodes of the run's clock each from a fresh ``q_init`` vector table, each policy's value
     from ``eval_episodes`` greedy TLO rollouts; ``plan``: the run's budget over the preferences
     (``learners.budget``; a step budget caps each one's steps), or None for ``episodes`` each at
-    ``hp``. Returns ``(cs, params, records)``."""
+    ``hp`` (``budget.episode_plan``). Returns ``(cs, params, records)``."""
     sql.check_inputs(key, env, params, hp)
     n_pref = n_preferences
     per = episodes
     evaluator = sql.make_rollout(env, eval_episodes)
+    plan = budget.episode_plan(hp, n_pref, per) if plan is None else plan
     k_prefs, k_loop = jax.random.split(key)
     weights = jax.vmap(lambda k: uniform_preference(k, env.n_objectives))(jax.random.split(k_prefs, n_pref))
 
@@ -59,13 +60,9 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         k_sql, k_eval = jax.random.split(jax.random.fold_in(k_loop, i))
         pref = tlo_learner.preference(weights[i], env.objective_bounds(params))
         q0 = sql.initial_q(env, "vector", weights[i], q_init, params)
-        if plan is None:
-            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, hp, i * per, per)
-            ret = jnp.mean(stats.scalar_return)
-        else:
-            params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, plan.hp_of(i),
-                                                            i * per, plan.rows, plan.capped)
-            ret = budget.mean_over_episodes(plan, stats, stats.scalar_return)
+        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, plan.hp_of(i),
+                                                        i * per, plan.rows, plan.capped)
+        ret = budget.mean_over_episodes(plan, stats, stats.scalar_return)
         value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, pref)
         return params, (q, TLORecords(weights[i], value, ret, moved, jnp.sum(stats.length), eval_steps,
                                       budget.episodes_run(stats)))

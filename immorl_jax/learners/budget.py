@@ -78,6 +78,13 @@ def plan(run, numbers, n_segments: int, episodes_per_segment: int) -> Plan:
     return Plan(hp=hp, steps=steps, n_segments=n_segments, rows=rows, capped=capped)
 
 
+def episode_plan(hp: SQLHyperparams, n_segments: int, episodes_per_segment: int) -> Plan:
+    """The ``Plan`` of the episode budget alone: ``n_segments`` segments of
+    ``episodes_per_segment`` episodes at ``hp`` (for a caller given hyperparameters, not a run's
+    config)."""
+    return Plan(hp=hp, steps=jnp.int32(0), n_segments=n_segments, rows=episodes_per_segment, capped=False)
+
+
 def check_split(method: str, step_budget, n_segments: int, segments: str) -> None:
     """A step budget gives each of a method's ``n_segments`` segments one step or more (a
     ``ValueError`` naming the fields otherwise)."""
@@ -88,19 +95,22 @@ def check_split(method: str, step_budget, n_segments: int, segments: str) -> Non
         )
 
 
-def episode_mask(stats: EpisodeStats) -> chex.Array:
-    """(rows,) bool: the rows a segment's statistics are taken over. Its finished episodes; if
-    the cap cut its only episode short, that one (a segment's return must come from
-    somewhere)."""
+def episode_mask(p: Plan, stats: EpisodeStats):
+    """(rows,) bool: the rows a segment's statistics are taken over with a step budget: its
+    finished episodes; if the cap cut its only episode short, that one (a segment's return must
+    come from somewhere). None with the episode budget: every row."""
+    if not p.capped:
+        return None
     return jnp.where(jnp.any(stats.finished), stats.finished, stats.length > 0)
 
 
 def mean_over_episodes(p: Plan, stats: EpisodeStats, x: chex.Array) -> chex.Array:
     """The mean of per-episode ``x`` (leading axis: rows) over the segment's episodes: all its
     rows with the episode budget, ``episode_mask``'s with the step budget."""
-    if not p.capped:
+    mask = episode_mask(p, stats)
+    if mask is None:
         return jnp.mean(x, axis=0)
-    mask = episode_mask(stats).astype(x.dtype).reshape((-1,) + (1,) * (x.ndim - 1))
+    mask = mask.astype(x.dtype).reshape((-1,) + (1,) * (x.ndim - 1))
     return jnp.sum(x * mask, axis=0) / jnp.maximum(jnp.sum(mask, axis=0), 1.0)
 
 

@@ -8,6 +8,8 @@ Q-table must not always pick "up"). ``immorl_jax.learners.sql`` re-exports every
 
 from __future__ import annotations
 
+import dataclasses
+
 import chex
 import jax.numpy as jnp
 import numpy as np
@@ -51,8 +53,8 @@ def as_float32(hp: SQLHyperparams) -> SQLHyperparams:
     """``hp`` as arrays: float32 numbers and int32 step counts. Python floats would trace as
     weak types and compile apart from float32 arrays."""
     return hp.replace(**{
-        f: jnp.asarray(getattr(hp, f), jnp.int32 if f in _STEP_FIELDS else jnp.float32)
-        for f in ("alpha", "epsilon", "gamma", "initial_epsilon", "epsilon_decay_steps") + _STEP_FIELDS
+        f.name: jnp.asarray(getattr(hp, f.name), jnp.int32 if f.name in _STEP_FIELDS else jnp.float32)
+        for f in dataclasses.fields(hp)
     })
 
 

@@ -19,6 +19,7 @@ also a name of this module.
 
 from __future__ import annotations
 
+import dataclasses
 import fractions
 import functools
 from typing import Optional
@@ -223,7 +224,7 @@ def _batch_inputs(keys, env: GridEnv, params, w, q, hp: SQLHyperparams):
     vector = q.ndim >= 3 and q.shape[-2:] == (env.n_actions, env.n_objectives)
     q = _lead("q_init", q, n, 3 if vector else 2)
     hp = as_float32(hp)
-    hp = hp.replace(**{f: _lead(f, getattr(hp, f), n, 0) for f in hp.__dataclass_fields__})
+    hp = hp.replace(**{f.name: _lead(f.name, getattr(hp, f.name), n, 0) for f in dataclasses.fields(hp)})
     return keys, params, w, q, hp
 
 

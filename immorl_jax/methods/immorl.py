@@ -300,8 +300,7 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
             env, clk, k_sql, state.params, w, q_init, plan.hp_of(p), (p - n_before) * n_per, plan.rows, plan.capped
         )
         ret = budget.mean_over_episodes(plan, stats, stats.scalar_return)
-        beta = policy_beta(env, static, state.params, w, stats.scalar_return,
-                           budget.episode_mask(stats) if plan.capped else None)
+        beta = policy_beta(env, static, state.params, w, stats.scalar_return, budget.episode_mask(plan, stats))
         replaced = rfpb_bank.replaces(bank_cfg, state.bank, w, beta)
         bank = rfpb_bank.commit(bank_cfg, state.bank, w, q, beta)
 
