@@ -175,7 +175,7 @@ def test_the_moves_counted_from_the_layouts_themselves():
     # SAR's objects: 4 victims, 10 fires, 10 obstacles = 24; ceil(0.25 * 24) = 6 move.
     assert params.obj_pos.shape[0] == 24
     cfg = C.IMMORLConfig()
-    move = jax.jit(lambda clk, p, e: nonstationary._maybe_move(env, clk, p, e)[0])
+    move = jax.jit(lambda clk, p, e: nonstationary.move_if_due(env, clk, p, e)[0])
     with host.rng_mode():  # the random streams every compiled program uses
         for flag, per_move in ((1.0, 6), (0.0, 0)):
             clk = nonstationary.clock(jax.random.key(3), flag, cfg)

@@ -22,6 +22,10 @@ from immorl_jax.experiments import config as C
 from immorl_jax.experiments import jobs
 
 PINNED = os.path.join(os.path.dirname(__file__), "data", "pinned_grid.json")
+# Every method of the bundle (null and the peers too) and every record field, pinned at commit
+# 89fe7b6 by tests/data/make_full_grid.py, before the test phase and OLS's and TLO's solver
+# calls became segments of one S-QL engine (learners.engine).
+FULL_GRID = os.path.join(os.path.dirname(__file__), "data", "full_grid.json")
 SMALL = dict(
     n_episodes=200, episodes_per_proposal=25, warmup_proposals=2, predictor_fit_steps=20,
     predictor_steps_per_sample=2, explorer_updates_per_proposal=2, explorer_batch_size=4,
@@ -77,6 +81,19 @@ def test_the_grid_keeps_its_numbers_bit_for_bit(env, pinned):
         assert r["records"]["test"]["vector_return"] == want["test_vector_return"], where
         for part in ("train", "test"):
             # the fields pinned (records added since, e.g. the zero-shot values, are new)
+            pinned_fields = {f: h for f, h in want["records_sha256"][part].items() if f not in ISA_ROUNDED_RECORDS}
+            got = {f: _digest(r["records"][part][f]) for f in pinned_fields}
+            assert got == pinned_fields, (where, part)
+    with open(FULL_GRID) as f:
+        full = json.load(f)
+    for r in results:
+        where = f"{env} {r['method']} {r['condition']}"
+        want = full[where]
+        assert set(r["metrics"]) == set(want["metrics"]), where
+        for k, v in want["metrics"].items():
+            assert r["metrics"][k] == (pytest.approx(v, rel=1e-6) if k in ISA_ROUNDED_METRICS else v), (where, k)
+        for part in ("train", "test"):
+            assert set(r["records"][part]) == set(want["records_sha256"][part]), (where, part)
             pinned_fields = {f: h for f, h in want["records_sha256"][part].items() if f not in ISA_ROUNDED_RECORDS}
             got = {f: _digest(r["records"][part][f]) for f in pinned_fields}
             assert got == pinned_fields, (where, part)

@@ -15,7 +15,6 @@ import jax.numpy as jnp
 from flax import struct
 
 from immorl_jax import validation
-from immorl_jax.learners import sql
 
 
 @struct.dataclass
@@ -67,20 +66,3 @@ def best(cs: CoverageSet, w: chex.Array) -> Tuple[chex.Array, chex.Array]:
     slot = jnp.argmax(vals).astype(jnp.int32)
     some = jnp.any(cs.mask)
     return jnp.where(some, cs.q[slot], 0.0), jnp.where(some, slot, -1)
-
-
-def measure(rollout, key, params, q: chex.Array, w) -> Tuple[chex.Array, chex.Array]:
-    """``(value, steps)``: the (M,) mean undiscounted vector return of greedy rollouts of ``q``
-    under ``w`` (SPEC 6) and the () int32 environment steps they took.
-
-    ``rollout`` is ``sql.make_rollout(env, n_eval)``; ``w`` a weight vector or a
-    ``TLOPreference``. Learning and exploration are off (alpha = epsilon = 0).
-    """
-    _, stats = rollout(key, params, w, q, sql.greedy_hyperparams())
-    return jnp.mean(stats.vector_return, axis=0), jnp.sum(stats.length)
-
-
-def policy_value(rollout, key, params, q: chex.Array, w) -> chex.Array:
-    """(M,) mean undiscounted vector return of greedy rollouts of ``q`` under ``w`` (SPEC 6;
-    ``measure`` without the steps)."""
-    return measure(rollout, key, params, q, w)[0]

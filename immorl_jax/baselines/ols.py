@@ -60,7 +60,7 @@ from immorl_jax import choices, validation
 from immorl_jax.baselines import coverage_set
 from immorl_jax.baselines.coverage_set import CoverageSet
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.learners import budget, nonstationary, sql
+from immorl_jax.learners import budget, engine, nonstationary, sql
 from immorl_jax.preferences import uniform_preference
 
 TOLERANCE = 1e-9
@@ -373,7 +373,6 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     validation.check_number("ols_epsilon", epsilon, low=0.0)
     per = episodes_per_weight
     q_shape = sql.zero_q(env, q_kind).shape
-    evaluator = sql.make_rollout(env, eval_episodes)
     plan = budget.episode_plan(hp, n_calls, per) if plan is None else plan
 
     def solve(k, it, w, cs, params, refine):
@@ -386,10 +385,10 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
             q0 = jnp.where(refine & (slot >= 0), q0, fresh)
         else:
             q0 = fresh
-        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, w, q0, plan.hp_of(it),
-                                                        it * per, plan.rows, plan.capped)
-        value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, w)
-        return q, value, params, (moved, jnp.sum(stats.length), eval_steps, budget.episodes_run(stats))
+        ran = engine.learn_and_measure(env, clk, (k_sql, k_eval), params, w, q0, plan.hp_of(it), it * per,
+                                       plan.rows, eval_episodes, plan.capped)
+        return ran.q, ran.value, ran.params, (ran.moved, jnp.sum(ran.stats.length), ran.eval_steps,
+                                              budget.episodes_run(ran.stats))
 
     cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
     state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder, choose)

@@ -22,7 +22,7 @@ from flax import struct
 
 from immorl_jax.baselines import coverage_set
 from immorl_jax.envs.base import GridEnv
-from immorl_jax.learners import budget, nonstationary, sql
+from immorl_jax.learners import budget, engine, nonstationary, sql
 from immorl_jax.learners import tlo as tlo_learner
 from immorl_jax.preferences import uniform_preference
 
@@ -51,7 +51,6 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     sql.check_inputs(key, env, params, hp)
     n_pref = n_preferences
     per = episodes
-    evaluator = sql.make_rollout(env, eval_episodes)
     plan = budget.episode_plan(hp, n_pref, per) if plan is None else plan
     k_prefs, k_loop = jax.random.split(key)
     weights = jax.vmap(lambda k: uniform_preference(k, env.n_objectives))(jax.random.split(k_prefs, n_pref))
@@ -60,12 +59,12 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
         k_sql, k_eval = jax.random.split(jax.random.fold_in(k_loop, i))
         pref = tlo_learner.preference(weights[i], env.objective_bounds(params))
         q0 = sql.initial_q(env, "vector", weights[i], q_init, params)
-        params, q, stats, moved = nonstationary.segment(env, clk, k_sql, params, pref, q0, plan.hp_of(i),
-                                                        i * per, plan.rows, plan.capped)
+        ran = engine.learn_and_measure(env, clk, (k_sql, k_eval), params, pref, q0, plan.hp_of(i), i * per,
+                                       plan.rows, eval_episodes, plan.capped)
+        stats = ran.stats
         ret = budget.mean_over_episodes(plan, stats, stats.scalar_return)
-        value, eval_steps = coverage_set.measure(evaluator, k_eval, params, q, pref)
-        return params, (q, TLORecords(weights[i], value, ret, moved, jnp.sum(stats.length), eval_steps,
-                                      budget.episodes_run(stats)))
+        return ran.params, (ran.q, TLORecords(weights[i], ran.value, ret, ran.moved, jnp.sum(stats.length),
+                                              ran.eval_steps, budget.episodes_run(stats)))
 
     params, (qs, records) = jax.lax.scan(one, params, jnp.arange(n_pref))
     cs = coverage_set.CoverageSet(q=qs, value=records.value, weight=weights, mask=jnp.ones((n_pref,), bool))

@@ -44,8 +44,8 @@ from flax import struct
 from immorl_jax import choices, metrics, parallel
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import TEST_PREFERENCE_DRAWS
-from immorl_jax.learners import nonstationary, sql
-from immorl_jax.learners.nonstationary import Clock, layout_at, segment
+from immorl_jax.learners import engine, nonstationary, sql
+from immorl_jax.learners.nonstationary import Clock, layout_at
 from immorl_jax.preferences import uniform_preference
 
 # Streams folded out of a run's key (as learners.nonstationary.MOVES_STREAM), so that every
@@ -133,27 +133,47 @@ def test_phase(
     loop_key = jax.random.fold_in(run_key, TEST_LOOP_STREAM)
     zero_key = jax.random.fold_in(run_key, ZERO_SHOT_STREAM)
     adapted_key = jax.random.fold_in(run_key, ADAPTED_STREAM)
-    greedy = sql.make_rollout(env, static.eval_episodes)
+    # The zero-shot rollouts, the adaptation episodes and the adapted rollouts of a preference
+    # are three segments of one traced S-QL body (``learners.engine``), not three inlined loops.
+    n_eval = static.eval_episodes
+    size = nonstationary.chunk_size(clk, n_test)
+    n_chunks = n_test // size
+    shape = engine.Shape(rows=max(size, n_eval), chunks=n_chunks)
+    learn_hp, greedy_hp = sql.as_float32(hp), sql.greedy_hyperparams(hp)
+    ZERO, ADAPT, ADAPTED = range(3)
 
     def one(carry, t):
         params, held = carry
         w = prefs[t]
         q0, source = start(held, w, params)
+        first_episode = static.n_episodes + t * n_test
         # zero-shot on the layout the preference's first episode is played on (a move may be
-        # due before it); the segment below makes that same move itself
-        first = layout_at(env, clk, params, static.n_episodes + t * n_test)
-        _, zero = greedy(jax.random.fold_in(zero_key, t), first, acting(w, first), q0, sql.greedy_hyperparams(hp))
-        params, q, stats, moved = segment(
-            env, clk, jax.random.fold_in(loop_key, t), params, acting(w, params), q0, hp,
-            static.n_episodes + t * n_test, n_test,
-        )
-        # the adapted table's greedy value, on the layout in force when its episodes end
-        _, adapted = greedy(jax.random.fold_in(adapted_key, t), params, acting(w, params), q,
-                            sql.greedy_hyperparams(hp))
+        # due before it); the adaptation segment makes that same move itself
+        first = layout_at(env, clk, params, first_episode)
+        keys = jnp.stack([jax.random.fold_in(k, t) for k in (zero_key, loop_key, adapted_key)])
+
+        def plan(c, stage):
+            in_force, adapted_q = c
+            learning = stage == ADAPT
+            p = _where(stage == ZERO, first, in_force)
+            return engine.Segment(
+                key=keys[stage], params=p, w=acting(w, p), q=jnp.where(stage == ADAPTED, adapted_q, q0),
+                hp=_where(learning, learn_hp, greedy_hp), first_episode=first_episode,
+                episodes=jnp.where(learning, size, n_eval), chunks=jnp.where(learning, n_chunks, 1),
+                moves=learning, fold=learning & (n_chunks > 1),
+            )
+
+        def after(c, stage, ran):
+            # the adaptation segment's layout and table; the greedy rollouts leave both alone
+            return _where(stage == ADAPT, (ran.params, ran.q), c)
+
+        (params, q), ran = engine.run(env, clk, shape, plan, after, (params, q0), 3)
+        zero, adapted = (jax.tree_util.tree_map(lambda x: x[i, 0, :n_eval], ran.stats) for i in (ZERO, ADAPTED))
+        stats = engine.rows_of(jax.tree_util.tree_map(lambda x: x[ADAPT], ran.stats), n_chunks, size)
         held = finish(held, w, q, stats.scalar_return, params)
         rec = TestRecords(
             preference=w, source=source, scalar_return=stats.scalar_return,
-            vector_return=jnp.mean(stats.vector_return, axis=0), moved=moved,
+            vector_return=jnp.mean(stats.vector_return, axis=0), moved=ran.moved[ADAPT],
             zero_shot=jnp.mean(zero.scalar_return), zero_shot_vector=jnp.mean(zero.vector_return, axis=0),
             layout=first.obj_pos, adapted=jnp.mean(adapted.scalar_return),
             adapted_vector=jnp.mean(adapted.vector_return, axis=0), adapted_layout=params.obj_pos,
@@ -162,6 +182,11 @@ def test_phase(
 
     (params, held), records = jax.lax.scan(one, (params, held), jnp.arange(static.test_preferences))
     return params, held, records
+
+
+def _where(flag, a, b):
+    """``a`` if the traced scalar ``flag`` holds, else ``b``, leaf by leaf."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(flag, x, y), a, b)
 
 
 EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3

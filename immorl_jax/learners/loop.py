@@ -131,6 +131,7 @@ class _Agents:
     tables: object
     w: object
     hp: SQLHyperparams
+    episodes: Optional[chex.Array] = None  # (n,) int32 each agent's episode count (counted loops; else the static one)
 
 
 def _start(key, env: GridEnv, params):
@@ -164,9 +165,17 @@ def _lane_inputs(agents: _Agents, index, shared: bool):
     return (p, t, _rows(agents.w, index), _rows(agents.hp, index)), (None if shared else 0, None if shared else 0, 0, 0)
 
 
+def _target(lanes: _Lanes, agents: _Agents, n_episodes: int, refill: bool):
+    """The episodes each lane's agent runs: the static ``n_episodes``, or in a counted loop the
+    agent's own traced count (at most ``n_episodes``, its records' rows)."""
+    if agents.episodes is None:
+        return n_episodes
+    return _rows(agents.episodes, lanes.agent if refill else None)
+
+
 def _finished(lanes: _Lanes, agents: _Agents, n_episodes: int, refill: bool, budgeted: bool) -> chex.Array:
     """(L,) bool: the lane's agent has run its episodes, or (``budgeted``) reached its step cap."""
-    done = lanes.episode >= n_episodes
+    done = lanes.episode >= _target(lanes, agents, n_episodes, refill)
     if not budgeted:
         return done
     return done | (lanes.steps >= _rows(agents.hp.step_cap, lanes.agent if refill else None))
@@ -191,6 +200,7 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
         row = jax.vmap(lambda x, s: x[s])
     n_step_u = env.n_step_uniforms
     vector_q = loop.q.ndim == 4
+    target = _target(lanes, agents, n_episodes, refill)  # a lane's agent is the same all block
 
     def act(q_s, w_, hp_, steps, word, u_env, state, p_, t_):
         u_explore, a_random, u_tie = _agent_draws(word, env.n_actions)
@@ -207,7 +217,7 @@ def _block(loop: _Loop, env: GridEnv, agents: _Agents, n_episodes: int, shared: 
 
     def one_step(carry, words):
         lanes, q = carry
-        active = lanes.episode < n_episodes
+        active = lanes.episode < target
         if budgeted:
             active = active & (lanes.steps < hp.step_cap)
         u_env = _to_unit(words[:, 1 : 1 + n_step_u], 24)
@@ -301,7 +311,7 @@ def lane_count(n_agents: int, lanes: Optional[int] = None) -> int:
 
 
 def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared: bool = False,
-                   lanes: int | None = None, budgeted: bool = False):
+                   lanes: int | None = None, budgeted: bool = False, episodes=None):
     """S-QL for a batch of agents (``keys``, ``w``, ``q``, ``hp`` with a leading agent axis;
     ``params`` too unless ``shared``). Returns ``(q, stats, blocks)``.
 
@@ -318,6 +328,10 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
     ``budgeted`` (static): the loop reads ``hp.step_cap`` and the epsilon schedule
     (``qtable.epsilon_at``); without it they are not traced at all, so a loop on the episode
     budget pays nothing for them (``qtable.is_budgeted`` says which a concrete ``hp`` needs).
+
+    ``episodes`` (a counted loop): each agent's own episode count, an (n,) traced int32 of at most
+    ``n_episodes``, which is then the records' rows; rows past an agent's count stay zeros. So
+    one traced loop serves segments of different lengths (``learners.engine``).
     """
     n = keys.shape[0]
     n_lanes = lane_count(n, lanes)
@@ -326,7 +340,9 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
     hp = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)[1:] if jnp.ndim(x) else (n,)),
                                 as_float32(hp))
     tables = env.tables(params) if shared else jax.vmap(env.tables)(params)
-    agents = _Agents(keys=keys, params=params, tables=tables, w=w, hp=hp)
+    if episodes is not None:
+        episodes = jnp.broadcast_to(jnp.asarray(episodes, jnp.int32), (n,))
+    agents = _Agents(keys=keys, params=params, tables=tables, w=w, hp=hp, episodes=episodes)
     first = jnp.arange(n_lanes)
     key, state, s = jax.vmap(lambda k, p_: _start(k, env, p_), in_axes=(0, None if shared else 0))(
         keys[:n_lanes], params if shared else _rows(params, first)
@@ -354,16 +370,26 @@ def rollout_batch(keys, env: GridEnv, params, w, q, hp, n_episodes: int, shared:
     stats = EpisodeStats(
         vector_return=loop.out_ret, scalar_return=jnp.einsum("nem,nm->ne", loop.out_ret, w_vec), length=loop.out_len,
         # without a budget every row is an episode that ended (the loop ran them all)
-        finished=loop.out_fin if budgeted else jnp.ones((n, n_episodes), bool),
+        finished=loop.out_fin if budgeted else _counted_rows(n, n_episodes, episodes),
     )
     return loop.q, stats, loop.blocks
 
 
-def rollout_one(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int, budgeted: bool = False):
-    """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0 (a batch of one)."""
+def _counted_rows(n: int, n_episodes: int, episodes) -> chex.Array:
+    """(n, n_episodes) bool: the rows that hold an episode of an unbudgeted loop: every row, or in
+    a counted loop each agent's first ``episodes`` rows."""
+    if episodes is None:
+        return jnp.ones((n, n_episodes), bool)
+    return jnp.arange(n_episodes)[None, :] < episodes[:, None]
+
+
+def rollout_one(key, env: GridEnv, params, w, q, hp: SQLHyperparams, n_episodes: int, budgeted: bool = False,
+                episodes=None):
+    """One agent's loop: ``train``, and ``evaluate`` with alpha = epsilon = 0 (a batch of one);
+    ``episodes``: its traced episode count (a counted loop, ``rollout_batch``)."""
     one = lambda x: x[None]  # noqa: E731
     q, stats, _ = rollout_batch(
         one(key), env, params, jax.tree_util.tree_map(one, w), one(q), jax.tree_util.tree_map(one, as_float32(hp)),
-        n_episodes, shared=True, budgeted=budgeted,
+        n_episodes, shared=True, budgeted=budgeted, episodes=None if episodes is None else one(episodes),
     )
     return q[0], jax.tree_util.tree_map(lambda x: x[0], stats)

@@ -57,8 +57,9 @@ def _n_moved(before, after) -> chex.Array:
     return jnp.sum(jnp.any(before.obj_pos != after.obj_pos, axis=-1)).astype(jnp.int32)
 
 
-def _maybe_move(env: GridEnv, clk: Clock, params, episode: chex.Array):
-    """The layout before run episode ``episode`` (unbatched), and how many objects moved."""
+def move_if_due(env: GridEnv, clk: Clock, params, episode: chex.Array, allowed=True):
+    """The layout before run episode ``episode`` (unbatched), and how many objects moved: the
+    move due there (SPEC 2) made, unless ``allowed`` (unbatched) is false."""
 
     def move():
         moved = relocate(env, jax.random.fold_in(clk.move_key, episode // clk.every), params, clk.fraction)
@@ -67,6 +68,8 @@ def _maybe_move(env: GridEnv, clk: Clock, params, episode: chex.Array):
         return new, _n_moved(params, new)
 
     due = (episode % clk.every == 0) & (episode > 0)
+    if allowed is not True:
+        due = due & allowed
     # ``episode`` comes from scan counters shared by every seed, so under vmap this stays a
     # real branch: the flood fill of a move runs only at the 1-in-``every`` due points.
     return jax.lax.cond(due, move, lambda: (params, jnp.int32(0)))
@@ -76,7 +79,7 @@ def layout_at(env: GridEnv, clk: Clock, params, episode) -> object:
     """The layout run episode ``episode`` is played on when ``params`` was in force before it:
     the move due before it made, if one is (the same draw ``segment`` makes there). SPEC 7's
     "layout in force" of a zero-shot measure."""
-    return _maybe_move(env, clk, params, jnp.asarray(episode, jnp.int32))[0]
+    return move_if_due(env, clk, params, jnp.asarray(episode, jnp.int32))[0]
 
 
 def chunk_size(clk: Clock, n_episodes: int) -> int:
@@ -93,7 +96,7 @@ def chunk_layouts(env: GridEnv, clk: Clock, params, first_episode, n_episodes: i
     first_episode = jnp.asarray(first_episode, jnp.int32)
 
     def chunk(params, i):
-        params, _ = _maybe_move(env, clk, params, first_episode + i * size)
+        params, _ = move_if_due(env, clk, params, first_episode + i * size)
         return params, params.obj_pos
 
     return jax.lax.scan(chunk, params, jnp.arange(n_episodes // size))[1]
@@ -126,7 +129,7 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
 
     def chunk(carry, i):
         params, q, moved = carry
-        params, n = _maybe_move(env, clk, params, first_episode + i * size)
+        params, n = move_if_due(env, clk, params, first_episode + i * size)
         # One chunk (IM-MORL's proposals) takes the key as given: the stationary draws are
         # then the same as S-QL's own.
         k = key if n_chunks == 1 else jax.random.fold_in(key, i)
@@ -153,7 +156,7 @@ def advance(env: GridEnv, clk: Clock, params, first_episode: int, n_episodes: in
     points = clk.every * jnp.arange(first_k, max(first_k, last_k + 1), dtype=jnp.int32)
 
     def one(params, episode):
-        params, n = _maybe_move(env, clk, params, episode)
+        params, n = move_if_due(env, clk, params, episode)
         return params, n
 
     return jax.lax.scan(one, params, points)

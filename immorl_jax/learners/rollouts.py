@@ -15,7 +15,7 @@ from immorl_jax.learners import loop
 
 
 @functools.lru_cache(maxsize=None)
-def make_rollout(env: GridEnv, n_episodes: int, budgeted: bool = False):
+def make_rollout(env: GridEnv, n_episodes: int, budgeted: bool = False, counted: bool = False):
     """``rollout(key, params, w, q, hp) -> (q, stats)``, S-QL (Algorithm 1) for use inside a
     traced program.
 
@@ -26,27 +26,48 @@ def make_rollout(env: GridEnv, n_episodes: int, budgeted: bool = False):
     between old and new values at every iteration) but the batch-level loop of ``train_batch``,
     through ``jax.custom_batching.custom_vmap``. Results are the same either way (tested).
     ``budgeted``: the loop honours ``hp.step_cap`` and the epsilon schedule (``loop.rollout_batch``).
+    ``counted``: ``rollout(key, params, w, q, hp, episodes)`` runs a traced ``episodes`` (at most
+    ``n_episodes``, the records' rows), so one traced loop serves segments of any length
+    (``learners.engine``).
     """
 
-    @jax.custom_batching.custom_vmap
-    def rollout(key, params, w, q, hp):
-        return loop.rollout_one(key, env, params, w, q, hp, n_episodes, budgeted)
+    def per_agent(key, params, w, q, hp, episodes):
+        return loop.rollout_one(key, env, params, w, q, hp, n_episodes, budgeted, episodes)
 
-    @rollout.def_vmap
-    def _rule(axis_size, in_batched, key, params, w, q, hp):
+    def batched(axis_size, in_batched, key, params, w, q, hp, episodes):
         def lead(x, batched):
             return x if batched else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x))
 
         # A layout shared by the batch stays unbatched: its tables are built once.
         shared = not any(jax.tree_util.tree_leaves(in_batched[1]))
-        key, w, q, hp = (
+        key, w, q, hp, episodes = (
             jax.tree_util.tree_map(lead, arg, flags)
-            for arg, flags in zip((key, w, q, hp), in_batched[:1] + in_batched[2:])
+            for arg, flags in zip((key, w, q, hp, episodes), in_batched[:1] + in_batched[2:])
         )
         if not shared:
             params = jax.tree_util.tree_map(lead, params, in_batched[1])
-        out = loop.rollout_batch(key, env, params, w, q, hp, n_episodes, shared=shared, budgeted=budgeted)[:2]
+        out = loop.rollout_batch(key, env, params, w, q, hp, n_episodes, shared=shared, budgeted=budgeted,
+                                 episodes=episodes)[:2]
         return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    if counted:
+        @jax.custom_batching.custom_vmap
+        def rollout(key, params, w, q, hp, episodes):
+            return per_agent(key, params, w, q, hp, episodes)
+
+        @rollout.def_vmap
+        def _counted_rule(axis_size, in_batched, key, params, w, q, hp, episodes):
+            return batched(axis_size, in_batched, key, params, w, q, hp, episodes)
+
+        return rollout
+
+    @jax.custom_batching.custom_vmap
+    def rollout(key, params, w, q, hp):
+        return per_agent(key, params, w, q, hp, None)
+
+    @rollout.def_vmap
+    def _rule(axis_size, in_batched, key, params, w, q, hp):
+        return batched(axis_size, tuple(in_batched) + (None,), key, params, w, q, hp, None)
 
     return rollout
 
