@@ -45,7 +45,7 @@ from immorl_jax import choices, metrics, parallel
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import TEST_PREFERENCE_DRAWS
 from immorl_jax.learners import engine, nonstationary, sql
-from immorl_jax.learners.nonstationary import Clock, layout_at
+from immorl_jax.learners.nonstationary import Clock
 from immorl_jax.preferences import uniform_preference
 
 # Streams folded out of a run's key (as learners.nonstationary.MOVES_STREAM), so that every
@@ -147,29 +147,30 @@ def test_phase(
         w = prefs[t]
         q0, source = start(held, w, params)
         first_episode = static.n_episodes + t * n_test
-        # zero-shot on the layout the preference's first episode is played on (a move may be
-        # due before it); the adaptation segment makes that same move itself
-        first = layout_at(env, clk, params, first_episode)
         keys = jnp.stack([jax.random.fold_in(k, t) for k in (zero_key, loop_key, adapted_key)])
 
         def plan(c, stage):
             in_force, adapted_q = c
             learning = stage == ADAPT
-            p = _where(stage == ZERO, first, in_force)
+            # The zero-shot rollouts are played on the layout the preference's first episode is
+            # played on: the move due before it is made (not kept: the adaptation segment makes
+            # the same move itself, the same draw). The adapted ones on the layout in force when
+            # the adaptation episodes end: no move.
             return engine.Segment(
-                key=keys[stage], params=p, w=acting(w, p), q=jnp.where(stage == ADAPTED, adapted_q, q0),
+                key=keys[stage], params=in_force, w=w, q=jnp.where(stage == ADAPTED, adapted_q, q0),
                 hp=_where(learning, learn_hp, greedy_hp), first_episode=first_episode,
                 episodes=jnp.where(learning, size, n_eval), chunks=jnp.where(learning, n_chunks, 1),
-                moves=learning, fold=learning & (n_chunks > 1),
+                moves=stage != ADAPTED, fold=learning & (n_chunks > 1),
             )
 
         def after(c, stage, ran):
             # the adaptation segment's layout and table; the greedy rollouts leave both alone
             return _where(stage == ADAPT, (ran.params, ran.q), c)
 
-        (params, q), ran = engine.run(env, clk, shape, plan, after, (params, q0), 3)
+        (params, q), ran = engine.run(env, clk, shape, plan, after, (params, q0), 3, acting)
         zero, adapted = (jax.tree_util.tree_map(lambda x: x[i, 0, :n_eval], ran.stats) for i in (ZERO, ADAPTED))
         stats = engine.rows_of(jax.tree_util.tree_map(lambda x: x[ADAPT], ran.stats), n_chunks, size)
+        first = jax.tree_util.tree_map(lambda x: x[ZERO], ran.params)
         held = finish(held, w, q, stats.scalar_return, params)
         rec = TestRecords(
             preference=w, source=source, scalar_return=stats.scalar_return,

@@ -18,7 +18,7 @@ rollouts it replaces (tested in ``tests/test_engine.py``).
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, NamedTuple, Tuple
+from typing import Callable, NamedTuple, Optional, Tuple
 
 import chex
 import jax
@@ -48,7 +48,7 @@ class Segment:
 
     key: chex.PRNGKey
     params: object  # the layout in force before it
-    w: object  # what S-QL acts on (a weight vector or a TLO preference)
+    w: object  # what S-QL acts on (a weight vector or a TLO preference; with ``acting``, its argument)
     q: chex.Array  # the table it starts from
     hp: SQLHyperparams  # greedy (``qtable.greedy_hyperparams``) for a measurement
     first_episode: chex.Array  # () int32 the run episode its first chunk starts at (the clock)
@@ -69,9 +69,11 @@ class Ran:
     moved: chex.Array
 
 
-def run_segment(env: GridEnv, clk: nonstationary.Clock, shape: Shape, seg: Segment) -> Ran:
+def run_segment(env: GridEnv, clk: nonstationary.Clock, shape: Shape, seg: Segment,
+                acting: Optional[Callable] = None) -> Ran:
     """One ``Segment`` through the counted rollout, chunk by chunk (SPEC 2's moves before a chunk
-    whose first episode is due one, when ``seg.moves``)."""
+    whose first episode is due one, when ``seg.moves``). ``acting(w, params)``: what S-QL acts on
+    at ``seg.w`` on a chunk's layout (``Method.acting``); None: ``seg.w`` itself."""
     rollout = rollouts.make_rollout(env, shape.rows, budgeted=shape.budgeted, counted=True)
     first = jnp.asarray(seg.first_episode, jnp.int32)
 
@@ -82,7 +84,8 @@ def run_segment(env: GridEnv, clk: nonstationary.Clock, shape: Shape, seg: Segme
         params, n = nonstationary.move_if_due(env, clk, params, start, seg.moves & on)
         key = jax.random.fold_in(seg.key, i)
         key = jnp.stack([seg.key, key])[jnp.where(seg.fold, 1, 0)]
-        q, stats = rollout(key, params, seg.w, q, seg.hp, jnp.where(on, seg.episodes, 0))
+        w = seg.w if acting is None else acting(seg.w, params)
+        q, stats = rollout(key, params, w, q, seg.hp, jnp.where(on, seg.episodes, 0))
         return (params, q, moved + n), stats
 
     (params, q, moved), stats = jax.lax.scan(chunk, (seg.params, seg.q, jnp.int32(0)), jnp.arange(shape.chunks))
@@ -90,15 +93,15 @@ def run_segment(env: GridEnv, clk: nonstationary.Clock, shape: Shape, seg: Segme
 
 
 def run(env: GridEnv, clk: nonstationary.Clock, shape: Shape, plan: Callable, after: Callable, carry,
-        n_segments: int) -> Tuple[object, Ran]:
+        n_segments: int, acting: Optional[Callable] = None) -> Tuple[object, Ran]:
     """``n_segments`` segments through one traced ``run_segment``: at step ``i``,
-    ``seg = plan(carry, i)``, then ``carry = after(carry, i, ran)``.
+    ``seg = plan(carry, i)``, then ``carry = after(carry, i, ran)`` (``acting``: ``run_segment``'s).
 
     Returns ``(carry, ran)``, ``ran`` stacked over the segments (leading axis ``n_segments``).
     """
 
     def step(carry, i):
-        ran = run_segment(env, clk, shape, plan(carry, i))
+        ran = run_segment(env, clk, shape, plan(carry, i), acting)
         return after(carry, i, ran), ran
 
     return jax.lax.scan(step, carry, jnp.arange(n_segments))
