@@ -1,6 +1,7 @@
 """Pins the bundled small grid's per-seed numbers, every method and every record field.
 
-Run with the code to pin (``PYTHONPATH=<checkout> python tests/data/make_full_grid.py OUT``); it
+Run with the code to pin, from the checkout's root (``PYTHONPATH=.:tests python
+tests/data/make_full_grid.py OUT``: the test modules it reads its grid from are on the path); it
 wrote ``full_grid.json`` at commit 89fe7b6, before the test phase's rollouts became segments
 of one engine (``learners.engine``). ``tests/test_pinned_grid.py`` reads it.
 """
@@ -12,7 +13,6 @@ import immorl_jax
 from immorl_jax.experiments import config as C
 from immorl_jax.experiments import jobs
 
-sys.path.insert(0, __file__.rsplit("/data/", 1)[0])
 from test_pinned_grid import SMALL  # noqa: E402
 from test_experiment2 import GRID_METHODS  # noqa: E402
 
