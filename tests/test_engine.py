@@ -136,3 +136,30 @@ def test_the_test_phase_adds_one_copy_of_the_loop(method):
     assert _loop_copies(whole.jaxpr) == _loop_copies(trained.jaxpr) + 1
     if method == "null":
         assert _loop_copies(trained.jaxpr) == 0
+
+
+def test_moves_made_up_front_are_the_moves_made_where_due():
+    """``nonstationary.with_moves`` makes a run's moves once; ``move_if_due`` then reads them.
+    Expected: the same run episode by episode on a clock without the table, each move made by
+    the relocation where it falls due (the path every program took before)."""
+    env, params, keys, _, _, _ = _setup(seeds=2)
+    static = C.preset("default", relocate_every=10).static
+    episodes = jnp.arange(0, 95, 5, dtype=jnp.int32)  # due points and others, below the horizon
+
+    def walk(rk, flag, table):
+        clk = nonstationary.clock(rk, flag, static)
+        if table:
+            clk = nonstationary.with_moves(env, clk, params, horizon=95)
+
+        def one(p, e):
+            p, n = nonstationary.move_if_due(env, clk, p, e)
+            return p, (p.obj_pos, n)
+
+        return jax.lax.scan(one, params, episodes)[1]
+
+    for flag in (1.0, 0.0):
+        with host.rng_mode():
+            want = jax.jit(jax.vmap(lambda k: walk(k, flag, False)))(keys)
+            got = jax.jit(jax.vmap(lambda k: walk(k, flag, True)))(keys)
+        _same(got, want)
+        assert int(np.sum(want[1])) == (2 * 9 * 3 if flag else 0)  # 9 moves of 3 DST treasures per run

@@ -50,7 +50,10 @@ def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, sta
     method = methods.get(static.method)
     static = static.traced(numbers.choices)  # the traced choices as their indices
     hp = numbers.sql
-    clk = nonstationary.clock(key, numbers.nonstationary, static)
+    # every move of the run (training and test phase) made once, up front: one copy of the
+    # relocation in the program (learners.nonstationary.with_moves)
+    horizon = static.n_episodes + static.test_preferences * static.test_episodes_per_preference
+    clk = nonstationary.with_moves(env, nonstationary.clock(key, numbers.nonstationary, static), params, horizon)
     trained = method.train(key, env, clk, params, static, numbers)
 
     def start(held, w, params_now):

@@ -40,6 +40,9 @@ class Clock:
     nonstationary: chex.Array  # () float32, 1.0 when objects move
     every: int = struct.field(pytree_node=False, default=100)
     fraction: float = struct.field(pytree_node=False, default=0.25)
+    # The layout after each move point 0..K of the run, made once (``with_moves``); None: each
+    # move is made where it falls due.
+    layouts: object = None
 
 
 def clock(run_key: chex.PRNGKey, nonstationary, static) -> Clock:
@@ -53,23 +56,57 @@ def clock(run_key: chex.PRNGKey, nonstationary, static) -> Clock:
     )
 
 
+def with_moves(env: GridEnv, clk: Clock, params, horizon: int) -> Clock:
+    """``clk`` with every move of a run of ``horizon`` episodes made up front from its first
+    layout ``params``: the move points ``every``, ``2 every``, ... below ``horizon``, each the
+    draw ``move_if_due`` makes there (SPEC 2), one after the other.
+
+    The moves depend on the run's key and first layout alone, never on what is learned, so they
+    can be made before any episode. ``move_if_due`` then reads the layout in force from the
+    table, and a program holds one copy of the relocation (a flood fill and a redraw loop, about
+    80 XLA kernels) instead of one per place a move may fall due. Only episodes below ``horizon``
+    may be asked for (a run's training and test phase: ``experiments.program``).
+    """
+    n_points = max(0, (horizon - 1) // clk.every)
+
+    def one(p, k):
+        new = _relocated(env, clk, p, k)
+        return new, new
+
+    _, after = jax.lax.scan(one, params, jnp.arange(1, n_points + 1, dtype=jnp.int32))
+    table = jax.tree_util.tree_map(lambda first, rest: jnp.concatenate([first[None], rest]), params, after)
+    return clk.replace(layouts=table)
+
+
+def _relocated(env: GridEnv, clk: Clock, params, point):
+    """The layout after move point ``point`` (the move before run episode ``point * every``)
+    from the one in force before it."""
+    moved = relocate(env, jax.random.fold_in(clk.move_key, point), params, clk.fraction)
+    # The condition is traced (it may differ per seed): a select, not a branch.
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(clk.nonstationary > 0, a, b), moved, params)
+
+
 def _n_moved(before, after) -> chex.Array:
     return jnp.sum(jnp.any(before.obj_pos != after.obj_pos, axis=-1)).astype(jnp.int32)
 
 
 def move_if_due(env: GridEnv, clk: Clock, params, episode: chex.Array, allowed=True):
     """The layout before run episode ``episode`` (unbatched), and how many objects moved: the
-    move due there (SPEC 2) made, unless ``allowed`` (unbatched) is false."""
-
-    def move():
-        moved = relocate(env, jax.random.fold_in(clk.move_key, episode // clk.every), params, clk.fraction)
-        # The condition is traced (it may differ per seed): a select, not a branch.
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(clk.nonstationary > 0, a, b), moved, params)
-        return new, _n_moved(params, new)
-
+    move due there (SPEC 2) made, unless ``allowed`` (unbatched) is false. With the run's moves
+    made up front (``with_moves``) the layout is read from its table."""
     due = (episode % clk.every == 0) & (episode > 0)
     if allowed is not True:
         due = due & allowed
+    if clk.layouts is not None:
+        last = jax.tree_util.tree_leaves(clk.layouts)[0].shape[0] - 1
+        after = jax.tree_util.tree_map(lambda t: t[jnp.clip(episode // clk.every, 0, last)], clk.layouts)
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(due, a, b), after, params)
+        return new, _n_moved(params, new)
+
+    def move():
+        new = _relocated(env, clk, params, episode // clk.every)
+        return new, _n_moved(params, new)
+
     # ``episode`` comes from scan counters shared by every seed, so under vmap this stays a
     # real branch: the flood fill of a move runs only at the 1-in-``every`` due points.
     return jax.lax.cond(due, move, lambda: (params, jnp.int32(0)))

@@ -40,7 +40,7 @@ up, and the targets of different preferences spread over [0, 1].
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar, Tuple
+from typing import ClassVar, Optional, Tuple
 
 import chex
 import jax
@@ -224,13 +224,15 @@ def _ddpg_hp(n: Numbers) -> ddpg.DDPGHyperparams:
     )
 
 
-def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsic: bool):
+def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsic: bool,
+                 clk: Optional[nonstationary.Clock] = None):
     """One seed's training run, traced: ``(RunState, ProposalRecords)`` (section 4.2 and Figure 8;
     the six steps of a proposal in the module docstring, SPEC 5).
 
     ``run`` / ``numbers`` are the ``experiments.config.RunStatic`` / ``RunNumbers`` of the
     config (this method's ``Static`` / ``Numbers`` as ``.own``); ``intrinsic`` picks
-    IM-MORL's DDPG explorer (True) or RM-MORL's uniform proposals (False).
+    IM-MORL's DDPG explorer (True) or RM-MORL's uniform proposals (False). ``clk``: the run's
+    clock (``Method.train``'s); None: one made from ``key`` (Experiment 1's training alone).
     """
     static, own = run.own, numbers.own
     m = env.n_objectives
@@ -245,7 +247,7 @@ def training_run(key: chex.PRNGKey, env: GridEnv, params, run, numbers, intrinsi
     ddpg_hp = _ddpg_hp(own)
     n_per = static.episodes_per_proposal
     plan = budget.plan(run, numbers, n_props, n_per)  # a step budget: the config has no warm-up outside it
-    clk = nonstationary.clock(key, numbers.nonstationary, run)
+    clk = nonstationary.clock(key, numbers.nonstationary, run) if clk is None else clk
     im = intrinsic
 
     layout, (k_pred, k_ddpg, k_loop) = run_streams(env, key, params)
@@ -432,7 +434,7 @@ class IMMORL(Method):
 
     def train(self, key, env, clk, params, run, numbers) -> Trained:
         """The proposals of section 4.2 (SPEC 5); what it holds is the region bank Pi (Algorithm 2)."""
-        state, records = training_run(key, env, params, run, numbers, self.intrinsic)
+        state, records = training_run(key, env, params, run, numbers, self.intrinsic, clk)
         return Trained(records=records, held=state.bank, params=state.params)
 
     def start(self, env, run, params, held, w):
