@@ -1,9 +1,10 @@
 """The S-QL engine (``learners.engine``): segments whose settings are data, through one traced
 loop, with the numbers of the inlined rollouts they replace.
 
-Expected values come from the inlined rollouts (``make_rollout`` with a static episode count,
-``nonstationary.segment``), an independent path through the same step function: the engine must
-reproduce them bit for bit, and the test phase must trace S-QL's loop once.
+Expected values come from the inlined rollouts (``make_rollout`` with a static episode count, in
+the chunk loop segments ran before the engine), an independent path through the same step
+function: the engine must reproduce them bit for bit, and a program must hold one copy of S-QL's
+loop per place it runs S-QL.
 """
 
 import jax
@@ -48,15 +49,27 @@ def test_a_counted_rollout_is_the_static_one_with_zero_rows_after(episodes):
     assert np.array_equal(np.asarray(st_c.finished), np.arange(rows)[None, :].repeat(3, 0) < episodes)
 
 
-def test_a_segment_of_chunks_with_moves_is_nonstationary_segment():
+def test_a_segment_of_chunks_with_moves_is_the_inlined_chunk_loop():
+    """Expected: the chunk loop every segment ran before the engine, written out here with the
+    static rollout (``make_rollout(env, 20)``) and the move due before each chunk; the engine's
+    segment and ``nonstationary.segment`` (which the engine now runs) must equal it."""
     env, params, keys, w, q, hp = _setup()
     n_episodes, every = 40, 20  # two chunks of 20, a move due before the second (run episode 120)
     static = C.preset("default", relocate_every=every).static
     run_keys = jax.random.split(jax.random.key(3), keys.shape[0])
+    rollout = sql.make_rollout(env, every)
 
     def inlined(rk, k, w_, q_):
         clk = nonstationary.clock(rk, 1.0, static)
-        return nonstationary.segment(env, clk, k, params, w_, q_, hp, 100, n_episodes)
+
+        def chunk(carry, i):
+            p, q__, moved = carry
+            p, n = nonstationary.move_if_due(env, clk, p, 100 + i * every)
+            q__, stats = rollout(jax.random.fold_in(k, i), p, w_, q__, hp)
+            return (p, q__, moved + n), stats
+
+        (p, q__, moved), stats = jax.lax.scan(chunk, (params, q_, jnp.int32(0)), jnp.arange(2))
+        return p, q__, jax.tree_util.tree_map(lambda x: x.reshape((n_episodes,) + x.shape[2:]), stats), moved
 
     def by_engine(rk, k, w_, q_):
         clk = nonstationary.clock(rk, 1.0, static)
@@ -67,12 +80,17 @@ def test_a_segment_of_chunks_with_moves_is_nonstationary_segment():
         ran = engine.run_segment(env, clk, shape, seg)
         return ran.params, ran.q, engine.rows_of(ran.stats, 2, every), ran.moved
 
+    def by_segment(rk, k, w_, q_):
+        clk = nonstationary.clock(rk, 1.0, static)
+        return nonstationary.segment(env, clk, k, params, w_, q_, hp, 100, n_episodes)
+
     with host.rng_mode():
         want = jax.jit(jax.vmap(inlined))(run_keys, keys, w, q)
         got = jax.jit(jax.vmap(by_engine))(run_keys, keys, w, q)
+        seg = jax.jit(jax.vmap(by_segment))(run_keys, keys, w, q)
     assert int(np.sum(want[3])) > 0  # the move happened
-    _same(got[:3], want[:3])
-    _same(got[3], want[3])
+    _same(got, want)
+    _same(seg, want)
 
 
 def test_a_segment_that_may_not_move_keeps_its_layout():

@@ -9,10 +9,11 @@ which run episode it starts), and the caller's ``plan`` and ``after`` say how a 
 from the ones before it. The loop inside is a counted rollout (``rollouts.make_rollout(...,
 counted=True)``), so a greedy rollout of one episode and a segment of hundreds share it.
 
-A segment is run as ``learners.nonstationary.segment`` runs one: in chunks, the layout possibly
-moving before each (SPEC 2), chunk ``i`` on ``fold_in(key, i)`` when the segment has more than
-one chunk (``fold``), else on ``key``; so its numbers are bit for bit those of the inlined
-rollouts it replaces (tested in ``tests/test_engine.py``).
+A segment runs in chunks, the layout possibly moving before each (SPEC 2), chunk ``i`` on
+``fold_in(key, i)`` when the segment has more than one chunk (``fold``), else on ``key``; so its
+numbers are bit for bit those of the inlined rollouts it replaced (tested in
+``tests/test_engine.py``). ``learners.nonstationary.segment``, the one-segment call a method's
+training makes, runs through it too.
 """
 
 from __future__ import annotations

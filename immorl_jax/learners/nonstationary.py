@@ -156,26 +156,19 @@ def segment(env: GridEnv, clk: Clock, key, params, w, q, hp: sql.SQLHyperparams,
         ``(params, q, stats, moved)``: the layout after the segment, the learned table, the
         per-episode ``sql.EpisodeStats`` (``n_episodes`` rows) and the number of objects moved.
     """
-    if capped:
-        q, stats = sql.make_rollout(env, n_episodes, budgeted=True)(key, params, w, q, hp)
-        return params, q, stats, jnp.int32(0)
-    size = chunk_size(clk, n_episodes)
+    # The engine runs it (one implementation of a segment); it builds on this module's clock,
+    # so it is imported here rather than at the top.
+    from immorl_jax.learners import engine
+
+    size = n_episodes if capped else chunk_size(clk, n_episodes)
     n_chunks = n_episodes // size
-    rollout = sql.make_rollout(env, size)
-    first_episode = jnp.asarray(first_episode, jnp.int32)
-
-    def chunk(carry, i):
-        params, q, moved = carry
-        params, n = move_if_due(env, clk, params, first_episode + i * size)
-        # One chunk (IM-MORL's proposals) takes the key as given: the stationary draws are
-        # then the same as S-QL's own.
-        k = key if n_chunks == 1 else jax.random.fold_in(key, i)
-        q, stats = rollout(k, params, w, q, hp)
-        return (params, q, moved + n), stats
-
-    (params, q, moved), stats = jax.lax.scan(chunk, (params, q, jnp.int32(0)), jnp.arange(n_chunks))
-    stats = jax.tree_util.tree_map(lambda x: x.reshape((n_episodes,) + x.shape[2:]), stats)
-    return params, q, stats, moved
+    seg = engine.Segment(
+        key=key, params=params, w=w, q=q, hp=hp, first_episode=jnp.asarray(first_episode, jnp.int32),
+        episodes=jnp.int32(size), chunks=jnp.int32(n_chunks), moves=jnp.bool_(not capped),
+        fold=jnp.bool_(n_chunks > 1),
+    )
+    ran = engine.run_segment(env, clk, engine.Shape(rows=size, chunks=n_chunks, budgeted=capped), seg)
+    return ran.params, ran.q, engine.rows_of(ran.stats, n_chunks, size), ran.moved
 
 
 def advance(env: GridEnv, clk: Clock, params, first_episode: int, n_episodes: int):
