@@ -2,7 +2,8 @@
 
 A program that runs S-QL at several places of one stage (the test phase's zero-shot rollouts,
 its adaptation episodes and its adapted rollouts) would otherwise trace, lower and compile the
-step loop once per place: each copy is hundreds of XLA kernels. Here the places become the
+step loop once per place (about 50 XLA kernels each, and its tracing and lowering; measured in
+docs/speed.md). Here the places become the
 steps of one ``lax.scan``: each step's ``Segment`` says what to run (its key, layout, preference,
 table, hyperparameters, how many chunks of how many episodes, whether objects may move and at
 which run episode it starts), and the caller's ``plan`` and ``after`` say how a segment follows
