@@ -3,11 +3,10 @@
 A program that runs S-QL at several places of one stage (the test phase's zero-shot rollouts,
 its adaptation episodes and its adapted rollouts) would otherwise trace, lower and compile the
 step loop once per place (about 50 XLA kernels each, and its tracing and lowering; measured in
-docs/speed.md). Here the places become the
-steps of one ``lax.scan``: each step's ``Segment`` says what to run (its key, layout, preference,
-table, hyperparameters, how many chunks of how many episodes, whether objects may move and at
-which run episode it starts), and the caller's ``plan`` and ``after`` say how a segment follows
-from the ones before it. The loop inside is a counted rollout (``rollouts.make_rollout(...,
+docs/speed.md). Here the places become the steps of one ``lax.scan``: each step's ``Segment``
+says what to run (its key, layout, preference, table, hyperparameters, how many chunks of how
+many episodes, whether objects may move and at which run episode it starts), and the caller's
+``plan`` and ``after`` say how a segment follows from the ones before it. The loop inside is a counted rollout (``rollouts.make_rollout(...,
 counted=True)``), so a greedy rollout of one episode and a segment of hundreds share it.
 
 A segment runs in chunks, the layout possibly moving before each (SPEC 2), chunk ``i`` on
