@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import jax
 import jax.numpy as jnp
 
 TRACED = "traced"  # a traced choice's place in a program's static key
@@ -35,3 +36,9 @@ def is_(value, allowed: Sequence[str], name: str):
                              "static.traced(numbers.choices), as experiments.program.run_method does")
         return value == name
     return jnp.asarray(value) == index(name, allowed)
+
+
+def where(flag, a, b):
+    """``a`` where the traced ``flag`` holds, else ``b``, leaf by leaf (pytrees of one structure):
+    the exact select a traced choice makes instead of a branch."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(flag, x, y), a, b)

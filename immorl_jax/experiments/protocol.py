@@ -12,9 +12,9 @@
     epsilon 0, no learning) on the layout in force: what the coverage set itself is worth;
   * **adaptation**: the paper's ``test_episodes_per_preference`` episodes of continued S-QL
     from it; the method may update what it holds afterwards (``finish``: IM-MORL's bank keeps
-    committing; OLS and TLO keep their coverage set frozen). S-QL runs through
-    ``learners.nonstationary.segment``, so the non-stationary condition's moves go on through
-    the test phase;
+    committing; OLS and TLO keep their coverage set frozen). S-QL runs on the run's clock
+    (``learners.engine``: the zero-shot, adaptation and adapted rollouts are three segments of
+    one traced loop), so the non-stationary condition's moves go on through the test phase;
   * **adapted**: the greedy value of the table those episodes leave (``eval_episodes``
     rollouts, epsilon 0, no learning, as zero-shot) on the layout in force when they end: what
     adaptation reached, on the scale of the oracle (the paper's median over epsilon-greedy
@@ -158,14 +158,14 @@ def test_phase(
             # the adaptation episodes end: no move.
             return engine.Segment(
                 key=keys[stage], params=in_force, w=w, q=jnp.where(stage == ADAPTED, adapted_q, q0),
-                hp=_where(learning, learn_hp, greedy_hp), first_episode=first_episode,
+                hp=choices.where(learning, learn_hp, greedy_hp), first_episode=first_episode,
                 episodes=jnp.where(learning, size, n_eval), chunks=jnp.where(learning, n_chunks, 1),
                 moves=stage != ADAPTED, fold=learning & (n_chunks > 1),
             )
 
         def after(c, stage, ran):
             # the adaptation segment's layout and table; the greedy rollouts leave both alone
-            return _where(stage == ADAPT, (ran.params, ran.q), c)
+            return choices.where(stage == ADAPT, (ran.params, ran.q), c)
 
         (params, q), ran = engine.run(env, clk, shape, plan, after, (params, q0), 3, acting)
         zero, adapted = (jax.tree_util.tree_map(lambda x: x[i, 0, :n_eval], ran.stats) for i in (ZERO, ADAPTED))
@@ -183,11 +183,6 @@ def test_phase(
 
     (params, held), records = jax.lax.scan(one, (params, held), jnp.arange(static.test_preferences))
     return params, held, records
-
-
-def _where(flag, a, b):
-    """``a`` if the traced scalar ``flag`` holds, else ``b``, leaf by leaf."""
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(flag, x, y), a, b)
 
 
 EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3

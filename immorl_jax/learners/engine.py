@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from immorl_jax import choices
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.learners import nonstationary, rollouts
 from immorl_jax.learners.loop import EpisodeStats
@@ -145,13 +146,13 @@ def learn_and_measure(env: GridEnv, clk: nonstationary.Clock, keys, params, w, q
         learning = i == 0
         return Segment(
             key=jnp.stack(keys)[i], params=in_force, w=w, q=jnp.where(learning, q, learned),
-            hp=jax.tree_util.tree_map(lambda a, b: jnp.where(learning, a, b), *hps),
+            hp=choices.where(learning, *hps),
             first_episode=jnp.asarray(first_episode, jnp.int32), episodes=jnp.where(learning, size, eval_episodes),
             chunks=jnp.where(learning, n_chunks, 1), moves=learning & (not capped), fold=learning & (n_chunks > 1),
         )
 
     def after(c, i, ran):
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, a, b), (ran.params, ran.q), c)
+        return choices.where(i == 0, (ran.params, ran.q), c)
 
     (params, q), ran = run(env, clk, shape, plan, after, (params, q), 2)
     stats = rows_of(jax.tree_util.tree_map(lambda x: x[0], ran.stats), n_chunks, size)

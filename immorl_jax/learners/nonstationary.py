@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from immorl_jax import choices
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.envs.layouts import relocate
 from immorl_jax.learners import sql
@@ -83,7 +84,7 @@ def _relocated(env: GridEnv, clk: Clock, params, point):
     from the one in force before it."""
     moved = relocate(env, jax.random.fold_in(clk.move_key, point), params, clk.fraction)
     # The condition is traced (it may differ per seed): a select, not a branch.
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(clk.nonstationary > 0, a, b), moved, params)
+    return choices.where(clk.nonstationary > 0, moved, params)
 
 
 def _n_moved(before, after) -> chex.Array:
@@ -100,7 +101,7 @@ def move_if_due(env: GridEnv, clk: Clock, params, episode: chex.Array, allowed=T
     if clk.layouts is not None:
         last = jax.tree_util.tree_leaves(clk.layouts)[0].shape[0] - 1
         after = jax.tree_util.tree_map(lambda t: t[jnp.clip(episode // clk.every, 0, last)], clk.layouts)
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(due, a, b), after, params)
+        new = choices.where(due, after, params)
         return new, _n_moved(params, new)
 
     def move():
