@@ -157,14 +157,14 @@ def test_another_budget_in_the_same_bucket_needs_no_new_trace():
     from immorl_jax.experiments import program
 
     traces = []
-    real = program.run_method
+    real = program.prepare
 
-    def counting(key, env_, params_, numbers, static):
+    def counting(key, env_, params_, numbers, static, clk):
         traces.append(static.step_bucket)
-        return real(key, env_, params_, numbers, static)
+        return real(key, env_, params_, numbers, static, clk)
 
     with pytest.MonkeyPatch.context() as mp, NoDiskCache():
-        mp.setattr(program, "run_method", counting)
+        mp.setattr(program, "prepare", counting)
         program.clear_cache()
         runs = [experiment2("dst", "stationary", seeds=2, methods=("im-morl",), step_budget=n, **SMALL)
                 for n in (3000, 4000, 5000)]
