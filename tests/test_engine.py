@@ -181,36 +181,3 @@ def test_moves_made_up_front_are_the_moves_made_where_due():
             got = jax.jit(jax.vmap(lambda k: walk(k, flag, True)))(keys)
         _same(got, want)
         assert int(np.sum(want[1])) == (2 * 9 * 3 if flag else 0)  # 9 moves of 3 DST treasures per run
-
-
-@pytest.mark.parametrize("names, shared", [(("null", "ols", "im-morl", "rm-morl"), 1),
-                                           (("null", "ols", "tlo", "im-morl"), 2)])
-def test_a_bundle_holds_one_copy_of_the_test_phase_loop(names, shared):
-    """The methods of a bundle whose segments agree in shape run their test phases through one
-    engine ``vmap``ped over them (``protocol.test_phases``): the bundle's program holds its
-    trainings' copies of the loop and one more however many methods it runs (before, one more
-    per method: 4 here). TLO's vector tables (SPEC 6) are not the others' shape: its test
-    phase is a second copy."""
-    import jax.extend  # noqa: F401  (jax.extend.core)
-    from immorl_jax import methods
-
-    env, params = immorl_jax.make("dst")
-    configs = [C.preset("quick", method=m) for m in names]
-    numbers = tuple(program.traced_numbers(c) for c in configs)
-    statics = tuple(c.static for c in configs)
-    keys = jax.random.split(jax.random.key(0), 2)
-
-    def trainings(k, p):
-        out = []
-        for nb, st in zip(numbers, statics):
-            clk = nonstationary.clock(k, nb.nonstationary, st)
-            out.append(methods.get(st.method).train(k, env, clk, p, st.traced(nb.choices), nb))
-        return out
-
-    with host.rng_mode():
-        layouts = jax.vmap(lambda k: program.run_layout(env, k, params))(keys)
-        n = len(names)
-        whole = jax.make_jaxpr(jax.vmap(lambda k, p: program.run_methods((k,) * n, env, (p,) * n, numbers, statics)))(
-            keys, layouts)
-        trained = jax.make_jaxpr(jax.vmap(trainings))(keys, layouts)
-    assert _loop_copies(whole.jaxpr) == _loop_copies(trained.jaxpr) + shared

@@ -117,16 +117,16 @@ def dst_runs():
     env, params = immorl_jax.make("dst")
     keys = jax.random.split(jax.random.key(7), N_SEEDS)
     traces = {m: 0 for m in GRID_METHODS}
-    real = program.prepare
+    real = program.run_method
 
-    def counting(key, env_, params_, numbers, static, clk):
+    def counting(key, env_, params_, numbers, static):
         traces[static.method] += 1
-        return real(key, env_, params_, numbers, static, clk)
+        return real(key, env_, params_, numbers, static)
 
     from compiles import NoDiskCache
 
     with pytest.MonkeyPatch.context() as mp, NoDiskCache():  # traced here, not read from disk
-        mp.setattr(program, "prepare", counting)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         with grid_lock("dst"):
             out = bundled_conditions("dst", GRID_METHODS, key=7)

@@ -33,10 +33,10 @@ ALPHAS = (0.1, 0.3, 0.5)
 def sweep():
     """A TLO sweep over alpha on DST (3 seeds each), counting how often the program is traced."""
     traces = []
-    real = program.prepare
+    real = program.run_method
 
     def counting(*args):
-        traces.append(args[4].method)  # (key, env, params, numbers, static, clk)
+        traces.append(args[-1].method)
         return real(*args)
 
     base = C.preset("default", method="tlo", **TINY)
@@ -44,7 +44,7 @@ def sweep():
     from compiles import NoDiskCache
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(program, "prepare", counting)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         with NoDiskCache():  # traced here, not read from disk
             results = jobs.run(js)

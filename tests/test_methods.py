@@ -239,16 +239,16 @@ def test_advance_makes_the_moves_segment_makes():
 
 def test_another_methods_field_does_not_retrace_a_method():
     traced = []
-    real = program.prepare
+    real = program.run_method
 
-    def counting(key, env_, params_, numbers, static, clk):
+    def counting(key, env_, params_, numbers, static):
         traced.append(static.method)
-        return real(key, env_, params_, numbers, static, clk)
+        return real(key, env_, params_, numbers, static)
 
     from compiles import NoDiskCache
 
     with pytest.MonkeyPatch.context() as mp, NoDiskCache():  # traced here, not read from disk
-        mp.setattr(program, "prepare", counting)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         a = both_conditions("dst", "null", key=7)
         # OLS's and IM-MORL's fields: the null program is not traced again, the numbers are equal

@@ -157,14 +157,14 @@ def test_another_budget_in_the_same_bucket_needs_no_new_trace():
     from immorl_jax.experiments import program
 
     traces = []
-    real = program.prepare
+    real = program.run_method
 
-    def counting(key, env_, params_, numbers, static, clk):
+    def counting(key, env_, params_, numbers, static):
         traces.append(static.step_bucket)
-        return real(key, env_, params_, numbers, static, clk)
+        return real(key, env_, params_, numbers, static)
 
     with pytest.MonkeyPatch.context() as mp, NoDiskCache():
-        mp.setattr(program, "prepare", counting)
+        mp.setattr(program, "run_method", counting)
         program.clear_cache()
         runs = [experiment2("dst", "stationary", seeds=2, methods=("im-morl",), step_budget=n, **SMALL)
                 for n in (3000, 4000, 5000)]

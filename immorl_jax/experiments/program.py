@@ -27,7 +27,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from immorl_jax import batching, host, methods, parallel, program_cache, validation
+from immorl_jax import host, methods, parallel, program_cache, validation
 from immorl_jax.envs.base import GridEnv, check_inputs
 from immorl_jax.experiments.layouts import run_layouts
 from immorl_jax.experiments import protocol
@@ -44,13 +44,16 @@ class MethodRun(NamedTuple):
     held: object  # what the method holds at the end (its bank, its coverage set, ...)
 
 
-def prepare(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic,
-            clk: nonstationary.Clock):
-    """One seed of ``static.method`` trained for ``n_episodes`` (``Method.train``) on the run's
-    clock ``clk`` (``moves``), and its test phase's inputs: ``(Trained, protocol.Member)``
-    (SPEC 7; paper section 5.1.2)."""
+def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
+    """One seed of ``static.method``: train for ``n_episodes``, then the test phase (SPEC 7; paper
+    section 5.1.2)."""
     method = methods.get(static.method)
     static = static.traced(numbers.choices)  # the traced choices as their indices
+    hp = numbers.sql
+    # every move of the run (training and test phase) made once, up front: one copy of the
+    # relocation in the program (learners.nonstationary.with_moves)
+    horizon = static.n_episodes + static.test_preferences * static.test_episodes_per_preference
+    clk = nonstationary.with_moves(env, nonstationary.clock(key, numbers.nonstationary, static), params, horizon)
     trained = method.train(key, env, clk, params, static, numbers)
 
     def start(held, w, params_now):
@@ -62,40 +65,9 @@ def prepare(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static
     def acting(w, params_now):
         return method.acting(env, static, params_now, w)
 
-    return trained, protocol.Member(clk=clk, run_key=key, params=trained.params, held=trained.held, start=start,
-                                    finish=finish, hp=numbers.sql, static=static, acting=acting)
-
-
-def horizon(static: RunStatic) -> int:
-    """The episodes of a run: its training and its test phase (the clock's last move is below)."""
-    return static.n_episodes + static.test_preferences * static.test_episodes_per_preference
-
-
-def moves(env: GridEnv, keys, params, numbers, statics) -> list:
-    """Each run's clock with every move of its training and test phase made up front
-    (``nonstationary.with_moves``): the runs of one horizon and clock as one ``vmap``, so a
-    bundle holds one copy of the relocation (about 80 XLA kernels), not one per method."""
-    clocks = [nonstationary.clock(k, nb.nonstationary, st) for k, nb, st in zip(keys, numbers, statics)]
-    return batching.map_alike(lambda h, clk, p: nonstationary.with_moves(env, clk, p, h),
-                              list(zip(clocks, params)), [horizon(st) for st in statics])
-
-
-def run_methods(keys, env: GridEnv, params, numbers, statics) -> tuple:
-    """One seed of each of several methods (``statics``, with one key, layout and numbers each):
-    their moves made up front (``moves``), each trained (``prepare``), then their test phases
-    together (``protocol.test_phases``: those of one shape share one traced S-QL engine). Each
-    ``MethodRun`` is the one ``run_method`` gives its method alone."""
-    clocks = moves(env, keys, params, numbers, statics)
-    prepared = [prepare(*a) for a in zip(keys, (env,) * len(keys), params, numbers, statics, clocks)]
-    tested = protocol.test_phases(env, [member for _, member in prepared])
-    return tuple(MethodRun(train=trained.records, test=records, held=held)
-                 for (trained, _), (_, held, records) in zip(prepared, tested))
-
-
-def run_method(key: chex.PRNGKey, env: GridEnv, params, numbers: RunNumbers, static: RunStatic) -> MethodRun:
-    """One seed of ``static.method``: train for ``n_episodes``, then the test phase (SPEC 7; paper
-    section 5.1.2)."""
-    return run_methods((key,), env, (params,), (numbers,), (static,))[0]
+    _, held, test_rec = protocol.test_phase(env, clk, key, trained.params, trained.held, start, finish, hp, static,
+                                            acting)
+    return MethodRun(train=trained.records, test=test_rec, held=held)
 
 
 def run_layout(env: GridEnv, key: chex.PRNGKey, params):
@@ -210,7 +182,7 @@ def program(env: GridEnv, config: IMMORLConfig, devices: Union[str, int] = "all"
 @functools.lru_cache(maxsize=PROGRAMS_KEPT)
 def _bundle(env: GridEnv, statics: tuple, n_devices: int):
     def bundle(keys, params, numbers):
-        return run_methods(keys, env, params, numbers, statics)
+        return tuple(run_method(k, env, p, nb, st) for st, k, p, nb in zip(statics, keys, params, numbers))
 
     return _sharded(bundle, n_devices, "program.bundle", env, statics)
 

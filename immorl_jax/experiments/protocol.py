@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from immorl_jax import batching, choices, metrics, parallel
+from immorl_jax import choices, metrics, parallel
 from immorl_jax.envs.base import GridEnv
 from immorl_jax.experiments.config import TEST_PREFERENCE_DRAWS
 from immorl_jax.learners import engine, nonstationary, sql
@@ -100,22 +100,6 @@ class TestRecords:
     adapted_layout: chex.Array  # (T, n_objects, 2) int32 object cells in force when the preference's episodes end
 
 
-@dataclasses.dataclass(frozen=True)
-class Member:
-    """One method's run entering the test phase: ``test_phase``'s arguments (traced values and
-    the method's functions), so several runs of one program can share it (``test_phases``)."""
-
-    clk: Clock
-    run_key: chex.PRNGKey
-    params: object  # the layout in force when training ends
-    held: object  # what the method holds (IM-MORL: its region bank; OLS, TLO: the coverage set)
-    start: Callable  # start(held, w, params) -> (q_init, source)
-    finish: Callable  # finish(held, w, q, returns, params) -> held
-    hp: sql.SQLHyperparams
-    static: object
-    acting: Callable = lambda w, params: w  # acting(w, params): what S-QL acts on at w
-
-
 def test_phase(
     env: GridEnv,
     clk: Clock,
@@ -128,8 +112,7 @@ def test_phase(
     static,
     acting: Callable = lambda w, params: w,
 ) -> Tuple[object, object, TestRecords]:
-    """The test phase (SPEC 7) after ``static.n_episodes`` training episodes: ``test_phases``
-    of one ``Member``.
+    """The test phase (SPEC 7) after ``static.n_episodes`` training episodes.
 
     Args:
         held: what the method holds (IM-MORL: its region bank; OLS, TLO: the coverage set).
@@ -144,53 +127,27 @@ def test_phase(
         ``(params, held, records)``: the final layout, what the method holds at the end, and
         the ``TestRecords``.
     """
-    return test_phases(env, [Member(clk, run_key, params, held, start, finish, hp, static, acting)])[0]
-
-
-def _phase_shape(static) -> tuple:
-    """The static fields a test phase's loop depends on: members that agree on them go through
-    one scan over their preferences."""
-    return (static.n_episodes, static.test_preferences, static.test_episodes_per_preference, static.eval_episodes)
-
-
-def test_phases(env: GridEnv, members) -> list:
-    """The test phase (SPEC 7) of several runs of one program (a bundle's methods,
-    ``experiments.program.run_methods``): ``[(params, held, records), ...]``, one per member,
-    each the numbers ``test_phase`` gives it alone.
-
-    Members whose test phases have one shape share one scan over their preferences, and at each
-    preference the zero-shot, adaptation and adapted segments of every member whose table,
-    layout and clock agree in shape and who acts on ``w`` itself run as one engine ``vmap``ped
-    over the members: one traced copy of S-QL's loop for all of them instead of one each. Each
-    member's start and finish (its own logic) run as its own.
-    """
-    out = [None] * len(members)
-    groups: Dict[tuple, list] = {}
-    for i, m in enumerate(members):
-        groups.setdefault(_phase_shape(m.static), []).append(i)
-    for idx in groups.values():
-        for i, r in zip(idx, _test_group(env, [members[i] for i in idx])):
-            out[i] = r
-    return out
-
-
-def _test_group(env: GridEnv, members) -> list:
-    static = members[0].static  # every member's _phase_shape is this one's
+    prefs = test_preferences(run_key, static.test_preferences, env.n_objectives,
+                             static.test_preference_draw, static.test_preference_seed)
     n_test = static.test_episodes_per_preference
+    loop_key = jax.random.fold_in(run_key, TEST_LOOP_STREAM)
+    zero_key = jax.random.fold_in(run_key, ZERO_SHOT_STREAM)
+    adapted_key = jax.random.fold_in(run_key, ADAPTED_STREAM)
+    # The zero-shot rollouts, the adaptation episodes and the adapted rollouts of a preference
+    # are three segments of one traced S-QL body (``learners.engine``), not three inlined loops.
     n_eval = static.eval_episodes
-    prefs = [test_preferences(m.run_key, static.test_preferences, env.n_objectives,
-                              m.static.test_preference_draw, m.static.test_preference_seed) for m in members]
-    stream_keys = [[jax.random.fold_in(m.run_key, s) for s in (ZERO_SHOT_STREAM, TEST_LOOP_STREAM, ADAPTED_STREAM)]
-                   for m in members]
-    hps = [(sql.as_float32(m.hp), sql.greedy_hyperparams(m.hp)) for m in members]
+    size = nonstationary.chunk_size(clk, n_test)
+    n_chunks = n_test // size
+    shape = engine.Shape(rows=max(size, n_eval), chunks=n_chunks)
+    learn_hp, greedy_hp = sql.as_float32(hp), sql.greedy_hyperparams(hp)
     ZERO, ADAPT, ADAPTED = range(3)
 
-    def segments(clk, keys, params, w, q0, learn_hp, greedy_hp, first_episode, acting):
-        # The zero-shot rollouts, the adaptation episodes and the adapted rollouts of a
-        # preference are three segments of one traced S-QL body (``learners.engine``).
-        size = nonstationary.chunk_size(clk, n_test)
-        n_chunks = n_test // size
-        shape = engine.Shape(rows=max(size, n_eval), chunks=n_chunks)
+    def one(carry, t):
+        params, held = carry
+        w = prefs[t]
+        q0, source = start(held, w, params)
+        first_episode = static.n_episodes + t * n_test
+        keys = jnp.stack([jax.random.fold_in(k, t) for k in (zero_key, loop_key, adapted_key)])
 
         def plan(c, stage):
             in_force, adapted_q = c
@@ -214,40 +171,18 @@ def _test_group(env: GridEnv, members) -> list:
         zero, adapted = (jax.tree_util.tree_map(lambda x: x[i, 0, :n_eval], ran.stats) for i in (ZERO, ADAPTED))
         stats = engine.rows_of(jax.tree_util.tree_map(lambda x: x[ADAPT], ran.stats), n_chunks, size)
         first = jax.tree_util.tree_map(lambda x: x[ZERO], ran.params)
-        return params, q, stats, ran.moved[ADAPT], zero, adapted, first
+        held = finish(held, w, q, stats.scalar_return, params)
+        rec = TestRecords(
+            preference=w, source=source, scalar_return=stats.scalar_return,
+            vector_return=jnp.mean(stats.vector_return, axis=0), moved=ran.moved[ADAPT],
+            zero_shot=jnp.mean(zero.scalar_return), zero_shot_vector=jnp.mean(zero.vector_return, axis=0),
+            layout=first.obj_pos, adapted=jnp.mean(adapted.scalar_return),
+            adapted_vector=jnp.mean(adapted.vector_return, axis=0), adapted_layout=params.obj_pos,
+        )
+        return (params, held), rec
 
-    def one(carry, t):
-        params, held = carry
-        first_episode = jnp.int32(static.n_episodes + t * n_test)
-        args, sources = [], []
-        for k, m in enumerate(members):
-            w = prefs[k][t]
-            q0, source = m.start(held[k], w, params[k])
-            sources.append(source)
-            keys = jnp.stack([jax.random.fold_in(s, t) for s in stream_keys[k]])
-            args.append((m.clk, keys, params[k], w, q0, *hps[k], first_episode))
-        # members acting on w itself (``Method.acting`` returns its argument) share one vmapped
-        # engine where their segments' inputs agree in shape; a rule of its own runs alone
-        actings = [None if m.acting(a[3], a[2]) is a[3] else m.acting for m, a in zip(members, args)]
-        ran = batching.map_alike(lambda acting, *a: segments(*a, acting), args, actings)
-        new_params, new_held, recs = [], [], []
-        for k, m in enumerate(members):
-            p, q, stats, moved, zero, adapted, first = ran[k]
-            w = prefs[k][t]
-            new_held.append(m.finish(held[k], w, q, stats.scalar_return, p))
-            new_params.append(p)
-            recs.append(TestRecords(
-                preference=w, source=sources[k], scalar_return=stats.scalar_return,
-                vector_return=jnp.mean(stats.vector_return, axis=0), moved=moved,
-                zero_shot=jnp.mean(zero.scalar_return), zero_shot_vector=jnp.mean(zero.vector_return, axis=0),
-                layout=first.obj_pos, adapted=jnp.mean(adapted.scalar_return),
-                adapted_vector=jnp.mean(adapted.vector_return, axis=0), adapted_layout=p.obj_pos,
-            ))
-        return (tuple(new_params), tuple(new_held)), tuple(recs)
-
-    init = (tuple(m.params for m in members), tuple(m.held for m in members))
-    (params, held), records = jax.lax.scan(one, init, jnp.arange(static.test_preferences))
-    return list(zip(params, held, records))
+    (params, held), records = jax.lax.scan(one, (params, held), jnp.arange(static.test_preferences))
+    return params, held, records
 
 
 EU_DIVISIONS = 10  # expected utility over simplex_grid(M, 10): 11 weights for M=2, 66 for M=3
