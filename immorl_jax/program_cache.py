@@ -31,6 +31,7 @@ off); entries live in its ``programs/`` folder.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import pickle
@@ -120,9 +121,29 @@ def export(fn, args) -> Optional[Entry]:
     return Entry(exported, out_meta["tree"], out_meta["impls"])
 
 
+_retracing = False
+
+
+@contextlib.contextmanager
+def retracing():
+    """Inside the block no program is read from the cache: each is traced and lowered again
+    (then exported and written over its entry, as on a miss), while XLA's compile cache still
+    serves its compiled code, which is the same program's. So a count of how often the code
+    traces a program (a test of one compilation per configuration) sees every trace, without
+    compiling again what the session has compiled."""
+    global _retracing
+    before, _retracing = _retracing, True
+    try:
+        yield
+    finally:
+        _retracing = before
+
+
 def read(full_key: str) -> Optional[Entry]:
-    """The entry stored under ``full_key``; None on a miss (or when the cache is off, or the
-    entry would not load: then it is dropped, with a warning)."""
+    """The entry stored under ``full_key``; None on a miss (or when the cache is off, inside
+    ``retracing``, or when the entry would not load: then it is dropped, with a warning)."""
+    if _retracing:
+        return None
     payload = disk_cache.read(_KIND, full_key)
     if payload is None:
         return None

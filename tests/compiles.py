@@ -33,20 +33,20 @@ class Compiled:
 
 
 
-class NoDiskCache:
-    """The on-disk cache (``immorl_jax.disk_cache``, on for the session: conftest) off inside the
-    block, for a test that counts traces: a program an earlier test stored would be read, not
-    traced, and the count would say nothing of how often the code traces it."""
+class Retraced:
+    """No program read from the on-disk cache (``immorl_jax.disk_cache``, on for the session:
+    conftest) inside the block, for a test that counts traces: a program an earlier test stored
+    would be read, not traced, and the count would say nothing of how often the code traces it.
+    Each program is traced, lowered and stored again (``program_cache.retracing``), and XLA's
+    compile cache, which the session shares, serves its compiled code: the count sees every
+    trace, and what the session compiled once is not compiled again."""
 
     def __enter__(self):
-        from immorl_jax import disk_cache
+        from immorl_jax import program_cache
 
-        self.root = disk_cache.root()
-        disk_cache.disable()
+        self.scope = program_cache.retracing()
+        self.scope.__enter__()
         return self
 
     def __exit__(self, *exc):
-        from immorl_jax import disk_cache
-
-        if self.root is not None:
-            disk_cache.enable(self.root)
+        self.scope.__exit__(*exc)

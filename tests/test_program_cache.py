@@ -87,6 +87,27 @@ def test_prepare_reads_the_program_too(disk_cache_dir):
     assert not TRACES and same(out, reference(*inputs()))
 
 
+def test_retracing_reads_no_program_and_compiles_nothing_again(disk_cache_dir):
+    # a stored program is traced again inside the block (a count of traces sees it), and its
+    # XLA compilation is served by XLA's cache: no new entry is written there (every program
+    # is kept, however quick: disk_cache.enable), as the first run wrote one
+    xla = os.path.join(disk_cache_dir, "xla")
+    fresh()(*inputs())
+    entries = sorted(os.listdir(xla))
+    assert entries, "the first run kept no compiled program"
+    TRACES.clear()
+    with program_cache.retracing():
+        fn = fresh()
+        out = fn(*inputs())
+    assert len(TRACES) == 1 and fn.loaded == 0, "a program was read inside retracing()"
+    assert sorted(os.listdir(xla)) == entries, "XLA compiled the program again"
+    assert same(out, reference(*inputs()))
+    TRACES.clear()
+    again = fresh()
+    again(*inputs())
+    assert not TRACES and again.loaded == 1  # read again after the block
+
+
 @pytest.mark.parametrize("change", ["shape", "name", "code", "x64"])
 def test_anything_that_shapes_the_program_is_part_of_its_key(disk_cache_dir, change, monkeypatch):
     fresh()(*inputs())
