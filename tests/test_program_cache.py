@@ -88,19 +88,35 @@ def test_prepare_reads_the_program_too(disk_cache_dir):
 
 
 def test_retracing_reads_no_program_and_compiles_nothing_again(disk_cache_dir):
-    # a stored program is traced again inside the block (a count of traces sees it), and its
-    # XLA compilation is served by XLA's cache: no new entry is written there (every program
-    # is kept, however quick: disk_cache.enable), as the first run wrote one
-    xla = os.path.join(disk_cache_dir, "xla")
+    # a stored program is traced again inside the block (a count of traces sees it), and XLA
+    # compiles nothing: every compile request JAX makes there is a hit of its persistent cache
+    # (JAX's monitoring events), or none is made (its in-memory cache). The plain path the old
+    # test helper took (the cache off: jit's own lowering, another module) makes a request that
+    # misses: checked below, so the check can fail.
+    events = []
+
+    def listen(event, **_):
+        if event in ("/jax/compilation_cache/compile_requests_use_cache", "/jax/compilation_cache/cache_hits"):
+            events.append(event.rsplit("/", 1)[-1])
+
     fresh()(*inputs())
-    entries = sorted(os.listdir(xla))
-    assert entries, "the first run kept no compiled program"
     TRACES.clear()
-    with program_cache.retracing():
-        fn = fresh()
-        out = fn(*inputs())
-    assert len(TRACES) == 1 and fn.loaded == 0, "a program was read inside retracing()"
-    assert sorted(os.listdir(xla)) == entries, "XLA compiled the program again"
+    jax.monitoring.register_event_listener(listen)
+    try:
+        with program_cache.retracing():
+            fn = fresh()
+            out = fn(*inputs())
+        retraced = list(events)
+        events.clear()
+        disk_cache.disable()
+        plain = fresh(cache_key="tests.program_cache.one.plain")
+        plain(*inputs())
+    finally:
+        jax.monitoring.unregister_event_listener(listen)
+        disk_cache.enable(disk_cache_dir)
+    assert len(TRACES) == 2 and fn.loaded == 0, "a program was read inside retracing()"
+    assert retraced.count("compile_requests_use_cache") == retraced.count("cache_hits"), retraced
+    assert events.count("compile_requests_use_cache") > events.count("cache_hits"), events
     assert same(out, reference(*inputs()))
     TRACES.clear()
     again = fresh()
