@@ -280,8 +280,9 @@ def test_a_changed_reward_moves_every_consumer_of_the_bounds():
     # The predictor's targets and the hypervolume's scaling, through a whole IM-MORL run.
     cfg = C.preset("default", method="im-morl", **SMALL)
     keys = jax.random.split(jax.random.key(0), 3)
-    # 6 rows (the keys twice), the shape of test_pinned_grid's call of this config: the same
-    # compiled program, which the session's compile cache then holds; rows are independent.
+    # 6 rows (the keys twice; rows are independent). This program is this test's own: the
+    # suite's shared programs (test_experiment2.grid_conditions) are bundles of every method
+    # on each env's own rewards, and this run needs changed ones.
     fn = program.program(env, cfg, devices=1)
     six = program.call_seeds(fn, env, jnp.concatenate([keys, keys]), changed, cfg)
     run = jax.tree_util.tree_map(lambda x: np.asarray(x)[:3], six)
