@@ -123,9 +123,9 @@ def dst_runs():
         traces[static.method] += 1
         return real(key, env_, params_, numbers, static)
 
-    from compiles import Retraced
+    from immorl_jax import program_cache
 
-    with pytest.MonkeyPatch.context() as mp, Retraced():  # traced here, not read from disk
+    with pytest.MonkeyPatch.context() as mp, program_cache.retracing():  # traced here, not read from disk
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
         with grid_lock("dst"):

@@ -41,12 +41,12 @@ def sweep():
 
     base = C.preset("default", method="tlo", **TINY)
     js = [jobs.Job("dst", base.replace(alpha=a), seeds=3, key=7, label=f"alpha={a}") for a in ALPHAS]
-    from compiles import Retraced
+    from immorl_jax import program_cache
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
-        with Retraced():  # traced here, not read from disk
+        with program_cache.retracing():  # traced here, not read from disk
             results = jobs.run(js)
         n_traces = len(traces)
         alone = [jobs.run([j])[0] for j in js]

@@ -245,9 +245,9 @@ def test_another_methods_field_does_not_retrace_a_method():
         traced.append(static.method)
         return real(key, env_, params_, numbers, static)
 
-    from compiles import Retraced
+    from immorl_jax import program_cache
 
-    with pytest.MonkeyPatch.context() as mp, Retraced():  # traced here, not read from disk
+    with pytest.MonkeyPatch.context() as mp, program_cache.retracing():  # traced here, not read from disk
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
         a = both_conditions("dst", "null", key=7)

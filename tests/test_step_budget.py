@@ -152,7 +152,7 @@ def test_every_learning_method_uses_exactly_its_step_budget():
 def test_another_budget_in_the_same_bucket_needs_no_new_trace():
     # 3000 and 4000 steps share the bucket 4096: the second run is a call of the first's
     # program (the budget is a traced number), 5000 (bucket 8192) is a program of its own
-    from compiles import Retraced
+    from immorl_jax import program_cache
 
     from immorl_jax.experiments import program
 
@@ -163,7 +163,7 @@ def test_another_budget_in_the_same_bucket_needs_no_new_trace():
         traces.append(static.step_bucket)
         return real(key, env_, params_, numbers, static)
 
-    with pytest.MonkeyPatch.context() as mp, Retraced():
+    with pytest.MonkeyPatch.context() as mp, program_cache.retracing():
         mp.setattr(program, "run_method", counting)
         program.clear_cache()
         runs = [experiment2("dst", "stationary", seeds=2, methods=("im-morl",), step_budget=n, **SMALL)
