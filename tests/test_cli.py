@@ -104,7 +104,9 @@ def test_reproduce_survives_sigkill_resumes_and_reports(tmp_path):
     kept = {f: (runs / f).read_bytes() for f in os.listdir(runs) if f.endswith(".json")}
     for data in kept.values():
         json.loads(data)  # every file left behind is whole
-    assert 1 <= len(kept) <= 2  # the first program's configurations (its env's two conditions)
+    # the first program's configurations: its env's two conditions and its run at equal steps
+    # (one bundle: jobs._units keeps a method's groups together)
+    assert 1 <= len(kept) <= 3
     stamps = {f: os.stat(runs / f).st_mtime_ns for f in kept}
 
     p = cli("reproduce", *SMALL, "--out", str(out))

@@ -276,28 +276,36 @@ def test_the_next_programs_compile_ahead_once_each_and_change_no_number(sweep, m
         assert a["metrics"] == b["metrics"] and a["records"] == b["records"], a["method"]
 
 
-def test_groups_of_one_env_and_one_row_count_are_bundled_in_first_seen_order(monkeypatch):
-    # By hand: groups 0, 1 and 3 are DST tasks of 3 rows (one bundle, capped at BUNDLE = 2:
-    # [0, 1], then [3]); 2 is RG; 4 has 5 rows; 5 is split into two tasks (not bundled).
-    def task(env, rows, n=1):
-        part = jobs.Part(C.preset("quick"), 0, rows, 0, rows)
+def test_bundles_keep_a_methods_groups_together_first_fit_in_first_seen_order(monkeypatch):
+    # By hand. Groups (env, method, rows): 0 DST OLS 3, 1 DST TLO 3, 2 DST OLS 3, 3 RG OLS 3,
+    # 4 DST IM-MORL 3, 5 DST IM-MORL 3, 6 DST TLO 5, 7 DST null 7, 8 DST RM-MORL split into two
+    # tasks (never bundled). BUNDLE = 5, rows within a factor 2: OLS [0, 2] opens a bundle,
+    # TLO [1, 6] joins it (3 to 5 rows), IM-MORL [4, 5] would make it 6 and opens the next,
+    # null's 7 rows are more than twice 3 and go alone, RG's group is of another env.
+    def task(env, method, rows, n=1):
+        part = jobs.Part(C.preset("quick", method=method), 0, rows, 0, rows)
         return [jobs.Task(env, (part,)) for _ in range(n)]
 
-    all_tasks = [task("dst", 3), task("dst", 3), task("rg", 3), task("dst", 3), task("dst", 5), task("dst", 3, 2)]
+    all_tasks = [task("dst", "ols", 3), task("dst", "tlo", 3), task("dst", "ols", 3), task("rg", "ols", 3),
+                 task("dst", "im-morl", 3), task("dst", "im-morl", 3), task("dst", "tlo", 5), task("dst", "null", 7),
+                 task("dst", "rm-morl", 3, 2)]
+    assert jobs.BUNDLE == 5 and jobs.BUNDLE_ROWS_RATIO == 2
+    assert jobs._units(all_tasks) == [[0, 2, 1, 6], [3], [4, 5], [7], [8]]
+    # BUNDLE = 2: TLO no longer fits beside OLS, nor null anywhere
     monkeypatch.setattr(jobs, "BUNDLE", 2)
-    assert jobs._units(all_tasks) == [[0, 1], [2], [3], [4], [5]]
-    monkeypatch.setattr(jobs, "BUNDLE", 5)
-    assert jobs._units(all_tasks) == [[0, 1, 3], [2], [4], [5]]
+    assert jobs._units(all_tasks) == [[0, 2], [1, 6], [3], [4, 5], [7], [8]]
+    # a method's groups beyond BUNDLE are cut into bundles of BUNDLE
+    assert jobs._units([task("dst", "ols", 3)] * 3) == [[0, 1], [2]]
     monkeypatch.setattr(jobs, "BUNDLE", 1)
-    assert jobs._units(all_tasks) == [[g] for g in range(6)]
+    assert jobs._units(all_tasks) == [[g] for g in range(9)]
 
 
 def test_a_bundle_is_one_program_with_each_groups_own_numbers(sweep, monkeypatch):
-    """``jobs.run`` runs TLO's and null's groups (one env, 3 rows each) as one compiled program
-    (``program.bundle_program``), on every device; each job's results equal those of its
-    group run alone, bit for bit (the sweep's TLO job ran alone above)."""
+    """``jobs.run`` runs TLO's and null's groups (one env, 3 and 2 rows: null's padded to 3) as
+    one compiled program (``program.bundle_program``), on every device; each job's results
+    equal those of its group run alone, bit for bit (the sweep's TLO job ran alone above)."""
     js, _, alone, _ = sweep
-    null = jobs.Job("dst", C.preset("default", method="null", **TINY), seeds=3, key=7)
+    null = jobs.Job("dst", C.preset("default", method="null", **TINY), seeds=2, key=7)
     names = []
     real = jax.stages.Lowered.compile
 

@@ -14,8 +14,10 @@ conditions of an (env, method) share one program, and a sweep over K values of a
 hyperparameter is one compilation for K x seeds rows (run in calls of at most
 ``program.MAX_ROWS_PER_DEVICE`` rows per device). Every row is an independent run, so a job's
 numbers do not depend on the company it ran in (tests/test_jobs.py checks this). Run in this
-process, the groups of one env with equal row counts go further: up to ``BUNDLE`` of them run
-as one program (``program.bundle_program``), whose kernels XLA compiles once for all of them.
+process, the groups of one env go further: up to ``BUNDLE`` of them run as one program
+(``program.bundle_program``), which XLA compiles in less time than their programs one by one,
+and least when they share most code: a method's groups that differ in budget only (the paper's
+grid and its comparison at equal experience) are kept in one bundle (``_units``).
 
 With ``out_dir``, each finished job is written by ``store.save`` as soon as its group returns,
 and a job whose result already exists there (same ``store.config_hash``) is loaded, not rerun.
@@ -163,18 +165,27 @@ def _inputs_of(task: Task):
 
 def _bundle_call_of(bundle: Sequence[Task]):
     """``(fn, args)``: the one compiled program of a bundle's tasks (``program.bundle_program``)
-    and its inputs, a tuple per argument with one entry per task."""
+    and its inputs, a tuple per argument with one entry per task, each padded to the largest
+    task's rows by repeating its first row (rows are independent; ``run_bundle`` drops them)."""
     inputs = [_inputs_of(t) for t in bundle]
+    rows = max(t.rows for t in bundle)
+
+    def padded(args, n: int):
+        if n == rows:
+            return args
+        first = jax.tree_util.tree_map(lambda x: x[:1], args)
+        return parallel.concatenate_host([args] + [first] * (rows - n))
+
     fn = program.bundle_program(inputs[0][0], [t.parts[0].config for t in bundle], bundle[0].devices)
-    return fn, tuple(zip(*[args for _, args in inputs]))
+    return fn, tuple(zip(*[padded(args, t.rows) for (_, args), t in zip(inputs, bundle)]))
 
 
 def run_bundle(bundle: Sequence[Task]):
-    """Runs tasks of one env with equal row counts through one compiled program
-    (``program.bundle_program``); ``[(MethodRun as numpy, seconds)]`` per task, the numbers
-    ``run_task`` gives each, the seconds those of the one call."""
+    """Runs tasks of one env through one compiled program (``program.bundle_program``);
+    ``[(MethodRun as numpy, seconds)]`` per task, the numbers ``run_task`` gives each, the
+    seconds those of the one call."""
     outs, seconds = _timed(*_bundle_call_of(bundle))
-    return [(out, seconds) for out in outs]
+    return [(jax.tree_util.tree_map(lambda x, n=t.rows: x[:n], out), seconds) for out, t in zip(outs, bundle)]
 
 
 def tasks(group: Sequence[Job], devices: Union[str, int] = "all", rows: Optional[int] = None,
@@ -311,31 +322,57 @@ def run(
 # next units compile in this many threads while a unit runs (XLA:CPU parallelizes the code
 # generation of one program only in part). Compiling changes no number.
 COMPILE_AHEAD = 2
-# Groups of one env whose tasks have equal row counts run as bundles of up to this many, each
-# one compiled program (program.bundle_program): XLA compiles the kernels the methods share
-# once per program, so DST's five quick programs compile in about 30 s instead of 44 s
-# (benchmarks/README.md). 1: every group its own program. Bundling changes no number.
+# Groups of one env run as bundles of up to this many, each one compiled program
+# (program.bundle_program): XLA compiles the kernels the methods share once per program, so
+# DST's five quick programs compile in about 30 s instead of 44 s (benchmarks/README.md). 1:
+# every group its own program. Bundling changes no number.
 BUNDLE = 5
+# A bundle's groups are padded to its largest group's rows (the padded rows are computed and
+# dropped), so a group joins a bundle only while that costs at most this factor in rows: the
+# paper's grid (both conditions) and its comparison at equal experience (one) share bundles, a
+# sweep of many rows runs apart.
+BUNDLE_ROWS_RATIO = 2
 
 
 def _units(all_tasks: List[List[Task]]) -> List[List[int]]:
-    """The groups (indices into ``all_tasks``) as units of work, in first-seen order: groups of
-    one task each that share an env, its layout, the devices and a row count run as bundles of
-    up to ``BUNDLE``; every other group is a unit of its own."""
+    """The groups (indices into ``all_tasks``) as units of work: groups of one task each that
+    share an env, its layout and the devices run as bundles of up to ``BUNDLE`` groups whose
+    row counts are within ``BUNDLE_ROWS_RATIO`` of each other; every other group is a unit of
+    its own.
+
+    A method's groups stay together: they differ only in what is traced or in their budget, so
+    one program of them compiles in little more than one of them (DST at the quick preset,
+    IM-MORL's grid and equal-steps programs: 15.2 s of XLA as one bundle against 12.4 + 12.1 s
+    apart; benchmarks/README.md). Methods are taken in first-seen order, each into the first
+    bundle it fits (first fit), so a grid of single groups bundles in its own order.
+    """
     units: List[List[int]] = []
-    open_: Dict[tuple, List[int]] = {}
+    singles: Dict[tuple, Dict[str, List[int]]] = {}  # (env, layout, devices) -> method -> groups
     for g, ts in enumerate(all_tasks):
         if BUNDLE < 2 or len(ts) != 1:
             units.append([g])
             continue
         t = ts[0]
-        key = (t.env, t.parts[0].config.layout, t.devices, t.rows)
-        unit = open_.get(key)
-        if unit is None or len(unit) >= BUNDLE:
-            unit = open_[key] = []
-            units.append(unit)
-        unit.append(g)
-    return units
+        key = (t.env, t.parts[0].config.layout, t.devices)
+        singles.setdefault(key, {}).setdefault(t.parts[0].config.method, []).append(g)
+    rows = {g: ts[0].rows for g, ts in enumerate(all_tasks)}
+
+    def fits(unit: List[int], more: List[int]) -> bool:
+        sizes = [rows[g] for g in unit + more]
+        return len(unit) + len(more) <= BUNDLE and max(sizes) <= BUNDLE_ROWS_RATIO * min(sizes)
+
+    for by_method in singles.values():
+        bundles: List[List[int]] = []
+        for groups_ in by_method.values():
+            for i in range(0, len(groups_), BUNDLE):
+                chunk = groups_[i:i + BUNDLE]
+                unit = next((u for u in bundles if fits(u, chunk)), None)
+                if unit is None:
+                    unit = []
+                    bundles.append(unit)
+                unit.extend(chunk)
+        units.extend(bundles)
+    return sorted(units, key=min)
 
 
 def _run_here(job_groups, devices, task_rows, caches, finished, bar) -> None:
