@@ -117,6 +117,24 @@ def test_bad_budget_values_are_refused_naming_the_field(fields, match):
         IMMORLConfig(method="im-morl", **fields)
 
 
+def test_a_step_budget_makes_ols_spend_it_unless_told_otherwise():
+    # OLS's whole_budget field: "stop" (the paper's OLS) under the episode budget, "refine"
+    # (the budget spent) under a step budget, unless given; replace follows the budget for a
+    # value that was the old budget's default, and keeps a value given against it.
+    ols = IMMORLConfig(method="ols")
+    assert ols.ols_remainder == "stop"
+    assert IMMORLConfig(method="ols", step_budget=5000).ols_remainder == "refine"
+    given = IMMORLConfig(method="ols", step_budget=5000, ols_remainder="stop")
+    assert given.ols_remainder == "stop"
+    assert ols.replace(step_budget=5000).ols_remainder == "refine"
+    assert ols.replace(step_budget=5000).replace(step_budget=None).ols_remainder == "stop"
+    assert given.replace(step_budget=None).ols_remainder == "stop"
+    assert given.replace(step_budget=6000).ols_remainder == "stop"
+    assert IMMORLConfig(method="im-morl", step_budget=5000).replace(method="ols").ols_remainder == "refine"
+    # the field hashes with its value: the episode budget's configs keep their hashes
+    assert ols == IMMORLConfig(method="ols", ols_remainder="stop")
+
+
 def test_the_coverage_set_methods_refuse_a_budget_below_their_calls():
     with pytest.raises(ValueError, match="must be at least the 10 solver calls of method='ols'"):
         IMMORLConfig(method="ols", step_budget=9)
@@ -131,19 +149,21 @@ SMALL = dict(n_episodes=200, episodes_per_proposal=25, warmup_proposals=2, predi
 
 
 def test_every_learning_method_uses_exactly_its_step_budget():
-    # 3 seeds of every learning method on DST at N = 3000 steps: the learning steps of every
-    # seed are N (OLS with ols_remainder="refine", which spends the calls its queue leaves;
-    # with "stop" it ends when the queue empties, below N: the last assertion)
+    # 3 seeds of every learning method on DST at N = 3000 steps, each at its defaults: the
+    # learning steps of every seed are N (OLS's ols_remainder is "refine" under a step budget,
+    # which spends the calls its queue leaves; with "stop" given it ends when the queue
+    # empties, below N: the last assertion)
     n = 3000
     methods = ("im-morl", "rm-morl", "ols", "tlo", "mpmoql-ols", "gpi-ls")
-    out = experiment2("dst", "stationary", seeds=3, methods=methods, step_budget=n, ols_remainder="refine", **SMALL)
+    out = experiment2("dst", "stationary", seeds=3, methods=methods, step_budget=n, **SMALL)
     for m in methods:
         steps = out[m]["result"]["env_steps"]["learning"]
         assert steps == [n, n, n], (m, steps)
         # each segment's episodes are counted as they finished: far fewer than N, more than 0
         episodes = out[m]["result"]["episodes"]["learning"]
         assert all(0 < e < n for e in episodes), (m, episodes)
-    stopped = experiment2("dst", "stationary", seeds=3, methods=("ols",), step_budget=n, **SMALL)
+    stopped = experiment2("dst", "stationary", seeds=3, methods=("ols",), step_budget=n, ols_remainder="stop",
+                          **SMALL)
     calls = np.asarray(stopped["ols"]["solver_calls"])
     # 4 calls of 750 steps each; OLS's own rule stops after `calls` of them
     assert stopped["ols"]["result"]["env_steps"]["learning"] == (calls * (n // 4)).tolist()

@@ -205,6 +205,10 @@ class IMMORLConfig:
         m = method_registry.get(method)  # an unknown name: the allowed ones, the closest
         table = owners()
         validation.check_known_keys("config field", fields, ("method",) + tuple(table))
+        if fields.get("step_budget") is not None:
+            # under a budget in steps a method spends all of it: its whole_budget fields not
+            # given take their whole-budget values (OLS's ols_remainder="refine"; SPEC 7)
+            fields = {**m.whole_budget, **fields}
         own_names = set(settings.names(m.Settings))
         shared = settings.build(SharedSettings, {k: v for k, v in fields.items() if k in SHARED_SETTINGS})
         own = settings.build(m.Settings, {k: v for k, v in fields.items() if k in own_names})
@@ -282,7 +286,16 @@ class IMMORLConfig:
         """A copy with ``changes`` applied (any field: shared, this method's or another's);
         unknown field names are refused."""
         validation.check_known_keys("config field", changes, field_names())
-        return IMMORLConfig(**{**self.given(), **changes})
+        given = self.given()
+        if "step_budget" in changes and (changes["step_budget"] is None) != (self.step_budget is None):
+            # a whole_budget field at the value this config's budget gave it follows the new
+            # budget (``IMMORLConfig(method="ols").replace(step_budget=N)`` spends N)
+            m = method_registry.get(changes.get("method", self.method))
+            for f, whole in m.whole_budget.items():
+                was = whole if self.step_budget is not None else settings.field(m.Settings, f).default
+                if f not in changes and given.get(f) == was:
+                    given.pop(f, None)
+        return IMMORLConfig(**{**given, **changes})
 
     @property
     def method_object(self) -> method_registry.Method:

@@ -96,7 +96,8 @@ def equal_experience_jobs(
     a budget (``equal_steps_budget``), in the stationary condition, every method of
     ``equal_steps_methods(methods)`` (IM-MORL, RM-MORL, OLS, TLO and today's peers) with that
     ``step_budget`` (label ``EQUAL_STEPS_LABEL``), each spending the whole of it (its
-    ``whole_budget`` fields: OLS's ``ols_remainder="refine"``, which ``overrides`` may change),
+    ``whole_budget`` fields, which a config with a step budget takes: OLS's
+    ``ols_remainder="refine"``, which ``overrides`` may change),
     and the peers again with epsilon decayed from 1 to the shared ``epsilon`` over it
     (``DECAYED_LABEL``; the test phase acts at ``epsilon`` for every method). The same run keys
     as the paper's grid: every method of run i meets the same layout and test preferences, so
@@ -113,7 +114,7 @@ def equal_experience_jobs(
             continue
         for m in equal_steps_methods(methods):
             method = registry.get(m)
-            cfg = preset(name, method=m, condition="stationary", step_budget=n, **{**method.whole_budget, **overrides})
+            cfg = preset(name, method=m, condition="stationary", step_budget=n, **overrides)
             jobs.append(Job(env, cfg, seeds=seeds, key=key, label=EQUAL_STEPS_LABEL))
             if method.role == registry.PEER:
                 decayed = cfg.replace(initial_epsilon=1.0, epsilon_decay_steps=n)

@@ -114,7 +114,8 @@ class Method(abc.ABC):
     # step_budget is refused for a method that does not say so, rather than run on episodes
     takes_step_budget: ClassVar[bool] = False
     # config fields with which it spends the whole of a training budget (OLS, whose queue may
-    # empty first: ols_remainder="refine"): the comparison at equal experience sets them
+    # empty first: ols_remainder="refine"): a config with a step_budget takes them where they
+    # are not given (IMMORLConfig), so a budget in steps is spent
     whole_budget: ClassVar[Mapping[str, Any]] = {}
     # its own config fields: a frozen dataclass of immorl_jax.settings.setting fields (defaults,
     # help, checks); Static and Numbers name some of them (every one a program reads)

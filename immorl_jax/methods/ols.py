@@ -42,8 +42,10 @@ class Settings(SetSettings):
     # once OLS's queue empties, the rest of its budget is left unused ("stop", Roijers et al.
     # 2014), or spent re-solving the set's corner weights in turn, warm-started from the set's
     # policy there ("refine"; the result joins the set by OLS's own rule)
+    # (with a step_budget the default is "refine": Method.whole_budget, so the budget is spent)
     ols_remainder: str = setting("stop", "OLS: once its queue empties, stop (the rest of the budget unused) or "
-                                         "refine the set's corners", choices=ols_algorithm.REMAINDERS)
+                                         "refine the set's corners; with a step_budget the default is refine, so "
+                                         "the budget is spent", choices=ols_algorithm.REMAINDERS)
 
 
 @dataclasses.dataclass(frozen=True)
