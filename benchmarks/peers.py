@@ -47,7 +47,9 @@ weight: ours with ``step_budget`` (every call stops at exactly N / 10 steps,
 same linear formula; theirs restarts each iteration's first step at ``initial_epsilon``, one step
 in N / 10). Rows have ``budget`` ``"steps"`` and ``step_budget`` N; theirs' ``--seeds`` default to
 5, and a line per pair says whether ours' mean value sum is above, within or below theirs'
-per-seed range. With ``--json`` the file's episode-budget rows are kept.
+per-seed range. With ``--json`` the file's episode-budget rows are kept. ``--keep-theirs`` (with
+``--json``) reads theirs' rows from the file instead of running them again, for a change to ours
+alone (their code is the same; the rows say when they ran in ``machine``).
 
 Per seed, from the 10 test preferences (both implementations alike):
 
@@ -292,6 +294,14 @@ def _kept_rows(path: str) -> list:
     return [r for r in old if "machine" not in r and r.get("budget") != "steps"]
 
 
+def _theirs_rows(path: str) -> dict:
+    """Theirs' rows of an earlier ``--json`` file, by (env, method, budget, epsilon)."""
+    with open(path) as f:
+        old = json.load(f)
+    return {(r["env"], r["method"], r["budget"], r["epsilon"]): r for r in old
+            if "machine" not in r and r.get("impl") == "morl-baselines"}
+
+
 def _cell(stat: dict, digits: int) -> str:
     std = "-" if stat["std"] is None else f"{stat['std']:.{digits}f}"
     return f"{stat['mean']:.{digits}f} ± {std}"
@@ -326,6 +336,9 @@ def main(argv=None) -> int:
                         "learning steps at the paper's budget), with a constant and a decayed epsilon each; "
                         "with --json the file's other rows are kept")
     p.add_argument("--json", default=None, metavar="PATH", help="write the rows to this file")
+    p.add_argument("--keep-theirs", action="store_true",
+                   help="with --json: theirs' rows are read from the file, not run again (for a change to ours "
+                        "only: their code is the same); ours' rows run again")
     args = p.parse_args(argv)
     envs_ = args.envs.split(",")
     methods = args.methods.split(",")
@@ -337,6 +350,18 @@ def main(argv=None) -> int:
             p.error(f"--methods: {m!r} is not one of {', '.join(METHODS)}")
     if args.seeds < 1 or args.ours_seeds < 1:
         p.error("--seeds and --ours-seeds must be positive")
+    if args.keep_theirs and not args.json:
+        p.error("--keep-theirs reads theirs' rows from --json's file: give --json")
+    theirs_kept = _theirs_rows(args.json) if args.keep_theirs else {}
+
+    def theirs_of(name, m, ours, eps, budget):
+        """Theirs' row for ours: the file's with --keep-theirs, else a new run."""
+        if args.keep_theirs:
+            key = (name, m, budget, eps)
+            if key not in theirs_kept:
+                p.error(f"--keep-theirs: {args.json} has no row of theirs for {key}")
+            return theirs_kept[key]
+        return run_theirs(name, m, ours, args.seeds, args.key, eps)
     if args.quick and args.seeds == 3:
         args.seeds = 2
     elif args.equal_steps and args.seeds == 3:
@@ -381,7 +406,7 @@ def main(argv=None) -> int:
                     ours["budget"] = "steps"
                     print_row(ours, "steps")
                     add(ours)
-                    theirs = run_theirs(name, m, ours, args.seeds, args.key, eps)
+                    theirs = theirs_of(name, m, ours, eps, "steps")
                     theirs["budget"] = "steps"
                     print_row(theirs, "steps")
                     add(theirs)
@@ -400,7 +425,7 @@ def main(argv=None) -> int:
                 print_row(ours, budget)
                 add(ours)
                 for eps in (LIKE_FOR_LIKE, DECAYED) if args.decayed_epsilon else (LIKE_FOR_LIKE,):
-                    theirs = run_theirs(name, m, ours, args.seeds, args.key, eps)
+                    theirs = theirs_of(name, m, ours, eps, budget)
                     theirs["budget"] = budget
                     print_row(theirs, budget)
                     add(theirs)

@@ -123,6 +123,30 @@ def test_a_pareto_dominated_vector_leaves_the_set():
     assert as_set(np.asarray(new.value)[np.asarray(new.mask)]) == {(3, 0, -50), (0, 0, -49)}
 
 
+def test_the_linear_support_rule_adds_as_morl_baselines_add_solution():
+    # morl-baselines' LinearSupport.add_solution, by hand, over the solved weights (1, 0) and
+    # (0, 1), where A = (1, 0) and B = (0, 1) are the set's best, and the newcomer's weight:
+    solved_w, solved = jnp.array([[1.0, 0.0], [0.0, 1.0]]), jnp.array([True, True])
+    cs = make_cs([[1, 0], [0, 1]])
+
+    def add(value, w):
+        new, added, full, _ = ols.add_linear_support(cs, jnp.array(w), jnp.array([9.0]), jnp.array(value),
+                                                     solved_w, solved)
+        mask = np.asarray(new.mask)
+        return bool(added), as_set(np.asarray(new.value)[mask]), sorted(np.asarray(new.q)[mask, 0].tolist())
+
+    # a tie with B at (0, 1): it joins, and B, best nowhere the newcomer is below it, leaves
+    # (OLS's own rule keeps B: no gain above epsilon)
+    assert add([0.0, 1.0], [0.0, 1.0]) == (True, {(1, 0), (0, 1)}, [0.0, 9.0])
+    assert not bool(ols.add(cs, jnp.array([0.0, 1.0]), jnp.array([9.0]), jnp.array([0.0, 1.0]), 0.0)[1])
+    # (0.4, 0.4) scores 0.4 at every one of (1, 0), (0, 1), (0.5, 0.5), below 1, 1, 0.5: refused
+    assert add([0.4, 0.4], [0.5, 0.5]) == (False, {(1, 0), (0, 1)}, [0.0, 1.0])
+    # (0.6, 0.6) beats 0.5 at (0.5, 0.5); A and B stay, each strictly above it where best
+    assert add([0.6, 0.6], [0.5, 0.5]) == (True, {(1, 0), (0, 1), (0.6, 0.6)}, [0.0, 1.0, 9.0])
+    # (1, 1) ties A at (1, 0) and B at (0, 1): both leave
+    assert add([1.0, 1.0], [0.5, 0.5]) == (True, {(1, 1)}, [9.0])
+
+
 def test_a_full_set_refuses_a_newcomer():
     cs = make_cs([[4, 0], [0, 4]], capacity=2)
     new, added, full, _ = ols.add(cs, jnp.array([0.5, 0.5]), jnp.array([9.0]), jnp.array([3.0, 3.0]), 0.0)

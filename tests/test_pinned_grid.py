@@ -24,7 +24,10 @@ from immorl_jax.experiments import jobs
 PINNED = os.path.join(os.path.dirname(__file__), "data", "pinned_grid.json")
 # Every method of the bundle (null and the peers too) and every record field, pinned at commit
 # 89fe7b6 by tests/data/make_full_grid.py, before the test phase and OLS's and TLO's solver
-# calls became segments of one S-QL engine (learners.engine).
+# calls became segments of one S-QL engine (learners.engine). The peers' entries (mpmoql-ols,
+# gpi-ls) moved once, on 2026-12-25, pinned again by the same script: their set's update became
+# morl-baselines' LinearSupport.add_solution (docs/decisions.md, "the peers' set"), a change of
+# their algorithm, not a refactor; every other entry is still 89fe7b6's.
 FULL_GRID = os.path.join(os.path.dirname(__file__), "data", "full_grid.json")
 SMALL = dict(
     n_episodes=200, episodes_per_proposal=25, warmup_proposals=2, predictor_fit_steps=20,

@@ -39,6 +39,13 @@ remaining calls do is ``remainder``:
   queue is empty solves a uniform random weight, and the queue is recomputed at every call,
   so a policy found at a random weight can open new corners.
 
+How a solver's policy joins the set is ``add_rule``: ``"ols"`` (step 3, ``add``), or
+``"linear-support"`` (``LINEAR_SUPPORT``, ``add_linear_support``: morl-baselines'
+``LinearSupport.add_solution``, which the multi-policy methods follow): it joins unless another
+policy beats it at every weight solved so far, and a policy it ties or beats at every solved
+weight where that policy was the best leaves, so a later, longer-trained policy of the same value
+takes its place.
+
 For M <= 3 objectives no LP or vertex-enumeration library is needed: a corner of the surface
 is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value planes) and
 ``w_j = 0`` (simplex faces), at least one of them a value plane, meet and where ``u`` equals
@@ -66,6 +73,8 @@ from immorl_jax.preferences import uniform_preference
 TOLERANCE = 1e-9
 REMAINDERS = ("stop", "refine")  # what the calls left after the queue empties do (see above)
 RANDOM = "random"  # a third remainder, static only (the multi-policy methods'; see above)
+ADD_RULES = ("ols", "linear-support")  # how a solver's policy joins the set (see above)
+LINEAR_SUPPORT = "linear-support"
 CHOOSE_STREAM = 1  # a call's key folded with this: another weight selection's draws (GPI-LS's rollouts)
 RANDOM_STREAM = 2  # and with this: the remainder's random weight (RANDOM)
 
@@ -273,8 +282,41 @@ def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array,
     return new, added, qualifies & ~added, improvement
 
 
+def add_linear_support(cs: CoverageSet, w, q, value, solved_w, solved_mask
+                       ) -> Tuple[CoverageSet, chex.Array, chex.Array, chex.Array]:
+    """Adds the policy found at ``w`` as morl-baselines' ``LinearSupport.add_solution`` does (the
+    multi-policy methods' rule, ``LINEAR_SUPPORT``), over the weights solved so far
+    (``solved_w`` where ``solved_mask``) and ``w``: the policy joins unless the set's value
+    beats it at every one of them; a member leaves when at no such weight it is the set's best
+    and the newcomer strictly below it. So a newcomer of the same value as a member (the same
+    path, a longer-trained table) replaces it. Ties are within ``SOLVE_TOL`` (theirs compares
+    float64 values exactly). Returns ``(cs, added, full, improvement)``, as ``add``.
+    """
+    capacity = cs.mask.shape[0]
+    improvement = w @ value - coverage_set.surface(cs, w)
+    weights = jnp.concatenate([solved_w, w[None]])
+    seen = jnp.concatenate([solved_mask, jnp.ones((1,), bool)])
+    scal = jnp.where(cs.mask[None, :], weights @ cs.value.T, -jnp.inf)  # (weights, slots)
+    top = jnp.max(scal, axis=1)  # the set's value at each weight (-inf for an empty set)
+    mine = weights @ value
+    tol = SOLVE_TOL * (1.0 + jnp.abs(top))
+    qualifies = jnp.any(seen & (mine >= top - tol))
+    best_there = scal >= (top - tol)[:, None]
+    below = mine[:, None] < scal - tol[:, None]
+    stays = jnp.any(seen[:, None] & best_there & below, axis=0) & cs.mask
+    keep = jnp.concatenate([jnp.where(qualifies, stays, cs.mask), qualifies[None]])
+    order = jnp.argsort(~keep, stable=True)[:capacity]  # kept slots first, the newcomer last
+    pick = lambda old, new: jnp.concatenate([old, new[None]])[order]  # noqa: E731
+    new = CoverageSet(
+        q=pick(cs.q, q.astype(cs.q.dtype)), value=pick(cs.value, value),
+        weight=pick(cs.weight, w), mask=keep[order],
+    )
+    added = qualifies & jnp.any(order == capacity)
+    return new, added, qualifies & ~added, improvement
+
+
 def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, remainder: str = "stop",
-        choose: Optional[Callable] = None):
+        choose: Optional[Callable] = None, add_rule: str = "ols"):
     """OLS (SPEC 6) for ``n_iter`` solver calls (one traced ``scan``).
 
     Args:
@@ -289,11 +331,13 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
             priority, go, evaluated, steps)`` (GPI-LS's, ``baselines.gpi.gpi_ls_select``:
             ``evaluated`` policies measured in ``steps`` environment steps); None: OLS's own
             (``select``).
+        add_rule: how a solver's policy joins the set, one of ``ADD_RULES`` (module doc).
 
     Returns:
         ``(state, carry, records)``.
     """
     validation.check_positive_int("n_iter", n_iter)
+    validation.check_choice("add_rule", add_rule, ADD_RULES)
     validation.check_number("epsilon", epsilon, low=0.0)
     if isinstance(remainder, str):  # else a traced index into REMAINDERS (immorl_jax.choices)
         validation.check_choice("ols_remainder", remainder, REMAINDERS + (RANDOM,))
@@ -329,7 +373,11 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
         # The solver runs even once OLS has stopped (its episodes keep the run's clock going,
         # and under vmap a branch would run anyway); with "stop" its result is then discarded.
         q, value, carry, info = solve(jax.random.fold_in(key, it), it, w, state.cs, carry, refine)
-        cs, added, full, improvement = add(state.cs, w, q, value, epsilon)
+        if add_rule == LINEAR_SUPPORT:
+            cs, added, full, improvement = add_linear_support(state.cs, w, q, value, state.solved_w,
+                                                              state.solved_mask)
+        else:
+            cs, added, full, improvement = add(state.cs, w, q, value, epsilon)
         used = active | refine | rand
         cs = jax.tree_util.tree_map(lambda a, b: jnp.where(used, a, b), cs, state.cs)
         solved = active | rand  # a random weight is a solved weight too (its value bounds OLS's LP)
@@ -352,7 +400,7 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, epsilon, *,
           n_calls: int, episodes_per_weight: int, eval_episodes: int, capacity: int,
           q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False, remainder: str = "stop",
-          choose: Optional[Callable] = None, plan: Optional[budget.Plan] = None):
+          choose: Optional[Callable] = None, plan: Optional[budget.Plan] = None, add_rule: str = "ols"):
     """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
 
     ``n_calls`` solver calls, each S-QL for ``episodes_per_weight`` episodes of the run's
@@ -360,7 +408,8 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
     ``warm_start`` and on a ``remainder="refine"`` call, from the set's best policy there), its
     policy's value the mean return of ``eval_episodes`` greedy rollouts; a coverage set of
     ``capacity`` slots. ``choose``: another weight selection than OLS's (``ols``'s argument;
-    GPI-LS's, ``baselines.gpi``), its ``carry`` the layout in force. ``plan``: the run's budget
+    GPI-LS's, ``baselines.gpi``), its ``carry`` the layout in force; ``add_rule``: ``ols``'s
+    (``ADD_RULES``). ``plan``: the run's budget
     over the ``n_calls`` calls (``learners.budget``; a step budget caps each call's steps), or
     None for ``episodes_per_weight`` episodes each at ``hp`` (``budget.episode_plan``).
 
@@ -391,6 +440,6 @@ def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperp
                                               budget.episodes_run(ran.stats))
 
     cs0 = coverage_set.empty(capacity, q_shape, env.n_objectives)
-    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder, choose)
+    state, params, records = ols(key, solve, cs0, n_calls, epsilon, params, remainder, choose, add_rule)
     moved, steps, eval_steps, episodes = records.info
     return state.cs, params, records.replace(info=moved, steps=steps, eval_steps=eval_steps, episodes=episodes)

@@ -9,7 +9,10 @@ OLS; Alegre et al. 2022, section 4, for GPI over the set; morl-baselines'
   started from the set's best table there (``mpmoql_transfer``, morl-baselines'
   ``transfer_q_table``, its default) or from a fresh one (``mpmoql_q_init``: zeros, as
   morl-baselines', whatever the shared ``q_init`` says); the policy's value measured by greedy
-  rollouts joins the set by OLS's rule (``baselines.ols.add``). Where no corner is left to
+  rollouts joins the set as morl-baselines' ``LinearSupport.add_solution`` adds it
+  (``baselines.ols.add_linear_support``: unless the set beats it at every weight solved so far;
+  a member it ties or beats wherever that member was best leaves, so a longer-trained table of
+  the same value replaces the older one). Where no corner is left to
   solve, a uniform random weight is (morl-baselines' fallback; ``baselines.ols.RANDOM``), so
   the whole budget is spent.
 - **At a test preference** (SPEC 7): GPI over the set's vector tables
@@ -104,7 +107,7 @@ class MPMOQL(CoverageSetMethod):
             plan=self.plan(run, numbers, run.n_episodes // own.episodes_per_weight, own.episodes_per_weight),
             eval_episodes=run.eval_episodes, capacity=own.coverage_set_size, q_kind=self.table_kind(run),
             q_init=own.mpmoql_q_init, warm_start=own.mpmoql_transfer, remainder=ols_algorithm.RANDOM,
-            choose=self.choose(env, run),
+            choose=self.choose(env, run), add_rule=ols_algorithm.LINEAR_SUPPORT,
         )
         return Trained(records=records, held=cs, params=after)
 
