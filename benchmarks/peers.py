@@ -47,7 +47,8 @@ weight: ours with ``step_budget`` (every call stops at exactly N / 10 steps,
 same linear formula; theirs restarts each iteration's first step at ``initial_epsilon``, one step
 in N / 10). Rows have ``budget`` ``"steps"`` and ``step_budget`` N; theirs' ``--seeds`` default to
 5, and a line per pair says whether ours' mean value sum is above, within or below theirs'
-per-seed range. With ``--json`` the file's episode-budget rows are kept. ``--keep-theirs`` (with
+per-seed range. With ``--json`` the file's episode-budget rows are kept (and an episode-budget
+run keeps its rows at equal steps). ``--keep-theirs`` (with
 ``--json``) reads theirs' rows from the file instead of running them again, for a change to ours
 alone (their code is the same; the rows say when they ran in ``machine``).
 
@@ -283,15 +284,16 @@ def spread_verdict(ours: dict, theirs: dict) -> str:
     return "above" if mean > high else "within" if mean >= low else "below"
 
 
-def _kept_rows(path: str) -> list:
-    """The rows of an earlier ``--json`` file that an ``--equal-steps`` run does not write (its
-    episode-budget rows; the machine entry is written again)."""
+def _kept_rows(path: str, equal_steps: bool) -> list:
+    """The rows of an earlier ``--json`` file that this run does not write: an ``--equal-steps``
+    run keeps the episode-budget rows, an episode-budget run the rows at equal steps (the machine
+    entry is written again)."""
     try:
         with open(path) as f:
             old = json.load(f)
     except FileNotFoundError:
         return []
-    return [r for r in old if "machine" not in r and r.get("budget") != "steps"]
+    return [r for r in old if "machine" not in r and (r.get("budget") == "steps") != equal_steps]
 
 
 def _theirs_rows(path: str) -> dict:
@@ -334,7 +336,7 @@ def main(argv=None) -> int:
     p.add_argument("--equal-steps", action="store_true",
                    help="instead: both implementations at one step budget per env (its equal_steps: IM-MORL's "
                         "learning steps at the paper's budget), with a constant and a decayed epsilon each; "
-                        "with --json the file's other rows are kept")
+                        "with --json the file's other rows are kept (and the other way round)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the rows to this file")
     p.add_argument("--keep-theirs", action="store_true",
                    help="with --json: theirs' rows are read from the file, not run again (for a change to ours "
@@ -384,7 +386,7 @@ def main(argv=None) -> int:
     print(f"{'env':<4} {'bud':>4} {'method':<11} {'impl':<27} {'steps':>11} {'value sum':>18} {'solved':>12} "
           f"{'policies':>12} {'seconds':>9} {'s/seed':>8}")
     rows = []
-    kept = _kept_rows(args.json) if args.equal_steps and args.json else []
+    kept = _kept_rows(args.json, args.equal_steps) if args.json else []
     start_all = time.perf_counter()
 
     def add(row: dict) -> None:

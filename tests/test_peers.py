@@ -57,3 +57,19 @@ def test_the_spread_verdict_reads_theirs_per_seed_range():
     theirs = {"value_sum": {"per_seed": [60.2, 61.4, 119.0]}}
     verdict = lambda mean: peers.spread_verdict({"value_sum": {"mean": mean}}, theirs)  # noqa: E731
     assert [verdict(x) for x in (59.0, 60.2, 100.0, 119.0, 120.0)] == ["below", "within", "within", "within", "above"]
+
+
+def test_a_run_with_json_keeps_the_rows_of_the_other_budget(tmp_path):
+    # an --equal-steps run rewrites the rows at equal steps and keeps the episode-budget ones,
+    # an episode-budget run the other way round; the machine entry is always written again
+    path = tmp_path / "peers.json"
+    path.write_text('[{"budget": "1x", "impl": "ours"}, {"budget": "steps", "impl": "ours"}, {"machine": {}}]')
+    assert peers._kept_rows(str(path), equal_steps=True) == [{"budget": "1x", "impl": "ours"}]
+    assert peers._kept_rows(str(path), equal_steps=False) == [{"budget": "steps", "impl": "ours"}]
+    assert peers._kept_rows(str(tmp_path / "none.json"), equal_steps=True) == []
+
+
+def test_keep_theirs_needs_the_file_it_reads(capsys):
+    with pytest.raises(SystemExit):
+        peers.main(["--keep-theirs"])
+    assert "--keep-theirs" in capsys.readouterr().err

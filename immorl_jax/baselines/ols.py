@@ -248,6 +248,19 @@ def select(state: OLSState, it: chex.Array, epsilon: chex.Array):
     return w, priority, extremum | (delta[j] > epsilon)
 
 
+def _kept(cs: CoverageSet, w, q, value, keep) -> Tuple[CoverageSet, chex.Array]:
+    """The set of the slots ``keep`` marks, the old ``capacity`` slots then the newcomer
+    (``keep[-1]``), kept slots first; and whether the newcomer found a slot."""
+    capacity = cs.mask.shape[0]
+    order = jnp.argsort(~keep, stable=True)[:capacity]  # kept slots first, the newcomer last
+    pick = lambda old, new: jnp.concatenate([old, new[None]])[order]  # noqa: E731
+    new = CoverageSet(
+        q=pick(cs.q, q.astype(cs.q.dtype)), value=pick(cs.value, value),
+        weight=pick(cs.weight, w), mask=keep[order],
+    )
+    return new, keep[-1] & jnp.any(order == capacity)
+
+
 def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array, chex.Array, chex.Array]:
     """Adds the policy found at ``w`` if it improves ``V_S(w)`` by more than ``epsilon``
     (SPEC 6).
@@ -256,7 +269,6 @@ def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array,
     another (Roijers et al.: vectors optimal for no weight leave the set). Returns
     ``(cs, added, full, improvement)``.
     """
-    capacity = cs.mask.shape[0]
     improvement = w @ value - coverage_set.surface(cs, w)
     qualifies = improvement > epsilon
     values = jnp.concatenate([cs.value, value[None]])
@@ -272,13 +284,7 @@ def add(cs: CoverageSet, w, q, value, epsilon) -> Tuple[CoverageSet, chex.Array,
     gt = jnp.any(values[:, None, :] > values[None, :, :], axis=-1)
     dominated = jnp.any(geq & gt & mask[:, None], axis=0)  # [i]: some filled j dominates i
     keep = jnp.any(on, axis=0) & mask & ~dominated
-    order = jnp.argsort(~keep, stable=True)[:capacity]  # kept slots first, the newcomer last
-    pick = lambda old, new: jnp.concatenate([old, new[None]])[order]  # noqa: E731
-    new = CoverageSet(
-        q=pick(cs.q, q.astype(cs.q.dtype)), value=pick(cs.value, value),
-        weight=pick(cs.weight, w), mask=keep[order],
-    )
-    added = qualifies & jnp.any(order == capacity)
+    new, added = _kept(cs, w, q, value, keep)
     return new, added, qualifies & ~added, improvement
 
 
@@ -292,7 +298,6 @@ def add_linear_support(cs: CoverageSet, w, q, value, solved_w, solved_mask
     path, a longer-trained table) replaces it. Ties are within ``SOLVE_TOL`` (theirs compares
     float64 values exactly). Returns ``(cs, added, full, improvement)``, as ``add``.
     """
-    capacity = cs.mask.shape[0]
     improvement = w @ value - coverage_set.surface(cs, w)
     weights = jnp.concatenate([solved_w, w[None]])
     seen = jnp.concatenate([solved_mask, jnp.ones((1,), bool)])
@@ -305,13 +310,7 @@ def add_linear_support(cs: CoverageSet, w, q, value, solved_w, solved_mask
     below = mine[:, None] < scal - tol[:, None]
     stays = jnp.any(seen[:, None] & best_there & below, axis=0) & cs.mask
     keep = jnp.concatenate([jnp.where(qualifies, stays, cs.mask), qualifies[None]])
-    order = jnp.argsort(~keep, stable=True)[:capacity]  # kept slots first, the newcomer last
-    pick = lambda old, new: jnp.concatenate([old, new[None]])[order]  # noqa: E731
-    new = CoverageSet(
-        q=pick(cs.q, q.astype(cs.q.dtype)), value=pick(cs.value, value),
-        weight=pick(cs.weight, w), mask=keep[order],
-    )
-    added = qualifies & jnp.any(order == capacity)
+    new, added = _kept(cs, w, q, value, keep)
     return new, added, qualifies & ~added, improvement
 
 
