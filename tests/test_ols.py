@@ -147,6 +147,12 @@ def test_the_linear_support_rule_adds_as_morl_baselines_add_solution():
     assert add([1.0, 1.0], [0.5, 0.5]) == (True, {(1, 1)}, [9.0])
 
 
+def test_an_unknown_add_rule_is_refused_naming_the_field_and_the_rules():
+    with pytest.raises(ValueError, match="add_rule") as err:
+        ols.ols(jax.random.PRNGKey(0), None, make_cs([[1, 0]]), 1, 0.01, None, add_rule="roijers")
+    assert all(rule in str(err.value) for rule in ols.ADD_RULES)
+
+
 def test_a_full_set_refuses_a_newcomer():
     cs = make_cs([[4, 0], [0, 4]], capacity=2)
     new, added, full, _ = ols.add(cs, jnp.array([0.5, 0.5]), jnp.array([9.0]), jnp.array([3.0, 3.0]), 0.0)

@@ -39,7 +39,8 @@ remaining calls do is ``remainder``:
   queue is empty solves a uniform random weight, and the queue is recomputed at every call,
   so a policy found at a random weight can open new corners.
 
-How a solver's policy joins the set is ``add_rule``: ``"ols"`` (step 3, ``add``), or
+How a solver's policy joins the set is ``add_rule``: ``"improvement"`` (``IMPROVEMENT``, step 3,
+``add``: OLS's own rule), or
 ``"linear-support"`` (``LINEAR_SUPPORT``, ``add_linear_support``: morl-baselines'
 ``LinearSupport.add_solution``, which the multi-policy methods follow): it joins unless another
 policy beats it at every weight solved so far, and a policy it ties or beats at every solved
@@ -73,8 +74,9 @@ from immorl_jax.preferences import uniform_preference
 TOLERANCE = 1e-9
 REMAINDERS = ("stop", "refine")  # what the calls left after the queue empties do (see above)
 RANDOM = "random"  # a third remainder, static only (the multi-policy methods'; see above)
-ADD_RULES = ("ols", "linear-support")  # how a solver's policy joins the set (see above)
-LINEAR_SUPPORT = "linear-support"
+IMPROVEMENT = "improvement"  # how a solver's policy joins the set (see above): OLS's rule,
+LINEAR_SUPPORT = "linear-support"  # or morl-baselines' LinearSupport.add_solution
+ADD_RULES = (IMPROVEMENT, LINEAR_SUPPORT)
 CHOOSE_STREAM = 1  # a call's key folded with this: another weight selection's draws (GPI-LS's rollouts)
 RANDOM_STREAM = 2  # and with this: the remainder's random weight (RANDOM)
 
@@ -315,7 +317,7 @@ def add_linear_support(cs: CoverageSet, w, q, value, solved_w, solved_mask
 
 
 def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, remainder: str = "stop",
-        choose: Optional[Callable] = None, add_rule: str = "ols"):
+        choose: Optional[Callable] = None, add_rule: str = IMPROVEMENT):
     """OLS (SPEC 6) for ``n_iter`` solver calls (one traced ``scan``).
 
     Args:
@@ -399,7 +401,8 @@ def ols(key, solve: Callable, cs0: CoverageSet, n_iter: int, epsilon, carry, rem
 def train(key, env: GridEnv, clk: nonstationary.Clock, params, hp: sql.SQLHyperparams, epsilon, *,
           n_calls: int, episodes_per_weight: int, eval_episodes: int, capacity: int,
           q_kind: str = "scalar", q_init: str = "zeros", warm_start: bool = False, remainder: str = "stop",
-          choose: Optional[Callable] = None, plan: Optional[budget.Plan] = None, add_rule: str = "ols"):
+          choose: Optional[Callable] = None, plan: Optional[budget.Plan] = None,
+          add_rule: str = IMPROVEMENT):
     """OLS training with S-QL as its solver (SPEC 6), one seed, traced.
 
     ``n_calls`` solver calls, each S-QL for ``episodes_per_weight`` episodes of the run's

@@ -289,7 +289,7 @@ class IMMORLConfig:
         given = self.given()
         if "step_budget" in changes and (changes["step_budget"] is None) != (self.step_budget is None):
             # a whole_budget field at the value this config's budget gave it follows the new
-            # budget (``IMMORLConfig(method="ols").replace(step_budget=N)`` spends N)
+            # budget (an OLS config's ``replace(step_budget=N)`` spends N)
             m = method_registry.get(changes.get("method", self.method))
             for f, whole in m.whole_budget.items():
                 was = whole if self.step_budget is not None else settings.field(m.Settings, f).default
