@@ -284,24 +284,26 @@ def spread_verdict(ours: dict, theirs: dict) -> str:
     return "above" if mean > high else "within" if mean >= low else "below"
 
 
+def _file_rows(path: str) -> list:
+    """The rows of an earlier ``--json`` file, its machine entry left out; none if it is absent."""
+    try:
+        with open(path) as f:
+            return [r for r in json.load(f) if "machine" not in r]
+    except FileNotFoundError:
+        return []
+
+
 def _kept_rows(path: str, equal_steps: bool) -> list:
     """The rows of an earlier ``--json`` file that this run does not write: an ``--equal-steps``
     run keeps the episode-budget rows, an episode-budget run the rows at equal steps (the machine
     entry is written again)."""
-    try:
-        with open(path) as f:
-            old = json.load(f)
-    except FileNotFoundError:
-        return []
-    return [r for r in old if "machine" not in r and (r.get("budget") == "steps") != equal_steps]
+    return [r for r in _file_rows(path) if (r.get("budget") == "steps") != equal_steps]
 
 
 def _theirs_rows(path: str) -> dict:
     """Theirs' rows of an earlier ``--json`` file, by (env, method, budget, epsilon)."""
-    with open(path) as f:
-        old = json.load(f)
-    return {(r["env"], r["method"], r["budget"], r["epsilon"]): r for r in old
-            if "machine" not in r and r.get("impl") == "morl-baselines"}
+    return {(r["env"], r["method"], r["budget"], r["epsilon"]): r for r in _file_rows(path)
+            if r.get("impl") == "morl-baselines"}
 
 
 def _cell(stat: dict, digits: int) -> str:

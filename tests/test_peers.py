@@ -70,6 +70,19 @@ def test_a_run_with_json_keeps_the_rows_of_the_other_budget(tmp_path):
 
 
 def test_keep_theirs_needs_the_file_it_reads(capsys):
+    # (the usage line names every option, so the test reads the error's own words)
     with pytest.raises(SystemExit):
         peers.main(["--keep-theirs"])
-    assert "--keep-theirs" in capsys.readouterr().err
+    assert "reads theirs' rows from --json's file" in capsys.readouterr().err
+
+
+def test_keep_theirs_names_the_row_its_file_lacks(tmp_path, capsys, monkeypatch):
+    # a file without theirs' rows (here: none at all) stops at the first pair it cannot read,
+    # naming it, before theirs would run; ours' run is stubbed
+    monkeypatch.setattr(peers, "run_ours", lambda *a, **k: {"value_sum": {"mean": 0.0}})
+    monkeypatch.setattr(peers, "print_row", lambda *a, **k: None)
+    monkeypatch.setattr("immorl_jax.use_host_devices", lambda *a: None)  # the session's devices stay
+    with pytest.raises(SystemExit):
+        peers.main(["--keep-theirs", "--json", str(tmp_path / "absent.json"), "--envs", "dst",
+                    "--methods", "gpi-ls"])
+    assert "has no row of theirs for ('dst', 'gpi-ls', '1x', '0.1')" in capsys.readouterr().err

@@ -173,7 +173,6 @@ def test_another_budget_in_the_same_bucket_needs_no_new_trace():
     # 3000 and 4000 steps share the bucket 4096: the second run is a call of the first's
     # program (the budget is a traced number), 5000 (bucket 8192) is a program of its own
     from immorl_jax import program_cache
-
     from immorl_jax.experiments import program
 
     traces = []
