@@ -84,8 +84,9 @@ def _check_many_seeds(env_name: str, method: str, n: int = 1000) -> None:
 
 
 def test_many_random_seeds_of_a_quick_im_morl_run_are_finite():
-    # 64 seeds in the default run (its time is run time, not compilation: cut from 250 to keep
-    # the default suite short); 1,000 of every env and method with --slow (below)
+    # 64 seeds in the default run (cut from 250 to keep the default suite short: the run grows
+    # with the seeds, the compile does not; 21 s of this test's 30 s on 2 cores is XLA compiling
+    # its program, docs/speed.md); 1,000 of every env and method with --slow (below)
     _check_many_seeds("dst", "im-morl", n=64)
 
 
