@@ -38,6 +38,8 @@ def main() -> None:
     p.add_argument("--coverage", type=int, default=None, metavar="N",
                    help="time oracle.coverage_sets of N random layouts a call instead")
     args = p.parse_args()
+    if args.coverage is not None and args.coverage < 1:
+        p.error(f"--coverage must be a positive number of layouts, got {args.coverage}")
     import immorl_jax
 
     immorl_jax.use_host_devices()
@@ -47,10 +49,14 @@ def main() -> None:
 
     from immorl_jax import oracle
 
-    batches = [args.coverage] if args.coverage else [int(b) for b in args.batches.split(",")]
+    batches = [args.coverage] if args.coverage is not None else [int(b) for b in args.batches.split(",")]
     for name in args.envs.split(","):
         env, params = immorl_jax.make(name)
         n_weights = len(oracle.weight_grid(env.n_objectives))
+        if args.coverage:  # the layouts only: every weight of the grid, each layout
+            solve = lambda layouts, _: oracle.coverage_sets(env, layouts)  # noqa: E731
+        else:
+            solve = lambda layouts, prefs: oracle.optimal_values(env, layouts, prefs)  # noqa: E731
         for batch in batches:
             key = jax.random.key(batch)
             rng = np.random.default_rng(batch)
@@ -61,10 +67,6 @@ def main() -> None:
                 layouts = draw(jax.random.split(sub, batch))
                 prefs = rng.dirichlet(np.ones(env.n_objectives), size=batch)
                 inputs.append((jax.block_until_ready(jax.tree_util.tree_map(jnp.asarray, layouts)), prefs))
-            if args.coverage:  # the layouts only: every weight of the grid, each layout
-                solve = lambda layouts, _: oracle.coverage_sets(env, layouts)  # noqa: E731
-            else:
-                solve = lambda layouts, prefs: oracle.optimal_values(env, layouts, prefs)  # noqa: E731
             load = OtherLoad()
             t0 = time.perf_counter()
             solve(*inputs[0])

@@ -40,9 +40,8 @@ remaining calls do is ``remainder``:
   so a policy found at a random weight can open new corners.
 
 How a solver's policy joins the set is ``add_rule``: ``"improvement"`` (``IMPROVEMENT``, step 3,
-``add``: OLS's own rule), or
-``"linear-support"`` (``LINEAR_SUPPORT``, ``add_linear_support``: morl-baselines'
-``LinearSupport.add_solution``, which the multi-policy methods follow): it joins unless another
+``add``: OLS's own rule), or ``"linear-support"`` (``LINEAR_SUPPORT``, ``add_linear_support``:
+morl-baselines' ``LinearSupport.add_solution``, which the multi-policy methods follow): it joins unless another
 policy beats it at every weight solved so far, and a policy it ties or beats at every solved
 weight where that policy was the best leaves, so a later, longer-trained policy of the same value
 takes its place.
