@@ -41,10 +41,10 @@ remaining calls do is ``remainder``:
 
 How a solver's policy joins the set is ``add_rule``: ``"improvement"`` (``IMPROVEMENT``, step 3,
 ``add``: OLS's own rule), or ``"linear-support"`` (``LINEAR_SUPPORT``, ``add_linear_support``:
-morl-baselines' ``LinearSupport.add_solution``, which the multi-policy methods follow): it joins unless another
-policy beats it at every weight solved so far, and a policy it ties or beats at every solved
-weight where that policy was the best leaves, so a later, longer-trained policy of the same value
-takes its place.
+morl-baselines' ``LinearSupport.add_solution``, which the multi-policy methods follow): it joins
+unless another policy beats it at every weight solved so far, and a policy it ties or beats at
+every solved weight where that policy was the best leaves, so a later, longer-trained policy of
+the same value takes its place.
 
 For M <= 3 objectives no LP or vertex-enumeration library is needed: a corner of the surface
 is a point of the simplex where M of the hyperplanes ``u = w . v_i`` (value planes) and
